@@ -1,0 +1,7 @@
+//! # handguide-sim
+//!
+//! The deterministic simulator: it plays IRL-1's hardware (CAN devices, arm and base physics)
+//! and the people around it, so the real nodes run against it unchanged.
+
+pub mod canbus;
+pub mod world;
