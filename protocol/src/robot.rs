@@ -365,7 +365,10 @@ fn can_node(field: &str, id: u8) -> Result<(), DescriptionError> {
     if (1..=63).contains(&id) {
         Ok(())
     } else {
-        Err(invalid(field, format!("must be a CAN node id in 1..=63, is {id}")))
+        Err(invalid(
+            field,
+            format!("must be a CAN node id in 1..=63, is {id}"),
+        ))
     }
 }
 
@@ -413,7 +416,9 @@ impl RobotDescription {
         positive("gravity_mps2", self.gravity_mps2)?;
         let mut nodes: Vec<(u8, String)> = Vec::new();
         for side in ArmSide::BOTH {
-            self.arms.get(side).validate(&format!("arms.{side}"), &mut nodes)?;
+            self.arms
+                .get(side)
+                .validate(&format!("arms.{side}"), &mut nodes)?;
         }
         self.base.validate("base", &mut nodes)?;
         positive("limits.max_linear_mps", self.limits.max_linear_mps)?;
@@ -425,7 +430,10 @@ impl RobotDescription {
         non_negative("guidance.deadband_force_n", g.deadband_force_n)?;
         non_negative("guidance.deadband_torque_nm", g.deadband_torque_nm)?;
         non_negative("guidance.min_turning_radius_m", g.min_turning_radius_m)?;
-        finite("guidance.spin_tilt_threshold_rad", g.spin_tilt_threshold_rad)?;
+        finite(
+            "guidance.spin_tilt_threshold_rad",
+            g.spin_tilt_threshold_rad,
+        )?;
         Ok(())
     }
 }
@@ -496,7 +504,10 @@ impl ArmDescription {
                 &format!("{f}.impedance.damping_nms_per_rad"),
                 j.impedance.damping_nms_per_rad,
             )?;
-            finite(&format!("{f}.impedance.neutral_rad"), j.impedance.neutral_rad)?;
+            finite(
+                &format!("{f}.impedance.neutral_rad"),
+                j.impedance.neutral_rad,
+            )?;
             if !(j.limits.min_rad..=j.limits.max_rad).contains(&j.impedance.neutral_rad) {
                 return Err(invalid(
                     format!("{f}.impedance.neutral_rad"),
@@ -528,7 +539,10 @@ impl ArmDescription {
         positive(&format!("{at}.tool.a_m"), self.tool.a_m)?;
         finite(&format!("{at}.tool.alpha_rad"), self.tool.alpha_rad)?;
         finite(&format!("{at}.tool.d_m"), self.tool.d_m)?;
-        non_negative(&format!("{at}.tool.gripper_mass_kg"), self.tool.gripper_mass_kg)?;
+        non_negative(
+            &format!("{at}.tool.gripper_mass_kg"),
+            self.tool.gripper_mass_kg,
+        )?;
         Ok(())
     }
 }
@@ -570,7 +584,10 @@ impl BaseDescription {
         if self.wheels.len() != 4 {
             return Err(invalid(
                 format!("{at}.wheels"),
-                format!("AZIMUT-3 has 4 wheel modules, the file lists {}", self.wheels.len()),
+                format!(
+                    "AZIMUT-3 has 4 wheel modules, the file lists {}",
+                    self.wheels.len()
+                ),
             ));
         }
         for (i, w) in self.wheels.iter().enumerate() {
@@ -665,7 +682,10 @@ mod tests {
                 .insert("stiffness_nm_per_rad".into(), 3.0.into());
         })
         .unwrap_err();
-        assert_eq!(field_of(e), "arms.left.joints[1].impedance.stiffness_nm_per_rad");
+        assert_eq!(
+            field_of(e),
+            "arms.left.joints[1].impedance.stiffness_nm_per_rad"
+        );
 
         let e = with(|t| {
             t["arms"]["right"]["joints"][3]["limits"]
@@ -704,7 +724,10 @@ mod tests {
                 .insert("k_q".into(), 1.0.into());
         })
         .unwrap_err();
-        assert!(matches!(&e, DescriptionError::Parse(m) if m.contains("k_q")), "{e}");
+        assert!(
+            matches!(&e, DescriptionError::Parse(m) if m.contains("k_q")),
+            "{e}"
+        );
 
         let e = with(|t| {
             t["guidance"].as_table_mut().unwrap().remove("k_f_m_per_ns");

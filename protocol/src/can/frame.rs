@@ -52,7 +52,11 @@ pub enum CanFrameError {
 
 /// A classic CAN data frame. Construction checks the id and length, so every value of this
 /// type can go on a bus.
+///
+/// Serialised as `{"id": <u16>, "data": <0..=8 bytes>}` (a CBOR byte string); deserialisation
+/// goes through [`CanFrame::new`], so a frame decoded from the wire is checked like any other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "wire::CanFrameWire", into = "wire::CanFrameWire")]
 pub struct CanFrame {
     id: CanId,
     len: u8,
@@ -82,5 +86,77 @@ impl CanFrame {
     /// The data bytes (length 0 to 8).
     pub fn data(&self) -> &[u8] {
         &self.data[..usize::from(self.len)]
+    }
+}
+
+/// The serialised form of [`CanFrame`]: the id and only the bytes in use.
+mod wire {
+    use serde::de::{self, SeqAccess, Visitor};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use super::{CanFrame, CanFrameError, CanId};
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct CanFrameWire {
+        id: CanId,
+        data: Payload,
+    }
+
+    impl TryFrom<CanFrameWire> for CanFrame {
+        type Error = CanFrameError;
+        fn try_from(w: CanFrameWire) -> Result<Self, Self::Error> {
+            CanFrame::new(w.id, &w.data.0)
+        }
+    }
+
+    impl From<CanFrame> for CanFrameWire {
+        fn from(f: CanFrame) -> Self {
+            CanFrameWire {
+                id: f.id,
+                data: Payload(f.data().to_vec()),
+            }
+        }
+    }
+
+    /// Data bytes: written as a byte string; read from a byte string or, for formats
+    /// without one, a sequence of at most 9 integers (one more than allowed, so the
+    /// length check in [`CanFrame::new`] reports the error).
+    struct Payload(Vec<u8>);
+
+    impl Serialize for Payload {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_bytes(&self.0)
+        }
+    }
+
+    impl<'de> Deserialize<'de> for Payload {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            d.deserialize_bytes(PayloadVisitor)
+        }
+    }
+
+    struct PayloadVisitor;
+
+    impl<'de> Visitor<'de> for PayloadVisitor {
+        type Value = Payload;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("at most 8 data bytes")
+        }
+
+        fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<Payload, E> {
+            Ok(Payload(v.to_vec()))
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Payload, A::Error> {
+            let mut out = Vec::with_capacity(8);
+            while let Some(b) = seq.next_element::<u8>()? {
+                if out.len() > 8 {
+                    return Err(de::Error::invalid_length(out.len() + 1, &self));
+                }
+                out.push(b);
+            }
+            Ok(Payload(out))
+        }
     }
 }

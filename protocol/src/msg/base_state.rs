@@ -1,0 +1,98 @@
+//! `<ns>/base/state`: odometry, wheel states and the steering state machine of the base.
+
+use serde::{Deserialize, Serialize};
+
+use super::geometry::{Pose2, Twist2};
+use super::{CmdSource, Message, bounds};
+use crate::header::Header;
+use crate::validate::{ValidationError, check, check_len};
+
+/// What the base's steering state machine is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SteeringMode {
+    /// Following the commanded twist. Wire: `"driving"`.
+    Driving,
+    /// Slowing to a stop before a reorientation. Wire: `"decelerating"`.
+    Decelerating,
+    /// Stopped, turning wheels to new headings (a "reorientation stop"). Wire: `"reorienting"`.
+    Reorienting,
+    /// No command (or a zero one): wheels at zero speed, headings kept. Wire: `"stopped"`.
+    Stopped,
+    /// The latched emergency stop is engaged. Wire: `"estopped"`.
+    #[serde(rename = "estopped")]
+    EStopped,
+}
+
+/// One steerable, drivable wheel module.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct WheelState {
+    /// Measured steer angle, rad.
+    pub steer_rad: f64,
+    /// Measured ground speed of the contact point along the rolling direction, m/s.
+    pub speed_mps: f64,
+    /// Commanded steer angle, rad.
+    pub steer_cmd_rad: f64,
+    /// Commanded ground speed, m/s.
+    pub speed_cmd_mps: f64,
+}
+
+impl WheelState {
+    /// Checks the fields against [`bounds`].
+    pub fn validate(&self) -> Result<(), ValidationError> {
+        check("steer_rad", self.steer_rad, bounds::ANGLE_RAD)?;
+        check("speed_mps", self.speed_mps, bounds::LINEAR_SPEED_MPS)?;
+        check("steer_cmd_rad", self.steer_cmd_rad, bounds::ANGLE_RAD)?;
+        check(
+            "speed_cmd_mps",
+            self.speed_cmd_mps,
+            bounds::LINEAR_SPEED_MPS,
+        )
+    }
+}
+
+/// The state of the base, published by the base node at its control rate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaseState {
+    /// Envelope.
+    pub header: Header,
+    /// Odometry pose of `{B}` in the odometry frame (origin where the node started).
+    pub pose: Pose2,
+    /// Measured twist of `{B}`, in `{B}`.
+    pub twist: Twist2,
+    /// The wheel modules, in robot-description order (IRL-1: front_left, rear_left,
+    /// rear_right, front_right).
+    pub wheels: Vec<WheelState>,
+    /// Steering state machine.
+    pub mode: SteeringMode,
+    /// Reorientation stops since the node started.
+    pub reorientation_count: u32,
+    /// The command source currently obeyed, if any.
+    pub active_source: Option<CmdSource>,
+    /// Whether the emergency stop is latched (until an explicit reset).
+    pub estop_latched: bool,
+}
+
+impl Message for BaseState {
+    const KIND: &'static str = "base_state";
+
+    fn header(&self) -> &Header {
+        &self.header
+    }
+
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()?;
+        self.pose.validate().map_err(|e| e.within("pose"))?;
+        self.twist.validate().map_err(|e| e.within("twist"))?;
+        check_len("wheels", self.wheels.len(), 1, bounds::MAX_WHEELS)?;
+        for (i, w) in self.wheels.iter().enumerate() {
+            w.validate()
+                .map_err(|e| e.within(&format!("wheels[{i}]")))?;
+        }
+        Ok(())
+    }
+}

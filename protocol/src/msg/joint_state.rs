@@ -1,0 +1,64 @@
+//! `<ns>/torso/arm/<side>/joint_state`: measured joint positions, velocities and torques of
+//! one arm.
+
+use serde::{Deserialize, Serialize};
+
+use super::{Message, bounds};
+use crate::header::Header;
+use crate::robot::ArmSide;
+use crate::validate::{ValidationError, check_all, check_len, invalid};
+
+/// One arm's joints, in the order of the robot description (IRL-1: pan, tilt, roll, elbow).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    /// Envelope.
+    pub header: Header,
+    /// Which arm.
+    pub side: ArmSide,
+    /// Joint angles, rad (description convention, `q` before DH offsets).
+    pub position_rad: Vec<f64>,
+    /// Joint speeds, rad/s.
+    pub velocity_radps: Vec<f64>,
+    /// Measured joint torques, N·m (positive about the joint axis).
+    pub torque_nm: Vec<f64>,
+}
+
+impl Message for JointState {
+    const KIND: &'static str = "joint_state";
+
+    fn header(&self) -> &Header {
+        &self.header
+    }
+
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()?;
+        let n = self.position_rad.len();
+        check_len("position_rad", n, 1, bounds::MAX_JOINTS)?;
+        for (field, len) in [
+            ("velocity_radps", self.velocity_radps.len()),
+            ("torque_nm", self.torque_nm.len()),
+        ] {
+            if len != n {
+                return Err(invalid(
+                    field,
+                    format!("has {len} joints, position_rad has {n}"),
+                ));
+            }
+        }
+        check_all(
+            "position_rad",
+            &self.position_rad,
+            bounds::JOINT_POSITION_RAD,
+        )?;
+        check_all(
+            "velocity_radps",
+            &self.velocity_radps,
+            bounds::JOINT_VELOCITY_RADPS,
+        )?;
+        check_all("torque_nm", &self.torque_nm, bounds::JOINT_TORQUE_NM)
+    }
+}

@@ -1,0 +1,119 @@
+//! `<ns>/sim/clock` and `<ns>/sim/truth`: what only the simulator knows.
+
+use serde::{Deserialize, Serialize};
+
+use super::geometry::{Pose2, Twist2};
+use super::{Message, bounds};
+use crate::header::Header;
+use crate::validate::{ValidationError, check, check_all, check_len};
+
+/// The simulated clock. In simulation every node reads time from the latest of these
+/// instead of the wall clock.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SimClock {
+    /// Envelope (its `stamp_ns` equals `sim_time_ns`).
+    pub header: Header,
+    /// Simulated time since the start of the run, ns.
+    pub sim_time_ns: u64,
+}
+
+impl Message for SimClock {
+    const KIND: &'static str = "sim_clock";
+
+    fn header(&self) -> &Header {
+        &self.header
+    }
+
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()
+    }
+}
+
+/// A value per arm. On the wire: `{"left": ..., "right": ...}`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Sided<T> {
+    /// The left arm's value.
+    pub left: T,
+    /// The right arm's value.
+    pub right: T,
+}
+
+/// A wall as a line segment in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct WallSegment {
+    /// One end `[x, y]`, m.
+    pub start_m: [f64; 2],
+    /// The other end `[x, y]`, m.
+    pub end_m: [f64; 2],
+}
+
+/// Ground truth of the simulated world, for monitoring and scoring; never an input to the
+/// robot's own nodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimTruth {
+    /// Envelope.
+    pub header: Header,
+    /// True pose of `{B}` in the world frame.
+    pub pose: Pose2,
+    /// True twist of `{B}`, in `{B}`.
+    pub twist: Twist2,
+    /// Force the person applies at each gripper, N, in `{B}`; absent when that hand is
+    /// not held.
+    pub applied_force_base_n: Sided<Option<[f64; 3]>>,
+    /// The guiding person's position `[x, y]` in the world frame, m, if there is one.
+    pub guide_xy_m: Option<[f64; 2]>,
+    /// Smallest distance between the robot footprint and any wall, m.
+    pub min_clearance_m: f64,
+    /// Whether the footprint touches a wall now.
+    pub collision: bool,
+    /// The walls of the world (at most [`bounds::MAX_WALLS`]).
+    pub walls: Vec<WallSegment>,
+}
+
+impl Message for SimTruth {
+    const KIND: &'static str = "sim_truth";
+
+    fn header(&self) -> &Header {
+        &self.header
+    }
+
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()?;
+        self.pose.validate().map_err(|e| e.within("pose"))?;
+        self.twist.validate().map_err(|e| e.within("twist"))?;
+        for (side, f) in [
+            ("left", &self.applied_force_base_n.left),
+            ("right", &self.applied_force_base_n.right),
+        ] {
+            if let Some(f) = f {
+                check_all(&format!("applied_force_base_n.{side}"), f, bounds::FORCE_N)?;
+            }
+        }
+        if let Some(xy) = &self.guide_xy_m {
+            check_all("guide_xy_m", xy, bounds::WORLD_POSITION_M)?;
+        }
+        check("min_clearance_m", self.min_clearance_m, bounds::DISTANCE_M)?;
+        check_len("walls", self.walls.len(), 0, bounds::MAX_WALLS)?;
+        for (i, w) in self.walls.iter().enumerate() {
+            check_all(
+                &format!("walls[{i}].start_m"),
+                &w.start_m,
+                bounds::WORLD_POSITION_M,
+            )?;
+            check_all(
+                &format!("walls[{i}].end_m"),
+                &w.end_m,
+                bounds::WORLD_POSITION_M,
+            )?;
+        }
+        Ok(())
+    }
+}
