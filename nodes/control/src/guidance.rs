@@ -264,7 +264,7 @@ pub enum VelocityMapping {
     /// Eq. 9 corrected: `ẋ = k_f f_Bx`, `ẏ = k_f f_By`, `θ̇ = k_τ τ_Bz` (stateless).
     #[default]
     Linear,
-    /// The mass-damper model of the paper's reference [12] (stateful).
+    /// The mass-damper model of the paper's reference \[12\] (stateful).
     Admittance(AdmittanceParams),
 }
 

@@ -1,0 +1,850 @@
+//! The steering controller: rate and acceleration limits and the reorientation state machine.
+//!
+//! ```text
+//!            command, small heading change            heading change > threshold, wheels moving
+//!  Stopped ──────────────────────────────▶ Driving ───────────────────────────────▶ Decelerating
+//!     ▲  │ heading change > threshold        │  ▲ zero command, wheels moving ───────────▶ │
+//!     │  ▼                                   │  │                                          │
+//!     │ Reorienting ◀────────────────────────┘  └── command needs no reorientation ────────┤
+//!     │   │  (wheels stopped, change > threshold)                                          │
+//!     │   └── all headings arrived ──▶ Driving              wheels stopped: Reorienting ◀──┘
+//!     └──────────── zero command (from Reorienting / Decelerating once stopped / Driving)
+//!  any ── estop() ──▶ EStopped (zero speed at once, headings held) ── release_estop() ──▶ Stopped
+//! ```
+//!
+//! - **Driving**: each wheel steers toward its target at most `max_steer_rate · dt`; the
+//!   drive speeds are those that make each wheel roll with the (possibly scaled) body twist at
+//!   its *actual* heading ([`drive_speed_mps`]). The twist is scaled down so that no wheel
+//!   exceeds its speed limit, and, with [`SteeringConfig::slow_until_aligned_rad`], by how far
+//!   the worst wheel still is from its target. Then all wheel speeds move the *same fraction*
+//!   toward their targets, the largest fraction that keeps every wheel within its
+//!   acceleration limit: the body motion stays (nearly) rigid while it ramps.
+//! - **Decelerating**: headings held, speeds ramped to zero the same way.
+//! - **Reorienting**: zero speed, steering toward the new headings; when every wheel is
+//!   within [`SteeringConfig::arrival_tolerance_rad`], back to Driving.
+//! - **Stopped**: zero speed; headings held (default) or steered home.
+//! - **EStopped**: zero speed commanded at once (bypassing the ramp, deliberately), headings
+//!   held, commands ignored until [`SteeringController::release_estop`].
+//!
+//! A reorientation is needed when some wheel's target is more than
+//! [`SteeringConfig::reorientation_threshold_rad`] (default 90°) of steering travel away from
+//! its heading: with the nearest-candidate choice that only happens when the continuous
+//! solution left the steering range (the nearest admissible angle of a line is otherwise
+//! never more than 90° away). Each such event while the wheels turn counts one
+//! reorientation stop.
+
+use super::geometry::{SteeringGeometry, WHEEL_COUNT};
+use super::kinematics::{
+    SteerBranchPolicy, WheelTarget, drive_speed_mps, icr_in_base_m, wheel_targets,
+};
+use crate::guidance::Twist2;
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_3};
+
+/// Command components are clamped to this magnitude (m/s, rad/s) before anything else: no
+/// physical meaning, it only keeps the arithmetic far from overflow.
+const COMMAND_CLAMP: f64 = 1e3;
+
+/// The controller's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SteeringState {
+    /// Following the command.
+    Driving,
+    /// Ramping wheel speeds to zero, headings held.
+    Decelerating,
+    /// At zero speed, steering to new headings.
+    Reorienting,
+    /// Zero speed, no command.
+    Stopped,
+    /// Emergency stop latched.
+    EStopped,
+}
+
+/// Options and thresholds of the steering controller, settable at run time (validated).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SteeringConfig {
+    /// How a steer angle is chosen among the admissible ones (flip-and-reverse with
+    /// hysteresis by default).
+    pub branch_policy: SteerBranchPolicy,
+    /// Steering travel above which a wheel's new target needs a stop (default π/2).
+    pub reorientation_threshold_rad: f64,
+    /// Reorienting ends when every wheel is within this of its target.
+    pub arrival_tolerance_rad: f64,
+    /// At zero command keep the headings (default); otherwise steer to `home_steer_rad`.
+    pub hold_headings_at_zero_speed: bool,
+    /// Heading the wheels return to when stopped and not holding.
+    pub home_steer_rad: f64,
+    /// "Slow wheels until steering arrives": scale the body twist by `1 − e / e0` where `e` is
+    /// the worst wheel's remaining heading error and `e0` this value (default π/3); `None`
+    /// disables.
+    pub slow_until_aligned_rad: Option<f64>,
+    /// Add `−d ṡ` to each drive speed so an offset wheel rolls around its axis while steering
+    /// instead of scrubbing (default off; it bypasses the acceleration ramp).
+    pub compensate_steer_rate: bool,
+    /// A command whose planar speed is at most this (and yaw rate at most
+    /// `zero_angular_radps`) is a zero command.
+    pub zero_linear_mps: f64,
+    /// See `zero_linear_mps`.
+    pub zero_angular_radps: f64,
+}
+
+impl Default for SteeringConfig {
+    fn default() -> Self {
+        SteeringConfig {
+            branch_policy: SteerBranchPolicy::default(),
+            reorientation_threshold_rad: FRAC_PI_2,
+            arrival_tolerance_rad: 0.02,
+            hold_headings_at_zero_speed: true,
+            home_steer_rad: 0.0,
+            slow_until_aligned_rad: Some(FRAC_PI_3),
+            compensate_steer_rate: false,
+            zero_linear_mps: 1e-4,
+            zero_angular_radps: 1e-4,
+        }
+    }
+}
+
+/// A steering configuration or initial state that cannot be right.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SteeringConfigError {
+    /// The named field is invalid.
+    #[error("steering parameter `{field}` {reason}")]
+    Invalid {
+        /// Field name.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn check(field: &'static str, ok: bool, v: f64, what: &str) -> Result<(), SteeringConfigError> {
+    if ok && v.is_finite() {
+        Ok(())
+    } else {
+        Err(SteeringConfigError::Invalid {
+            field,
+            reason: format!("must be finite and {what}, is {v}"),
+        })
+    }
+}
+
+impl SteeringConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), SteeringConfigError> {
+        match self.branch_policy {
+            SteerBranchPolicy::Continuous { hysteresis_rad: h } => {
+                check("branch_policy.hysteresis_rad", h >= 0.0, h, ">= 0")?
+            }
+            SteerBranchPolicy::NearestToHome { home_rad: h } => {
+                check("branch_policy.home_rad", true, h, "")?
+            }
+        }
+        let t = self.reorientation_threshold_rad;
+        check("reorientation_threshold_rad", t > 0.0, t, "> 0")?;
+        let a = self.arrival_tolerance_rad;
+        check(
+            "arrival_tolerance_rad",
+            a > 0.0 && a < t,
+            a,
+            "in (0, threshold)",
+        )?;
+        check("home_steer_rad", true, self.home_steer_rad, "")?;
+        if let Some(e) = self.slow_until_aligned_rad {
+            check("slow_until_aligned_rad", e > 0.0, e, "> 0")?;
+        }
+        check(
+            "zero_linear_mps",
+            self.zero_linear_mps >= 0.0,
+            self.zero_linear_mps,
+            ">= 0",
+        )?;
+        let z = self.zero_angular_radps;
+        check("zero_angular_radps", z >= 0.0, z, ">= 0")
+    }
+}
+
+/// What one wheel module is told to do this step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct WheelSetpoint {
+    /// Steer angle, always inside the wheel's range.
+    pub steer_rad: f64,
+    /// Steering speed over this step (`Δs / dt`), within the rate limit.
+    pub steer_rate_radps: f64,
+    /// Drive speed at the contact point along `t(steer)`, within the speed limit.
+    pub drive_mps: f64,
+}
+
+/// The result of one steering step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SteeringOutput {
+    /// Setpoints for the four wheel modules, in description order. Always finite.
+    pub wheels: [WheelSetpoint; WHEEL_COUNT],
+    /// The state after this step.
+    pub state: SteeringState,
+    /// ICR of the (sanitised) command in `{B}`; `None` for a translation or zero command.
+    pub icr_in_base_m: Option<Vector2<f64>>,
+    /// Fraction of the commanded twist the wheel speeds aim for (speed limit and
+    /// slow-until-aligned; the acceleration ramp comes on top). 0 when not driving.
+    pub body_scale: f64,
+    /// The command was not finite and was taken as zero.
+    pub command_rejected: bool,
+    /// `dt_s` was not finite and positive: nothing moved.
+    pub dt_rejected: bool,
+    /// Reorientation stops so far (the wheels had to stop while moving).
+    pub reorientation_stops: u64,
+}
+
+/// The AZIMUT-3 steering controller. Its notion of the wheels' state is its own previous
+/// setpoints (the modules track them); start it from measured headings with
+/// [`SteeringController::with_headings`].
+#[derive(Debug, Clone)]
+pub struct SteeringController {
+    geometry: SteeringGeometry,
+    config: SteeringConfig,
+    state: SteeringState,
+    steer_rad: [f64; WHEEL_COUNT],
+    drive_mps: [f64; WHEEL_COUNT],
+    previous_target_rad: [f64; WHEEL_COUNT],
+    stop_counted: bool,
+    reorientation_stops: u64,
+    reorientations: u64,
+}
+
+impl SteeringController {
+    /// A stopped controller with every heading at 0 (clamped into range).
+    pub fn new(
+        geometry: SteeringGeometry,
+        config: SteeringConfig,
+    ) -> Result<Self, SteeringConfigError> {
+        let steer = std::array::from_fn(|i| geometry.wheels()[i].clamp_steer(0.0));
+        Self::with_headings(geometry, config, steer)
+    }
+
+    /// A stopped controller starting from the given (e.g. measured) headings, which must be
+    /// finite and in range.
+    pub fn with_headings(
+        geometry: SteeringGeometry,
+        config: SteeringConfig,
+        steer_rad: [f64; WHEEL_COUNT],
+    ) -> Result<Self, SteeringConfigError> {
+        config.validate()?;
+        for (w, s) in geometry.wheels().iter().zip(steer_rad) {
+            check("steer_rad", w.in_range(s), s, "inside the steering range")?;
+        }
+        Ok(SteeringController {
+            geometry,
+            config,
+            state: SteeringState::Stopped,
+            steer_rad,
+            drive_mps: [0.0; WHEEL_COUNT],
+            previous_target_rad: steer_rad,
+            stop_counted: false,
+            reorientation_stops: 0,
+            reorientations: 0,
+        })
+    }
+
+    /// The wheel layout.
+    pub fn geometry(&self) -> &SteeringGeometry {
+        &self.geometry
+    }
+
+    /// The options in force.
+    pub fn config(&self) -> &SteeringConfig {
+        &self.config
+    }
+
+    /// Replaces the options if valid; on error the old ones stay.
+    pub fn set_config(&mut self, config: SteeringConfig) -> Result<(), SteeringConfigError> {
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
+    /// The current state.
+    pub fn state(&self) -> SteeringState {
+        self.state
+    }
+
+    /// Reorientation stops so far: a reorientation became necessary while the wheels turned.
+    pub fn reorientation_stops(&self) -> u64 {
+        self.reorientation_stops
+    }
+
+    /// Entries into [`SteeringState::Reorienting`], including those from standstill.
+    pub fn reorientations(&self) -> u64 {
+        self.reorientations
+    }
+
+    /// Current steer setpoints.
+    pub fn steer_rad(&self) -> &[f64; WHEEL_COUNT] {
+        &self.steer_rad
+    }
+
+    /// Current drive setpoints (kinematic part, without steer-rate compensation).
+    pub fn drive_mps(&self) -> &[f64; WHEEL_COUNT] {
+        &self.drive_mps
+    }
+
+    /// Latches the emergency stop: zero speed from the next output on, headings held.
+    pub fn estop(&mut self) {
+        self.state = SteeringState::EStopped;
+        self.drive_mps = [0.0; WHEEL_COUNT];
+        self.stop_counted = false;
+    }
+
+    /// Leaves the emergency stop for Stopped; motion needs a fresh command.
+    pub fn release_estop(&mut self) {
+        if self.state == SteeringState::EStopped {
+            self.enter_stopped();
+        }
+    }
+
+    /// One control step toward `command` over `dt_s`.
+    pub fn step(&mut self, command: &Twist2, dt_s: f64) -> SteeringOutput {
+        let dt_rejected = !(dt_s.is_finite() && dt_s > 0.0);
+        let dt = if dt_rejected { 0.0 } else { dt_s };
+        let (cmd, command_rejected) = self.sanitise(command);
+        let steer_before = self.steer_rad;
+        if self.state == SteeringState::EStopped {
+            self.drive_mps = [0.0; WHEEL_COUNT];
+        }
+        let targets = (self.state != SteeringState::EStopped && !self.is_zero(&cmd)).then(|| {
+            wheel_targets(
+                &self.geometry,
+                &cmd,
+                &self.steer_rad,
+                &self.previous_target_rad,
+                self.config.branch_policy,
+            )
+        });
+        if let Some(t) = &targets {
+            self.previous_target_rad = t.map(|w| w.steer_rad);
+        }
+        self.transition(targets.as_ref());
+        let body_scale = match (self.state, &targets) {
+            (SteeringState::Driving, Some(t)) => self.drive(&cmd, t, dt),
+            (SteeringState::Reorienting, Some(t)) => {
+                self.steer_toward(&t.map(|w| w.steer_rad), dt);
+                0.0
+            }
+            (SteeringState::Stopped, _) if !self.config.hold_headings_at_zero_speed => {
+                let home = std::array::from_fn(|i| {
+                    self.geometry.wheels()[i].clamp_steer(self.config.home_steer_rad)
+                });
+                self.steer_toward(&home, dt);
+                self.previous_target_rad = self.steer_rad;
+                0.0
+            }
+            (SteeringState::Decelerating, _) | (SteeringState::Driving, None) => {
+                self.ramp_speeds_to(&[0.0; WHEEL_COUNT], dt);
+                0.0
+            }
+            _ => 0.0,
+        };
+        SteeringOutput {
+            wheels: self.setpoints(&steer_before, dt),
+            state: self.state,
+            icr_in_base_m: if targets.is_some() {
+                icr_in_base_m(&cmd)
+            } else {
+                None
+            },
+            body_scale,
+            command_rejected,
+            dt_rejected,
+            reorientation_stops: self.reorientation_stops,
+        }
+    }
+
+    /// Non-finite → zero (rejected); components clamped to a sane magnitude.
+    fn sanitise(&self, c: &Twist2) -> (Twist2, bool) {
+        if !c.is_finite() {
+            return (Twist2::ZERO, true);
+        }
+        let k = |v: f64| v.clamp(-COMMAND_CLAMP, COMMAND_CLAMP);
+        (Twist2::new(k(c.x_mps), k(c.y_mps), k(c.yaw_radps)), false)
+    }
+
+    fn is_zero(&self, c: &Twist2) -> bool {
+        c.linear_speed_mps() <= self.config.zero_linear_mps
+            && c.yaw_radps.abs() <= self.config.zero_angular_radps
+    }
+
+    fn moving(&self) -> bool {
+        self.drive_mps.iter().any(|u| *u != 0.0)
+    }
+
+    /// Largest remaining steering travel to the targets.
+    fn max_error(&self, t: &[WheelTarget; WHEEL_COUNT]) -> f64 {
+        t.iter()
+            .zip(self.steer_rad)
+            .map(|(w, s)| (w.steer_rad - s).abs())
+            .fold(0.0, f64::max)
+    }
+
+    fn enter_stopped(&mut self) {
+        self.state = SteeringState::Stopped;
+        self.stop_counted = false;
+        self.previous_target_rad = self.steer_rad;
+    }
+
+    fn enter_reorienting(&mut self) {
+        if self.state != SteeringState::Reorienting {
+            self.reorientations += 1;
+        }
+        self.state = SteeringState::Reorienting;
+    }
+
+    fn enter_driving(&mut self) {
+        self.state = SteeringState::Driving;
+        self.stop_counted = false;
+    }
+
+    /// The state machine's transitions, evaluated at the start of a step.
+    fn transition(&mut self, targets: Option<&[WheelTarget; WHEEL_COUNT]>) {
+        use SteeringState::*;
+        let error = targets.map(|t| self.max_error(t));
+        let needs_reorientation =
+            error.is_some_and(|e| e > self.config.reorientation_threshold_rad);
+        match (self.state, error) {
+            (EStopped, _) => {}
+            (Stopped | Reorienting, None) => self.enter_stopped(),
+            (Driving | Decelerating, None) => {
+                if self.moving() {
+                    self.state = Decelerating;
+                } else {
+                    self.enter_stopped();
+                }
+            }
+            (Stopped, Some(_)) => {
+                if needs_reorientation {
+                    self.enter_reorienting();
+                } else {
+                    self.enter_driving();
+                }
+            }
+            (Reorienting, Some(e)) => {
+                if e <= self.config.arrival_tolerance_rad {
+                    self.enter_driving();
+                }
+            }
+            (Driving | Decelerating, Some(_)) => {
+                if !needs_reorientation {
+                    self.enter_driving();
+                } else if self.moving() {
+                    if !self.stop_counted {
+                        self.reorientation_stops += 1;
+                        self.stop_counted = true;
+                    }
+                    self.state = Decelerating;
+                } else {
+                    self.enter_reorienting();
+                }
+            }
+        }
+    }
+
+    /// Driving: steer (rate-limited), then set speeds for the scaled twist at the new
+    /// headings, speed-limited and acceleration-ramped. Returns the body scale.
+    fn drive(&mut self, cmd: &Twist2, t: &[WheelTarget; WHEEL_COUNT], dt: f64) -> f64 {
+        self.steer_toward(&t.map(|w| w.steer_rad), dt);
+        let align = match self.config.slow_until_aligned_rad {
+            Some(e0) => (1.0 - self.max_error(t) / e0).clamp(0.0, 1.0),
+            None => 1.0,
+        };
+        let twist = cmd.scaled(align);
+        let wheels = self.geometry.wheels();
+        let mut u: [f64; WHEEL_COUNT] =
+            std::array::from_fn(|i| drive_speed_mps(&wheels[i], &twist, self.steer_rad[i]));
+        let speed_scale = wheels
+            .iter()
+            .zip(u)
+            .map(|(w, ui)| fraction(w.max_drive_speed_mps, ui.abs()))
+            .fold(1.0, f64::min);
+        for ui in &mut u {
+            *ui *= speed_scale;
+        }
+        for (ui, w) in u.iter_mut().zip(wheels) {
+            *ui = ui.clamp(-w.max_drive_speed_mps, w.max_drive_speed_mps);
+        }
+        self.ramp_speeds_to(&u, dt);
+        align * speed_scale
+    }
+
+    /// Moves every wheel's speed the same fraction toward `target`: the largest that keeps
+    /// each within `max_drive_accel · dt`.
+    fn ramp_speeds_to(&mut self, target: &[f64; WHEEL_COUNT], dt: f64) {
+        let wheels = self.geometry.wheels();
+        let lambda = (0..WHEEL_COUNT)
+            .map(|i| {
+                fraction(
+                    wheels[i].max_drive_accel_mps2 * dt,
+                    (target[i] - self.drive_mps[i]).abs(),
+                )
+            })
+            .fold(1.0, f64::min);
+        for (u, t) in self.drive_mps.iter_mut().zip(target) {
+            *u = if lambda >= 1.0 {
+                *t
+            } else {
+                *u + lambda * (*t - *u)
+            };
+        }
+    }
+
+    /// Each wheel steers toward its target by at most `max_steer_rate · dt`, staying in range.
+    fn steer_toward(&mut self, target: &[f64; WHEEL_COUNT], dt: f64) {
+        for (i, w) in self.geometry.wheels().iter().enumerate() {
+            let step = w.max_steer_rate_radps * dt;
+            let s = self.steer_rad[i] + (target[i] - self.steer_rad[i]).clamp(-step, step);
+            self.steer_rad[i] = w.clamp_steer(s);
+        }
+    }
+
+    fn setpoints(
+        &self,
+        steer_before: &[f64; WHEEL_COUNT],
+        dt: f64,
+    ) -> [WheelSetpoint; WHEEL_COUNT] {
+        let wheels = self.geometry.wheels();
+        std::array::from_fn(|i| {
+            let w = &wheels[i];
+            let rate = if dt > 0.0 {
+                ((self.steer_rad[i] - steer_before[i]) / dt)
+                    .clamp(-w.max_steer_rate_radps, w.max_steer_rate_radps)
+            } else {
+                0.0
+            };
+            let mut drive = self.drive_mps[i];
+            if self.config.compensate_steer_rate && self.state != SteeringState::EStopped {
+                drive -= w.contact_offset_m * rate;
+            }
+            WheelSetpoint {
+                steer_rad: self.steer_rad[i],
+                steer_rate_radps: rate,
+                drive_mps: drive.clamp(-w.max_drive_speed_mps, w.max_drive_speed_mps),
+            }
+        })
+    }
+}
+
+/// `min(1, limit / demand)`, 1 for a zero demand.
+fn fraction(limit: f64, demand: f64) -> f64 {
+    if demand <= limit { 1.0 } else { limit / demand }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::steering::WheelGeometry;
+    use handguide_protocol::robot::RobotDescription;
+    use proptest::prelude::*;
+
+    const DT: f64 = 0.01;
+
+    fn controller(config: SteeringConfig) -> SteeringController {
+        let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
+        SteeringController::new(g, config).unwrap()
+    }
+
+    /// Twist turning about `icr` at `yaw_radps`: `v = −ω ẑ × icr`.
+    fn about(icr: [f64; 2], yaw_radps: f64) -> Twist2 {
+        Twist2::new(yaw_radps * icr[1], -yaw_radps * icr[0], yaw_radps)
+    }
+
+    /// Steps `n` times, asserting the per-step limits, and returns the outputs.
+    fn run(c: &mut SteeringController, cmd: Twist2, n: usize) -> Vec<SteeringOutput> {
+        let wheels = c.geometry().wheels().clone();
+        let mut prev = (*c.steer_rad(), *c.drive_mps());
+        (0..n)
+            .map(|_| {
+                let out = c.step(&cmd, DT);
+                assert_limits(&wheels, &prev, &out, DT);
+                prev = (
+                    out.wheels.map(|w| w.steer_rad),
+                    out.wheels.map(|w| w.drive_mps),
+                );
+                out
+            })
+            .collect()
+    }
+
+    fn assert_limits(
+        wheels: &[WheelGeometry; 4],
+        prev: &([f64; 4], [f64; 4]),
+        out: &SteeringOutput,
+        dt: f64,
+    ) {
+        for (i, (w, s)) in wheels.iter().zip(out.wheels).enumerate() {
+            assert!(
+                s.steer_rad.is_finite()
+                    && s.drive_mps.is_finite()
+                    && s.steer_rate_radps.is_finite()
+            );
+            assert!(w.in_range(s.steer_rad), "{out:?}");
+            assert!(s.drive_mps.abs() <= w.max_drive_speed_mps);
+            assert!((s.steer_rad - prev.0[i]).abs() <= w.max_steer_rate_radps * dt + 1e-12);
+            if out.state != SteeringState::EStopped {
+                assert!(
+                    (s.drive_mps - prev.1[i]).abs() <= w.max_drive_accel_mps2 * dt + 1e-12,
+                    "wheel {i}: {} -> {} in {out:?}",
+                    prev.1[i],
+                    s.drive_mps
+                );
+            }
+        }
+    }
+
+    fn exact(c: &SteeringController, cmd: &Twist2) -> [WheelTarget; 4] {
+        let s = *c.steer_rad();
+        wheel_targets(c.geometry(), cmd, &s, &s, c.config().branch_policy)
+    }
+
+    fn assert_at_exact_solution(c: &SteeringController, cmd: &Twist2) {
+        for (i, t) in exact(c, cmd).iter().enumerate() {
+            assert!((c.steer_rad()[i] - t.steer_rad).abs() < 1e-9);
+            assert!((c.drive_mps()[i] - t.drive_mps).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn an_icr_jump_across_the_range_boundary_costs_exactly_one_stop() {
+        let mut c = controller(SteeringConfig::default());
+        // ICR 0.30 m left of centre: the front-left wheel steers to ~62°.
+        let before = about([0.0, 0.30], 0.3);
+        let outs = run(&mut c, before, 400);
+        assert!(outs.iter().all(|o| o.state == SteeringState::Driving));
+        assert_eq!(c.reorientation_stops(), 0);
+        assert_at_exact_solution(&c, &before);
+        let fl_before = c.steer_rad()[0];
+        assert!((fl_before.to_degrees() - 62.4).abs() < 0.1);
+
+        // ICR 0.10 m left: the front-left line is at ~113°, outside ±105°: a ~129° turn.
+        let after = about([0.0, 0.10], 0.3);
+        let outs = run(&mut c, after, 600);
+        let states: Vec<SteeringState> = outs.iter().map(|o| o.state).collect();
+        let mut phases = states.clone();
+        phases.dedup();
+        use SteeringState::*;
+        assert_eq!(
+            phases,
+            vec![Decelerating, Reorienting, Driving],
+            "{phases:?}"
+        );
+        assert_eq!(c.reorientation_stops(), 1);
+        assert_eq!(c.reorientations(), 1);
+        for o in outs.iter().filter(|o| o.state == Decelerating) {
+            assert_eq!(
+                o.wheels[0].steer_rad, fl_before,
+                "headings held while decelerating"
+            );
+        }
+        for o in outs.iter().filter(|o| o.state == Reorienting) {
+            assert!(
+                o.wheels.iter().all(|w| w.drive_mps == 0.0),
+                "zero speed while reorienting"
+            );
+        }
+        assert_at_exact_solution(&c, &after);
+        assert!((c.steer_rad()[0].to_degrees() + 66.8).abs() < 0.1);
+        // Going back needs a stop again (the rear-left wheel crosses back): one more.
+        run(&mut c, before, 600);
+        assert_eq!(c.reorientation_stops(), 2);
+    }
+
+    #[test]
+    fn continuous_commands_trigger_no_reorientation() {
+        let mut c = controller(SteeringConfig::default());
+        // Forward at 0.3 m/s sweeping the yaw rate from -0.5 to +0.5 rad/s (the ICR goes
+        // from the right, through infinity, to the left), then reversing through zero.
+        for k in 0..=200 {
+            let w = -0.5 + k as f64 * 0.005;
+            run(&mut c, Twist2::new(0.3, 0.05, w), 5);
+        }
+        // Reversing through zero along a fixed ICR: the lines stay, the speeds change sign.
+        for k in 0..=200 {
+            let v = 0.3 - k as f64 * 0.003;
+            run(&mut c, Twist2::new(v, 0.3 * v, 0.05 * v), 5);
+        }
+        // ICR sliding along the left side at a fixed yaw rate.
+        for k in 0..=200 {
+            let y = 0.35 + k as f64 * 0.01;
+            run(&mut c, about([0.1, y], -0.3), 5);
+        }
+        assert_eq!(c.reorientation_stops(), 0);
+        assert_eq!(c.reorientations(), 0);
+    }
+
+    #[test]
+    fn zero_command_decelerates_and_keeps_headings() {
+        let mut c = controller(SteeringConfig::default());
+        run(&mut c, Twist2::new(0.3, 0.1, 0.2), 300);
+        let headings = *c.steer_rad();
+        let outs = run(&mut c, Twist2::ZERO, 300);
+        assert!(
+            outs.iter()
+                .all(|o| o.wheels.map(|w| w.steer_rad) == headings)
+        );
+        assert_eq!(outs.last().map(|o| o.state), Some(SteeringState::Stopped));
+        assert_eq!(*c.drive_mps(), [0.0; 4]);
+        assert_eq!(c.reorientation_stops(), 0);
+
+        // Not holding: the wheels return home at zero speed.
+        let cfg = SteeringConfig {
+            hold_headings_at_zero_speed: false,
+            ..SteeringConfig::default()
+        };
+        c.set_config(cfg).unwrap();
+        let outs = run(&mut c, Twist2::ZERO, 300);
+        assert!(
+            outs.iter()
+                .all(|o| o.wheels.iter().all(|w| w.drive_mps == 0.0))
+        );
+        assert!(c.steer_rad().iter().all(|s| *s == 0.0));
+    }
+
+    #[test]
+    fn estop_latches_zero_speed_and_holds_headings() {
+        let mut c = controller(SteeringConfig::default());
+        let cmd = Twist2::new(0.4, 0.0, 0.1);
+        run(&mut c, cmd, 200);
+        let headings = *c.steer_rad();
+        c.estop();
+        for _ in 0..100 {
+            let o = c.step(&cmd, DT);
+            assert_eq!(o.state, SteeringState::EStopped);
+            assert!(o.wheels.iter().all(|w| w.drive_mps == 0.0));
+            assert_eq!(o.wheels.map(|w| w.steer_rad), headings);
+        }
+        c.release_estop();
+        assert_eq!(c.state(), SteeringState::Stopped);
+        let outs = run(&mut c, cmd, 300);
+        assert_eq!(outs.last().map(|o| o.state), Some(SteeringState::Driving));
+        assert_at_exact_solution(&c, &cmd);
+    }
+
+    #[test]
+    fn slow_until_aligned_keeps_the_body_still_until_the_wheels_turn() {
+        let mut c = controller(SteeringConfig::default());
+        // From headings 0 to a 40° diagonal: below the threshold, so no reorientation, but
+        // the body waits for the wheels.
+        let cmd = Twist2::new(0.3, 0.3 * 40f64.to_radians().tan(), 0.0);
+        let outs = run(&mut c, cmd, 200);
+        assert_eq!(c.reorientations(), 0);
+        let scales: Vec<f64> = outs.iter().map(|o| o.body_scale).collect();
+        assert!(scales.windows(2).all(|w| w[1] >= w[0]));
+        assert!(scales[0] < 0.4 && *scales.last().unwrap_or(&0.0) == 1.0);
+        assert_at_exact_solution(&c, &cmd);
+    }
+
+    #[test]
+    fn from_standstill_a_large_turn_reorients_without_counting_a_stop() {
+        let mut c = controller(SteeringConfig::default());
+        // Spin on the spot: the corner wheels' lines are at about ±48° and ±132°; with flips
+        // all within 48° of 0, so no reorientation at all.
+        run(&mut c, Twist2::new(0.0, 0.0, 0.4), 300);
+        assert_eq!(c.reorientations(), 0);
+        // Now a straight sideways-backward diagonal at 100°: each wheel flips to -80° (reverse).
+        let mut c = controller(SteeringConfig::default());
+        let d = 100f64.to_radians();
+        let cmd = Twist2::new(0.2 * d.cos(), 0.2 * d.sin(), 0.0);
+        run(&mut c, cmd, 300);
+        assert!(
+            c.steer_rad()
+                .iter()
+                .all(|s| (s.to_degrees() + 80.0).abs() < 1e-9)
+        );
+        assert!(c.drive_mps().iter().all(|u| (u + 0.2).abs() < 1e-9));
+        // A heading 95° away from standstill (threshold 90°) reorients, counted as such
+        // but not as a stop.
+        let cfg = SteeringConfig {
+            branch_policy: SteerBranchPolicy::NearestToHome { home_rad: 1.8 },
+            ..SteeringConfig::default()
+        };
+        let mut c = controller(cfg);
+        let d = 95f64.to_radians();
+        let cmd = Twist2::new(0.2 * d.cos(), 0.2 * d.sin(), 0.0);
+        run(&mut c, cmd, 300);
+        assert_eq!((c.reorientations(), c.reorientation_stops()), (1, 0));
+        assert_at_exact_solution(&c, &cmd);
+    }
+
+    #[test]
+    fn config_and_initial_headings_are_validated() {
+        let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
+        let cfg = SteeringConfig {
+            reorientation_threshold_rad: f64::NAN,
+            ..SteeringConfig::default()
+        };
+        assert!(SteeringController::new(g.clone(), cfg).is_err());
+        let cfg = SteeringConfig {
+            arrival_tolerance_rad: 2.0,
+            ..SteeringConfig::default()
+        };
+        assert!(SteeringController::new(g.clone(), cfg).is_err());
+        let bad = [0.0, 0.0, 2.5, 0.0];
+        assert!(SteeringController::with_headings(g, SteeringConfig::default(), bad).is_err());
+        let mut c = controller(SteeringConfig::default());
+        let cfg = SteeringConfig {
+            slow_until_aligned_rad: Some(-1.0),
+            ..SteeringConfig::default()
+        };
+        assert!(c.set_config(cfg).is_err());
+        assert_eq!(*c.config(), SteeringConfig::default());
+    }
+
+    fn wild() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            6 => -0.6..0.6f64,
+            1 => prop::num::f64::ANY,
+            1 => prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY), Just(0.0)],
+        ]
+    }
+
+    fn wild_dt() -> impl Strategy<Value = f64> {
+        prop_oneof![8 => 0.001..0.05f64, 1 => wild()]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+        #[test]
+        fn outputs_are_finite_and_within_limits_for_any_input(
+            steps in prop::collection::vec(((wild(), wild(), wild()), wild_dt(), 1usize..30), 1..12),
+            estop_at in prop::option::of(0usize..12),
+            compensate in any::<bool>(),
+        ) {
+            let cfg = SteeringConfig {
+                compensate_steer_rate: compensate,
+                ..SteeringConfig::default()
+            };
+            let mut c = controller(cfg);
+            let wheels = c.geometry().wheels().clone();
+            for (k, ((x, y, w), dt, n)) in steps.into_iter().enumerate() {
+                if estop_at == Some(k) {
+                    c.estop();
+                }
+                for _ in 0..n {
+                    let prev = (*c.steer_rad(), *c.drive_mps());
+                    let out = c.step(&Twist2::new(x, y, w), dt);
+                    let dt_used = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+                    for (i, (wg, s)) in wheels.iter().zip(out.wheels).enumerate() {
+                        prop_assert!(s.steer_rad.is_finite() && s.drive_mps.is_finite());
+                        prop_assert!(s.steer_rate_radps.is_finite());
+                        prop_assert!(wg.in_range(s.steer_rad));
+                        prop_assert!(s.drive_mps.abs() <= wg.max_drive_speed_mps);
+                        prop_assert!(s.steer_rate_radps.abs() <= wg.max_steer_rate_radps);
+                        prop_assert!((s.steer_rad - prev.0[i]).abs() <= wg.max_steer_rate_radps * dt_used * (1.0 + 1e-12) + 1e-12);
+                        let u = c.drive_mps()[i];
+                        if out.state != SteeringState::EStopped {
+                            prop_assert!((u - prev.1[i]).abs() <= wg.max_drive_accel_mps2 * dt_used * (1.0 + 1e-12) + 1e-12);
+                        } else {
+                            prop_assert!(s.drive_mps == 0.0);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
