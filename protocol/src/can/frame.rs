@@ -20,6 +20,12 @@ impl CanId {
         }
     }
 
+    /// The identifier made of the low 11 bits of `raw` (for ids computed from parts that
+    /// are range-checked already, where a `Result` could never be an error).
+    pub const fn masked(raw: u16) -> Self {
+        CanId(raw & Self::MAX)
+    }
+
     /// The raw 11-bit value.
     pub fn raw(self) -> u16 {
         self.0
@@ -76,6 +82,22 @@ impl CanFrame {
             len: data.len() as u8,
             data: buf,
         })
+    }
+
+    /// A data frame from a fixed-size array; the length is checked at compile time.
+    pub const fn from_array<const N: usize>(id: CanId, data: [u8; N]) -> Self {
+        const { assert!(N <= 8, "a classic CAN frame carries at most 8 data bytes") };
+        let mut buf = [0u8; 8];
+        let mut i = 0;
+        while i < N {
+            buf[i] = data[i];
+            i += 1;
+        }
+        CanFrame {
+            id,
+            len: N as u8,
+            data: buf,
+        }
     }
 
     /// The identifier.
