@@ -1269,6 +1269,31 @@ mod tests {
     }
 
     #[test]
+    fn arm_tilted_to_plus_minus_1_2_rad_commands_less_than_level() {
+        // q2 = +1.2 puts the hand slightly past vertical (1.65 rad up), q2 = −1.2 0.75 rad down.
+        for mode in MODES {
+            let mut est = irl1(true);
+            est.set_mode(mode);
+            let planar = |est: &Estimator, tilt| {
+                let (q, _) = settle(est, tilt, pull(Vector3::new(5.0, 0.0, 0.0)));
+                est.estimate(&q).unwrap().planar.force_n()
+            };
+            let level = planar(&est, HOME[1]);
+            let up = planar(&est, 1.2);
+            let down = planar(&est, -1.2);
+            eprintln!(
+                "{mode:?}: q2 = +1.2 → {:.3}, q2 = −1.2 → {:.3} of level",
+                up / level,
+                down / level
+            );
+            assert!(
+                up < 0.05 * level && down < 0.75 * level,
+                "{mode:?}: {up} {down} {level}"
+            );
+        }
+    }
+
+    #[test]
     fn singular_poses_are_flagged_never_nan() {
         // Straight elbow: no axial sensitivity.
         let mut est = irl1(true);
