@@ -5,45 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use handguide_protocol::robot::Footprint;
 
-/// A planar pose of the robot's base frame `{B}` in the world frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Pose2 {
-    /// Position along world x.
-    pub x_m: f64,
-    /// Position along world y.
-    pub y_m: f64,
-    /// Heading: angle from world x to the robot's forward axis, counter-clockwise.
-    pub yaw_rad: f64,
-}
-
-impl Pose2 {
-    /// A pose from its three coordinates.
-    pub const fn new(x_m: f64, y_m: f64, yaw_rad: f64) -> Self {
-        Pose2 { x_m, y_m, yaw_rad }
-    }
-
-    /// The position as a point.
-    pub fn position(&self) -> Point2<f64> {
-        Point2::new(self.x_m, self.y_m)
-    }
-
-    /// Maps a point given in the body frame to the world frame (`world_from_body`).
-    pub fn world_from_body(&self, body: Point2<f64>) -> Point2<f64> {
-        let (s, c) = self.yaw_rad.sin_cos();
-        Point2::new(
-            self.x_m + c * body.x - s * body.y,
-            self.y_m + s * body.x + c * body.y,
-        )
-    }
-
-    /// Maps a world point into the body frame (`body_from_world`).
-    pub fn body_from_world(&self, world: Point2<f64>) -> Point2<f64> {
-        let (s, c) = self.yaw_rad.sin_cos();
-        let (dx, dy) = (world.x - self.x_m, world.y - self.y_m);
-        Point2::new(c * dx + s * dy, -s * dx + c * dy)
-    }
-}
+/// Planar poses are the control core's: one type for the sim, the nodes and odometry.
+pub use handguide_control::steering::Pose2;
 
 /// A line segment from `a` to `b` (a wall, a polygon edge).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -2,7 +2,7 @@
 
 use super::geometry::{SteeringGeometry, WHEEL_COUNT, WheelGeometry};
 use crate::guidance::Twist2;
-use nalgebra::Vector2;
+use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -93,6 +93,7 @@ pub fn twist_from_wheels(
 
 /// A planar pose: here, of `{B}` in the odometry frame `{O}`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pose2 {
     /// Position x in the parent frame.
     pub x_m: f64,
@@ -109,6 +110,32 @@ impl Pose2 {
         y_m: 0.0,
         yaw_rad: 0.0,
     };
+
+    /// A pose from its three coordinates.
+    pub const fn new(x_m: f64, y_m: f64, yaw_rad: f64) -> Self {
+        Pose2 { x_m, y_m, yaw_rad }
+    }
+
+    /// The position as a point.
+    pub fn position(&self) -> Point2<f64> {
+        Point2::new(self.x_m, self.y_m)
+    }
+
+    /// Maps a point given in the body frame to the parent frame (`parent_from_body`).
+    pub fn world_from_body(&self, body: Point2<f64>) -> Point2<f64> {
+        let (s, c) = self.yaw_rad.sin_cos();
+        Point2::new(
+            self.x_m + c * body.x - s * body.y,
+            self.y_m + s * body.x + c * body.y,
+        )
+    }
+
+    /// Maps a parent-frame point into the body frame (`body_from_world`).
+    pub fn body_from_world(&self, world: Point2<f64>) -> Point2<f64> {
+        let (s, c) = self.yaw_rad.sin_cos();
+        let (dx, dy) = (world.x - self.x_m, world.y - self.y_m);
+        Point2::new(c * dx + s * dy, -s * dx + c * dy)
+    }
 
     /// The pose after moving with the body twist `twist` (constant in `{B}`) for `dt_s`: the
     /// exact arc. With `a = θ̇ dt`, the displacement in the starting body frame is
