@@ -55,6 +55,16 @@ impl CanDirection {
 }
 
 /// The key builders of one robot namespace.
+///
+/// ```
+/// use handguide_protocol::keys::KeySpace;
+/// use handguide_protocol::msg::{ArmSide, CmdSource};
+///
+/// let keys = KeySpace::new("irl1").unwrap();
+/// assert_eq!(keys.cmd_vel(CmdSource::Guide), "irl1/cmd_vel/guide");
+/// assert_eq!(keys.joint_state(ArmSide::Left), "irl1/torso/arm/left/joint_state");
+/// assert!(KeySpace::new("irl1/*").is_err());
+/// ```
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct KeySpace {
     ns: String,

@@ -6,6 +6,22 @@ use super::{CanFrame, CanLayoutError};
 
 /// A frame layout addressed to, or sent by, one node: id `function << 7 | node`, exactly
 /// `LEN` data bytes.
+///
+/// ```
+/// use handguide_protocol::can::{CanLayoutError, DeviceFrame, NodeId, WheelCommand};
+///
+/// let node = NodeId::new(9).unwrap();
+/// let cmd = WheelCommand { steer_rad: 0.1, drive_mps: -0.45, enable: true };
+/// let frame = cmd.encode(node).unwrap();
+/// assert_eq!(frame.id().raw(), 0x109);
+/// assert_eq!(frame.data(), &[0xE8, 0x03, 0x6C, 0xEE, 0x01]);
+/// let (from, back) = WheelCommand::decode(&frame).unwrap();
+/// assert_eq!((from, back.enable), (node, true));
+///
+/// // Too fast for the field: refused, never saturated.
+/// let fast = WheelCommand { drive_mps: 5.0, ..cmd };
+/// assert!(matches!(fast.encode(node), Err(CanLayoutError::OutOfRange { .. })));
+/// ```
 pub trait DeviceFrame: Sized {
     /// The function code in the id.
     const FUNCTION: FunctionCode;

@@ -193,6 +193,13 @@ impl Schedule {
 }
 
 /// IRL-1's worst-case bus load at `exchange_rate_hz`.
+///
+/// ```
+/// use handguide_protocol::can::schedule::{DEFAULT_EXCHANGE_RATE_HZ, MAX_LOAD_FRACTION, load_fraction};
+///
+/// assert!(load_fraction(DEFAULT_EXCHANGE_RATE_HZ) <= MAX_LOAD_FRACTION); // 54.8 %
+/// assert!(load_fraction(1000.0) > 1.0); // a 1 kHz exchange does not fit
+/// ```
 pub fn load_fraction(exchange_rate_hz: f64) -> f64 {
     Schedule::new(&ScheduleConfig::irl1(exchange_rate_hz)).load_fraction()
 }

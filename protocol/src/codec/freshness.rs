@@ -21,6 +21,16 @@ pub enum Freshness {
     },
 }
 
+impl Freshness {
+    /// The diagnostics counter a receiver increments for this refusal.
+    pub fn counter_name(&self) -> &'static str {
+        match self {
+            Freshness::Stale { .. } => crate::msg::diag::names::RX_STALE,
+            Freshness::Future { .. } => crate::msg::diag::names::RX_FUTURE,
+        }
+    }
+}
+
 /// Accepts a stamp no more than `max_age_ns` behind and no more than `max_future_ns` ahead of
 /// `now_ns` (bounds included).
 pub fn freshness(
@@ -62,6 +72,11 @@ mod tests {
         assert_eq!(
             freshness(now + 6 * MS, now, 50 * MS, 5 * MS),
             Err(Freshness::Future { ahead_ns: 6 * MS })
+        );
+        assert_eq!(Freshness::Stale { age_ns: 1 }.counter_name(), "rx.stale");
+        assert_eq!(
+            Freshness::Future { ahead_ns: 1 }.counter_name(),
+            "rx.future"
         );
     }
 

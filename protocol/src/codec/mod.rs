@@ -47,6 +47,27 @@ pub fn encode<M: Message>(msg: &M) -> Result<Vec<u8>, EncodeError> {
 }
 
 /// Decodes and checks a message of type `M` (see the module docs for the order of checks).
+///
+/// ```
+/// use handguide_protocol::codec::{DecodeError, decode, encode};
+/// use handguide_protocol::msg::{CmdSource, CmdVel};
+/// use handguide_protocol::{Header, NodeName};
+///
+/// let mut cmd = CmdVel {
+///     header: Header::new(NodeName::new("guide").unwrap(), 0, 1_000),
+///     source: CmdSource::Guide,
+///     x_mps: 0.3,
+///     y_mps: 0.0,
+///     yaw_radps: 0.1,
+/// };
+/// let bytes = encode(&cmd).unwrap();
+/// assert_eq!(decode::<CmdVel>(&bytes).unwrap(), cmd);
+///
+/// // A NaN never leaves a node, and never enters one.
+/// cmd.x_mps = f64::NAN;
+/// assert!(encode(&cmd).is_err());
+/// assert!(matches!(decode::<CmdVel>(&[0xff; 3]), Err(DecodeError::Malformed(_))));
+/// ```
 pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     check_size(bytes)?;
     check_schema(bytes)?;

@@ -7,6 +7,7 @@
 use std::collections::HashMap;
 
 use crate::header::Header;
+use crate::msg::diag::names;
 use crate::name::NodeName;
 
 /// What one message's sequence number says about it.
@@ -38,6 +39,15 @@ impl SeqVerdict {
             self,
             SeqVerdict::First | SeqVerdict::Next | SeqVerdict::Gap { .. } | SeqVerdict::Restarted
         )
+    }
+
+    /// The diagnostics counter this verdict feeds, if any, and by how much.
+    pub fn counter(self) -> Option<(&'static str, u64)> {
+        match self {
+            SeqVerdict::Duplicate | SeqVerdict::Replay => Some((names::RX_DUPLICATE, 1)),
+            SeqVerdict::Gap { missed } => Some((names::RX_GAP, missed)),
+            SeqVerdict::First | SeqVerdict::Next | SeqVerdict::Restarted => None,
+        }
     }
 }
 
@@ -161,6 +171,9 @@ mod tests {
         assert!(!SeqVerdict::Replay.is_accepted());
         assert!(!SeqVerdict::Duplicate.is_accepted());
         assert!(SeqVerdict::Gap { missed: 1 }.is_accepted());
+        assert_eq!(SeqVerdict::Gap { missed: 2 }.counter(), Some(("rx.gap", 2)));
+        assert_eq!(SeqVerdict::Replay.counter(), Some(("rx.duplicate", 1)));
+        assert_eq!(SeqVerdict::Next.counter(), None);
     }
 
     #[test]
