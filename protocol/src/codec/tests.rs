@@ -448,3 +448,25 @@ fn enums_are_strings_matching_as_str() {
         cbor4ii::serde::from_slice(&raw(&ParamValue::F64(0.03))).unwrap();
     assert_eq!(v.get("f64"), Some(&0.03));
 }
+
+/// Deep nesting in an ignored field hits the CBOR reader's depth limit, not the stack.
+#[test]
+fn deep_nesting_is_malformed_not_a_stack_overflow() {
+    let mut top = vec![0xa1, 0x63, b'z', b'z', b'z'];
+    top.extend(std::iter::repeat_n(0x81, 60_000));
+    top.push(0x00);
+    assert!(matches!(
+        decode::<CmdVel>(&top),
+        Err(DecodeError::Malformed(_))
+    ));
+    let mut in_header = vec![0xa1, 0x66];
+    in_header.extend(b"header");
+    in_header.extend([0xa1, 0x63, b'z', b'z', b'z']);
+    in_header.extend(std::iter::repeat_n(0x81, 60_000));
+    in_header.push(0x00);
+    assert!(matches!(
+        decode::<CmdVel>(&in_header),
+        Err(DecodeError::Malformed(_))
+    ));
+    assert!(decode_header(&in_header).is_err());
+}
