@@ -414,16 +414,21 @@ impl ForceEstimate {
         }
     }
 
-    /// What [`crate::guidance`] needs from this arm. An invalid force estimate still passes
-    /// the tilt angle and pan torque (on-the-spot rotation uses them with the arm raised,
-    /// where the force is typically invalid) with a zero wrench, marked valid only if the
-    /// forces are.
+    /// What [`crate::guidance`] needs from this arm.
+    ///
+    /// A singular pose is not a fault: the joint readings are good, only the force is
+    /// unobservable. So an estimate flagged [`Validity::Invalid`] still goes to guidance as a
+    /// *valid* input with a zero wrench, which commands no translation, and with the tilt
+    /// angle and pan torque, which on-the-spot rotation needs precisely when the arm is raised
+    /// toward vertical (where paper mode's pan moment arm vanishes). Faulted readings never
+    /// get here: [`Estimator::estimate`] returns `Err` and the caller sends
+    /// [`ArmGuidanceInput::INVALID`].
     pub fn guidance_input(&self) -> ArmGuidanceInput {
         ArmGuidanceInput {
             wrench: self.planar,
             shoulder_tilt_rad: self.shoulder_tilt_rad,
             pan_torque_nm: self.pan_torque_nm,
-            valid: self.is_valid(),
+            valid: true,
         }
     }
 }
@@ -1321,7 +1326,7 @@ mod tests {
         ));
         // ... but the pan torque and tilt still reach guidance (on-the-spot rotation).
         let input = e.guidance_input();
-        assert!(!input.valid);
+        assert!(input.valid && input.wrench == PlanarWrench::ZERO);
         assert!((input.pan_torque_nm - 1.0).abs() < 1e-12);
         assert_eq!(input.shoulder_tilt_rad, up);
     }
