@@ -4,4 +4,5 @@
 //! and the people around it, so the real nodes run against it unchanged.
 
 pub mod canbus;
+pub mod devices;
 pub mod world;
