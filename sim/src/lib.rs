@@ -4,5 +4,6 @@
 //! and the people around it, so the real nodes run against it unchanged.
 
 pub mod canbus;
+pub mod clock;
 pub mod devices;
 pub mod world;
