@@ -1,0 +1,243 @@
+//! The base node's configuration file (`deploy/nodes/base.toml`).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use handguide_protocol::msg::CmdSource;
+use handguide_protocol::robot::RobotDescription;
+use serde::Deserialize;
+
+use super::core::{BaseConfigError, BaseCoreConfig};
+use crate::can_backend::CanBackendSpec;
+
+const MS: u64 = 1_000_000;
+
+/// Which clock the node reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockKind {
+    /// Wall time (the robot).
+    #[default]
+    Wall,
+    /// The simulator's `<ns>/sim/clock`.
+    Sim,
+}
+
+/// Everything in a base node config file. Relative paths are relative to the working
+/// directory (the repository root in every documented command).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaseNodeConfig {
+    /// Zenoh key namespace (the robot's name).
+    pub namespace: String,
+    /// Node name (header source, `<ns>/diag/<node>`, `<ns>/alive/<node>`).
+    pub node: String,
+    /// Robot description file; absent: the built-in IRL-1.
+    pub robot: Option<PathBuf>,
+    /// CAN backend: `socketcan:<ifname>`, `sim:<bus>` or `loopback`.
+    pub can: String,
+    /// Zenoh JSON5 config file (the `--zenoh-config` flag overrides it).
+    pub zenoh: Option<PathBuf>,
+    /// Wall or simulated clock.
+    pub clock: ClockKind,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Watchdog, ms (≤ 200; with the period and the stop ramp ≤ 190).
+    pub watchdog_ms: u64,
+    /// Per-source timeouts, ms (each ≤ `watchdog_ms`; missing sources use `watchdog_ms`).
+    pub source_timeout_ms: BTreeMap<String, u64>,
+    /// Watchdog stop ramp, ms.
+    pub stop_ramp_ms: u64,
+    /// Commands stamped older than this are refused, ms.
+    pub max_age_ms: u64,
+    /// Commands stamped further ahead than this are refused, ms.
+    pub max_future_ms: u64,
+    /// Diagnostics period, ms.
+    pub diag_period_ms: u64,
+}
+
+impl Default for BaseNodeConfig {
+    fn default() -> Self {
+        BaseNodeConfig {
+            namespace: "irl1".into(),
+            node: "base".into(),
+            robot: None,
+            can: "loopback".into(),
+            zenoh: None,
+            clock: ClockKind::Wall,
+            rate_hz: 100.0,
+            watchdog_ms: 100,
+            source_timeout_ms: BTreeMap::new(),
+            stop_ramp_ms: 50,
+            max_age_ms: 100,
+            max_future_ms: 20,
+            diag_period_ms: 1000,
+        }
+    }
+}
+
+/// A config file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeConfigError {
+    /// Unreadable.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Not valid TOML for this config.
+    #[error("{path}: {reason}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A value is out of range.
+    #[error(transparent)]
+    Base(#[from] BaseConfigError),
+    /// Another field is invalid.
+    #[error("`{field}`: {reason}")]
+    Field {
+        /// The field.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl BaseNodeConfig {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, NodeConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| NodeConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let c: BaseNodeConfig = toml::from_str(&text).map_err(|e| NodeConfigError::Parse {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })?;
+        c.can_spec()?;
+        c.robot()
+            .and_then(|r| c.core_config(&r).map_err(Into::into))?;
+        Ok(c)
+    }
+
+    /// The CAN backend asked for.
+    pub fn can_spec(&self) -> Result<CanBackendSpec, NodeConfigError> {
+        self.can
+            .parse()
+            .map_err(|e: crate::can_backend::BadCanSpec| NodeConfigError::Field {
+                field: "can",
+                reason: e.to_string(),
+            })
+    }
+
+    /// The robot description (file or built-in).
+    pub fn robot(&self) -> Result<RobotDescription, NodeConfigError> {
+        match &self.robot {
+            Some(p) => RobotDescription::load(p).map_err(|e| NodeConfigError::Parse {
+                path: p.clone(),
+                reason: e.to_string(),
+            }),
+            None => Ok(RobotDescription::irl1()),
+        }
+    }
+
+    /// Control period, ns.
+    pub fn period_ns(&self) -> Result<u64, BaseConfigError> {
+        if !(self.rate_hz.is_finite() && (20.0..=1000.0).contains(&self.rate_hz)) {
+            return Err(BaseConfigError::Invalid {
+                field: "rate_hz",
+                reason: format!("{} must be in 20..=1000", self.rate_hz),
+            });
+        }
+        Ok((1e9 / self.rate_hz).round() as u64)
+    }
+
+    /// The core's configuration for `robot`, validated.
+    pub fn core_config(&self, robot: &RobotDescription) -> Result<BaseCoreConfig, BaseConfigError> {
+        let mut c = BaseCoreConfig::for_robot(robot)?;
+        c.period_ns = self.period_ns()?;
+        c.watchdog_ns = self.watchdog_ms.saturating_mul(MS);
+        c.stop_ramp_ns = self.stop_ramp_ms.saturating_mul(MS);
+        c.source_timeout_ns = [c.watchdog_ns; 4];
+        for (name, ms) in &self.source_timeout_ms {
+            let s: CmdSource =
+                name.parse()
+                    .map_err(|e: handguide_protocol::msg::UnknownSource| {
+                        BaseConfigError::Invalid {
+                            field: "source_timeout_ms",
+                            reason: e.to_string(),
+                        }
+                    })?;
+            let i = CmdSource::ALL.iter().position(|x| *x == s).unwrap_or(0);
+            c.source_timeout_ns[i] = ms.saturating_mul(MS);
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deploy_configs_load() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        // Relative paths in the files are relative to the repository root.
+        std::env::set_current_dir(root).unwrap();
+        for f in ["deploy/nodes/base.toml", "deploy/nodes/base-sim.toml"] {
+            let c = BaseNodeConfig::load(&root.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+            assert_eq!(c.watchdog_ms, 100);
+        }
+    }
+
+    #[test]
+    fn bad_values_are_refused() {
+        let robot = RobotDescription::irl1();
+        let base = BaseNodeConfig::default();
+        assert!(base.core_config(&robot).is_ok());
+        for c in [
+            BaseNodeConfig {
+                watchdog_ms: 250,
+                ..base.clone()
+            },
+            BaseNodeConfig {
+                rate_hz: f64::NAN,
+                ..base.clone()
+            },
+            BaseNodeConfig {
+                rate_hz: 5.0,
+                ..base.clone()
+            },
+            BaseNodeConfig {
+                source_timeout_ms: [("teleop".to_string(), 300)].into(),
+                ..base.clone()
+            },
+            BaseNodeConfig {
+                source_timeout_ms: [("estop".to_string(), 50)].into(),
+                ..base.clone()
+            },
+        ] {
+            assert!(c.core_config(&robot).is_err(), "{c:?}");
+        }
+        let c = BaseNodeConfig {
+            source_timeout_ms: [("teleop".to_string(), 50)].into(),
+            ..base.clone()
+        };
+        assert_eq!(c.core_config(&robot).unwrap().source_timeout_ns[0], 50 * MS);
+        assert!(
+            BaseNodeConfig {
+                can: "can0".into(),
+                ..base
+            }
+            .can_spec()
+            .is_err()
+        );
+        assert!(toml::from_str::<BaseNodeConfig>("watchdg_ms = 3").is_err());
+    }
+}

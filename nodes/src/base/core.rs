@@ -1,0 +1,642 @@
+//! The base node's logic, with no Zenoh, no tokio and no clock of its own: commands and
+//! wheel feedback go in with their receive times, wheel command frames and the base state
+//! come out. Testable with recorded inputs.
+//!
+//! # Safety behaviour
+//!
+//! - **Arbitration**: each source keeps its last valid command. A source is *live* while
+//!   `now − t_ref ≤ timeout(source)`, with `t_ref = min(receive time, header stamp)` so a
+//!   delayed message cannot extend its own life. The live source with the highest
+//!   [`CmdSource::priority`] is obeyed; the others are ignored, not summed.
+//! - **Limits**: the obeyed command goes through [`TwistLimits`] (speed, yaw rate, ICR zone,
+//!   turning radius), then the [`SteeringController`] (rate and acceleration limits,
+//!   reorientation state machine).
+//! - **Watchdog**: when no source is live, the wheels must be at zero speed quickly. The
+//!   controller's own drive-acceleration limit (0.8 m/s² on IRL-1) would take ~0.6 s from
+//!   full speed, so the watchdog stop bypasses it: headings frozen, every wheel speed scaled
+//!   by the same factor falling linearly to zero over `stop_ramp` (the body keeps its ICR
+//!   while it stops). A trip happens at the first step after `t_ref + watchdog`, at most one
+//!   period `P` later, and the ramp's last nonzero sample is one period before its end, so
+//!   **zero speed is commanded at most `watchdog + P + stop_ramp` after the last valid
+//!   command** (100 + 10 + 50 = 160 ms by default). [`BaseCoreConfig::validate`] refuses
+//!   any setting where that exceeds [`STOP_BOUND_NS`] − [`JITTER_ALLOWANCE_NS`] (190 ms),
+//!   keeping 10 ms for scheduling jitter below the 200 ms bar. A trip's stop completes
+//!   before new commands are obeyed (they need to be fresh after it anyway).
+//! - **E-stop**: `Engage` zeroes the speeds in the same step and latches (power stages
+//!   disabled, headings held); only `Reset` clears it, and motion then needs commands stamped
+//!   after the reset (every source's slot is cleared).
+//! - **Start**: a new core is Stopped with no command; it adopts the measured headings from
+//!   the first full wheel feedback while still stopped.
+//! - **Output check**: every wheel command is checked finite and inside the wheel's limits
+//!   before encoding, and encoding refuses what does not fit the frame; on any refusal the
+//!   whole batch is replaced by a stop (zero speed, last sent headings).
+
+use handguide_control::guidance::{Twist2, TwistLimits};
+use handguide_control::steering::{
+    Odometry, Pose2, SteeringConfig, SteeringController, SteeringGeometry, SteeringState,
+    WHEEL_COUNT, WheelFeedback as OdomFeedback,
+};
+use handguide_protocol::can::heartbeat::HEARTBEAT_RATE_HZ;
+use handguide_protocol::can::{
+    AnyFrame, BASE_HOST, CanFrame, DeviceFrame, FaultCode, Heartbeat, NodeId, NodeState,
+    WheelCommand, WheelFeedback, decode_any,
+};
+use handguide_protocol::msg::diag::names;
+use handguide_protocol::msg::{self, CmdSource, CmdVel, EStop, EStopAction, SteeringMode};
+use handguide_protocol::robot::RobotDescription;
+use handguide_protocol::{Header, NodeName};
+
+use crate::io::Counters;
+
+const MS: u64 = 1_000_000;
+/// DESIGN §9: zero wheel speed commanded within this of the last valid command.
+pub const STOP_BOUND_NS: u64 = 200 * MS;
+/// Scheduling jitter kept in reserve below [`STOP_BOUND_NS`].
+pub const JITTER_ALLOWANCE_NS: u64 = 10 * MS;
+/// Largest watchdog accepted.
+pub const MAX_WATCHDOG_NS: u64 = 200 * MS;
+
+/// What the core needs to know, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseCoreConfig {
+    /// Control period `P`.
+    pub period_ns: u64,
+    /// No live source for longer than this trips the watchdog (≤ 200 ms).
+    pub watchdog_ns: u64,
+    /// Per-source timeout, in [`CmdSource::ALL`] order; each ≤ `watchdog_ns`.
+    pub source_timeout_ns: [u64; 4],
+    /// Duration of the watchdog's stop ramp.
+    pub stop_ramp_ns: u64,
+    /// Command envelope.
+    pub limits: TwistLimits,
+    /// Steering options.
+    pub steering: SteeringConfig,
+}
+
+/// A core configuration that would break a safety bound.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BaseConfigError {
+    /// A field is out of range.
+    #[error("base config `{field}`: {reason}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// The robot description does not fit the base.
+    #[error("robot description: {0}")]
+    Robot(String),
+}
+
+fn invalid(field: &'static str, reason: String) -> BaseConfigError {
+    BaseConfigError::Invalid { field, reason }
+}
+
+impl BaseCoreConfig {
+    /// Defaults for a robot: 100 Hz, 100 ms watchdog for every source, 50 ms stop ramp, the
+    /// description's limits, default steering.
+    pub fn for_robot(robot: &RobotDescription) -> Result<Self, BaseConfigError> {
+        let limits = TwistLimits::from_description(&robot.limits, &robot.guidance)
+            .map_err(|e| BaseConfigError::Robot(e.to_string()))?;
+        Ok(BaseCoreConfig {
+            period_ns: 10 * MS,
+            watchdog_ns: 100 * MS,
+            source_timeout_ns: [100 * MS; 4],
+            stop_ramp_ns: 50 * MS,
+            limits,
+            steering: SteeringConfig::default(),
+        })
+    }
+
+    /// Worst-case time from the last valid command to zero commanded speed (see the module
+    /// docs): `watchdog + period + stop_ramp`.
+    pub fn stop_bound_ns(&self) -> u64 {
+        self.watchdog_ns + self.period_ns + self.stop_ramp_ns
+    }
+
+    /// Checks every bound.
+    pub fn validate(&self) -> Result<(), BaseConfigError> {
+        if !(MS..=50 * MS).contains(&self.period_ns) {
+            return Err(invalid(
+                "period",
+                format!("{} ns is outside 1..=50 ms", self.period_ns),
+            ));
+        }
+        if self.watchdog_ns == 0 || self.watchdog_ns > MAX_WATCHDOG_NS {
+            return Err(invalid(
+                "watchdog_ms",
+                format!("{} ms must be in 1..=200", self.watchdog_ns / MS),
+            ));
+        }
+        for (s, t) in CmdSource::ALL.iter().zip(self.source_timeout_ns) {
+            if t == 0 || t > self.watchdog_ns {
+                return Err(invalid(
+                    "source_timeout_ms",
+                    format!("{s}: {} ms must be in 1..=watchdog_ms", t / MS),
+                ));
+            }
+        }
+        if self.stop_ramp_ns < self.period_ns {
+            return Err(invalid(
+                "stop_ramp_ms",
+                "must be at least one control period".into(),
+            ));
+        }
+        let bound = self.stop_bound_ns();
+        if bound > STOP_BOUND_NS - JITTER_ALLOWANCE_NS {
+            return Err(invalid(
+                "watchdog_ms",
+                format!(
+                    "watchdog + period + stop_ramp = {} ms exceeds {} ms (200 ms bar minus \
+                     10 ms jitter allowance)",
+                    bound / MS,
+                    (STOP_BOUND_NS - JITTER_ALLOWANCE_NS) / MS
+                ),
+            ));
+        }
+        self.limits
+            .validate()
+            .map_err(|e| invalid("limits", e.to_string()))?;
+        self.steering
+            .validate()
+            .map_err(|e| invalid("steering", e.to_string()))
+    }
+}
+
+fn source_index(s: CmdSource) -> usize {
+    match s {
+        CmdSource::Teleop => 0,
+        CmdSource::Guide => 1,
+        CmdSource::Nav => 2,
+        CmdSource::Scripted => 3,
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    twist: Twist2,
+    t_ref_ns: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct StopRamp {
+    start_ns: u64,
+    drive0_mps: [f64; WHEEL_COUNT],
+    steer_rad: [f64; WHEEL_COUNT],
+}
+
+/// One step's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseOutput {
+    /// The wheel commands sent, in description order (after the output check).
+    pub commands: [WheelCommand; WHEEL_COUNT],
+    /// Their frames, then a heartbeat frame when one is due.
+    pub frames: Vec<CanFrame>,
+    /// Mode after the step.
+    pub mode: SteeringMode,
+    /// The source obeyed this step.
+    pub active_source: Option<CmdSource>,
+    /// The watchdog's stop ramp is running (or just finished this step).
+    pub watchdog_stopping: bool,
+    /// The checked commands were refused and a stop was sent instead.
+    pub refused: bool,
+}
+
+/// The base's pure core.
+#[derive(Debug, Clone)]
+pub struct BaseCore {
+    config: BaseCoreConfig,
+    geometry: SteeringGeometry,
+    controller: SteeringController,
+    wheel_nodes: [NodeId; WHEEL_COUNT],
+    slots: [Option<Slot>; 4],
+    estop_latched: bool,
+    reset_stamp_ns: Option<u64>,
+    ramp: Option<StopRamp>,
+    was_live: bool,
+    last_step_ns: Option<u64>,
+    last_sent: [WheelCommand; WHEEL_COUNT],
+    feedback: [Option<WheelFeedback>; WHEEL_COUNT],
+    headings_synced: bool,
+    ever_commanded: bool,
+    odometry: Odometry,
+    twist: Twist2,
+    active: Option<CmdSource>,
+    mode: SteeringMode,
+    next_heartbeat_ns: u64,
+    heartbeat_counter: u8,
+    counters: Counters,
+}
+
+impl BaseCore {
+    /// A stopped core for `robot`'s base.
+    pub fn new(robot: &RobotDescription, config: BaseCoreConfig) -> Result<Self, BaseConfigError> {
+        config.validate()?;
+        let geometry = SteeringGeometry::from_description(&robot.base)
+            .map_err(|e| BaseConfigError::Robot(e.to_string()))?;
+        let controller = SteeringController::new(geometry.clone(), config.steering)
+            .map_err(|e| BaseConfigError::Robot(e.to_string()))?;
+        let mut wheel_nodes = [BASE_HOST; WHEEL_COUNT];
+        for (slot, w) in wheel_nodes.iter_mut().zip(&robot.base.wheels) {
+            *slot = NodeId::new(w.can_node).map_err(|e| BaseConfigError::Robot(e.to_string()))?;
+        }
+        let steer = *controller.steer_rad();
+        Ok(BaseCore {
+            config,
+            geometry,
+            controller,
+            wheel_nodes,
+            slots: [None; 4],
+            estop_latched: false,
+            reset_stamp_ns: None,
+            ramp: None,
+            was_live: false,
+            last_step_ns: None,
+            last_sent: steer.map(|s| WheelCommand {
+                steer_rad: s,
+                drive_mps: 0.0,
+                enable: true,
+            }),
+            feedback: [None; WHEEL_COUNT],
+            headings_synced: false,
+            ever_commanded: false,
+            odometry: Odometry::new(Pose2::ORIGIN, f64::INFINITY),
+            twist: Twist2::ZERO,
+            active: None,
+            mode: SteeringMode::Stopped,
+            next_heartbeat_ns: 0,
+            heartbeat_counter: 0,
+            counters: Counters::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BaseCoreConfig {
+        &self.config
+    }
+
+    /// The core's own counters (watchdog trips, CAN, refusals).
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Whether the e-stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
+    }
+
+    /// A command that passed the receive checks, received at `rx_ns` (node clock). Ignored
+    /// while the e-stop is latched, and if stamped no later than the last reset.
+    pub fn on_cmd(&mut self, cmd: &CmdVel, rx_ns: u64) {
+        if self.estop_latched {
+            self.counters.incr("cmd_vel.ignored_estop");
+            return;
+        }
+        if self
+            .reset_stamp_ns
+            .is_some_and(|r| cmd.header.stamp_ns <= r)
+        {
+            self.counters.incr("cmd_vel.older_than_reset");
+            return;
+        }
+        self.slots[source_index(cmd.source)] = Some(Slot {
+            twist: Twist2::new(cmd.x_mps, cmd.y_mps, cmd.yaw_radps),
+            t_ref_ns: rx_ns.min(cmd.header.stamp_ns),
+        });
+    }
+
+    /// An e-stop message (engage: obeyed even if late; reset: the caller checks freshness).
+    pub fn on_estop(&mut self, e: &EStop) {
+        match e.action {
+            EStopAction::Engage => {
+                if !self.estop_latched {
+                    self.counters.incr("estop.engaged");
+                }
+                self.estop_latched = true;
+                self.controller.estop();
+                self.ramp = None;
+                self.slots = [None; 4];
+            }
+            EStopAction::Reset => {
+                if self.estop_latched {
+                    self.counters.incr("estop.resets");
+                }
+                self.estop_latched = false;
+                self.controller.release_estop();
+                self.slots = [None; 4];
+                self.reset_stamp_ns = Some(e.header.stamp_ns);
+            }
+        }
+    }
+
+    /// A frame from the bus: wheel feedback is used, everything else ignored; undecodable
+    /// frames counted.
+    pub fn on_can_frame(&mut self, frame: &CanFrame) {
+        self.counters.incr(names::CAN_RX_FRAMES);
+        match decode_any(frame) {
+            Ok(AnyFrame::WheelFeedback(node, fb)) => {
+                if let Some(i) = self.wheel_nodes.iter().position(|n| *n == node) {
+                    self.feedback[i] = Some(fb);
+                }
+            }
+            Ok(_) => {}
+            Err(_) => self.counters.incr(names::CAN_RX_INVALID),
+        }
+    }
+
+    /// Counts a CAN error frame.
+    pub fn on_can_error(&mut self, bus_off: bool) {
+        self.counters.incr(names::CAN_ERROR_FRAMES);
+        if bus_off {
+            self.counters.incr(names::CAN_BUS_OFF);
+        }
+    }
+
+    fn live_source(&self, now_ns: u64) -> Option<(CmdSource, Twist2)> {
+        CmdSource::ALL
+            .iter()
+            .filter_map(|s| {
+                let slot = self.slots[source_index(*s)]?;
+                let timeout = self.config.source_timeout_ns[source_index(*s)];
+                (now_ns.saturating_sub(slot.t_ref_ns) <= timeout).then_some((*s, slot.twist))
+            })
+            .max_by_key(|(s, _)| s.priority())
+    }
+
+    /// One control step at `now_ns`.
+    pub fn step(&mut self, now_ns: u64) -> BaseOutput {
+        let dt_s = match self.last_step_ns {
+            Some(t) => (now_ns.saturating_sub(t) as f64 * 1e-9).min(0.1),
+            None => self.config.period_ns as f64 * 1e-9,
+        };
+        self.last_step_ns = Some(now_ns);
+        self.update_odometry(dt_s);
+        self.sync_headings();
+
+        let live = if self.estop_latched {
+            None
+        } else {
+            self.live_source(now_ns)
+        };
+        if self.was_live && live.is_none() && !self.estop_latched {
+            self.counters.incr(names::WATCHDOG_TRIPS);
+            if self.controller.drive_mps().iter().any(|u| *u != 0.0) {
+                self.ramp = Some(StopRamp {
+                    start_ns: now_ns,
+                    drive0_mps: *self.controller.drive_mps(),
+                    steer_rad: *self.controller.steer_rad(),
+                });
+            }
+        }
+        self.was_live = live.is_some();
+
+        let mut watchdog_stopping = false;
+        let (steer, drive, mode, active) = if let Some(ramp) = self.ramp {
+            // The stop completes before anything else is obeyed.
+            watchdog_stopping = true;
+            let elapsed = now_ns.saturating_sub(ramp.start_ns) + self.config.period_ns;
+            let k = 1.0 - elapsed as f64 / self.config.stop_ramp_ns as f64;
+            if k <= 0.0 {
+                self.ramp = None;
+                // Zero the controller's speeds, keep its headings and counters.
+                self.controller.estop();
+                self.controller.release_estop();
+                (
+                    ramp.steer_rad,
+                    [0.0; WHEEL_COUNT],
+                    SteeringMode::Stopped,
+                    None,
+                )
+            } else {
+                (
+                    ramp.steer_rad,
+                    ramp.drive0_mps.map(|u| u * k),
+                    SteeringMode::Decelerating,
+                    None,
+                )
+            }
+        } else {
+            let cmd = match live {
+                Some((_, twist)) => self.config.limits.apply(twist, false).0,
+                None => Twist2::ZERO,
+            };
+            if live.is_some() {
+                self.ever_commanded = true;
+            }
+            let out = self.controller.step(&cmd, dt_s);
+            let mode = if self.estop_latched {
+                SteeringMode::EStopped
+            } else {
+                mode_of(out.state)
+            };
+            (
+                out.wheels.map(|w| w.steer_rad),
+                out.wheels.map(|w| w.drive_mps),
+                mode,
+                live.map(|(s, _)| s),
+            )
+        };
+        self.active = active;
+        self.mode = mode;
+
+        let commands: [WheelCommand; WHEEL_COUNT] = std::array::from_fn(|i| WheelCommand {
+            steer_rad: steer[i],
+            drive_mps: if self.estop_latched { 0.0 } else { drive[i] },
+            enable: !self.estop_latched,
+        });
+        let (commands, mut frames, refused) = self.checked_frames(commands);
+        if now_ns >= self.next_heartbeat_ns {
+            self.next_heartbeat_ns = now_ns + (1e9 / HEARTBEAT_RATE_HZ) as u64;
+            let hb = Heartbeat {
+                state: if self.estop_latched {
+                    NodeState::Stopped
+                } else {
+                    NodeState::Operational
+                },
+                fault: FaultCode::None,
+                counter: self.heartbeat_counter,
+            };
+            self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
+            if let Ok(f) = hb.encode(BASE_HOST) {
+                frames.push(f);
+            }
+        }
+        self.counters.add(names::CAN_TX_FRAMES, frames.len() as u64);
+        BaseOutput {
+            commands,
+            frames,
+            mode,
+            active_source: active,
+            watchdog_stopping,
+            refused,
+        }
+    }
+
+    /// The stop batch sent at shutdown: zero speed, headings held, power stages disabled.
+    pub fn shutdown_frames(&mut self) -> Vec<CanFrame> {
+        self.controller.estop();
+        self.ramp = None;
+        let cmds = self.last_sent.map(|c| WheelCommand {
+            steer_rad: c.steer_rad,
+            drive_mps: 0.0,
+            enable: false,
+        });
+        self.checked_frames(cmds).1
+    }
+
+    /// Checks and encodes `commands`; on any refusal, a stop at the last sent headings.
+    fn checked_frames(
+        &mut self,
+        commands: [WheelCommand; WHEEL_COUNT],
+    ) -> ([WheelCommand; WHEEL_COUNT], Vec<CanFrame>, bool) {
+        if let Some(frames) = self.encode_all(&commands) {
+            self.last_sent = commands;
+            return (commands, frames, false);
+        }
+        self.counters.incr(names::CAN_TX_REFUSED);
+        let stop = self.last_sent.map(|c| WheelCommand {
+            steer_rad: c.steer_rad,
+            drive_mps: 0.0,
+            enable: c.enable && !self.estop_latched,
+        });
+        // The last sent headings were encoded once, so this cannot fail; if it ever did,
+        // send the power-stage-off stop at heading 0.
+        let frames = self.encode_all(&stop).unwrap_or_else(|| {
+            let off = WheelCommand::default();
+            self.wheel_nodes
+                .iter()
+                .filter_map(|n| off.encode(*n).ok())
+                .collect()
+        });
+        self.controller.estop();
+        if !self.estop_latched {
+            self.controller.release_estop();
+        }
+        self.ramp = None;
+        (stop, frames, true)
+    }
+
+    fn encode_all(&self, commands: &[WheelCommand; WHEEL_COUNT]) -> Option<Vec<CanFrame>> {
+        let wheels = self.geometry.wheels();
+        let mut frames = Vec::with_capacity(WHEEL_COUNT + 1);
+        for ((c, w), node) in commands.iter().zip(wheels).zip(self.wheel_nodes) {
+            let ok = c.steer_rad.is_finite()
+                && c.drive_mps.is_finite()
+                && w.in_range(c.steer_rad)
+                && c.drive_mps.abs() <= w.max_drive_speed_mps;
+            if !ok {
+                return None;
+            }
+            frames.push(c.encode(node).ok()?);
+        }
+        Some(frames)
+    }
+
+    fn update_odometry(&mut self, dt_s: f64) {
+        let Some(fb) = self.full_feedback() else {
+            return;
+        };
+        let fb = fb.map(|f| OdomFeedback::new(f.steer_rad, f.drive_mps));
+        if let Some(u) = self.odometry.update(&self.geometry, &fb, dt_s) {
+            self.twist = u.estimate.twist;
+        }
+    }
+
+    fn full_feedback(&self) -> Option<[WheelFeedback; WHEEL_COUNT]> {
+        let mut out = [WheelFeedback::default(); WHEEL_COUNT];
+        for (o, f) in out.iter_mut().zip(&self.feedback) {
+            *o = (*f)?;
+        }
+        Some(out)
+    }
+
+    /// Before any command was obeyed, adopt the measured headings so the first output does
+    /// not swing the wheels.
+    fn sync_headings(&mut self) {
+        if self.headings_synced || self.ever_commanded || self.ramp.is_some() {
+            return;
+        }
+        let Some(fb) = self.full_feedback() else {
+            return;
+        };
+        let wheels = self.geometry.wheels();
+        let steer = std::array::from_fn(|i| wheels[i].clamp_steer(fb[i].steer_rad));
+        if let Ok(mut c) =
+            SteeringController::with_headings(self.geometry.clone(), self.config.steering, steer)
+        {
+            if self.estop_latched {
+                c.estop();
+            }
+            self.controller = c;
+            self.headings_synced = true;
+        }
+    }
+
+    /// The base state now (header to be stamped by the publisher).
+    pub fn state(&self) -> msg::BaseState {
+        let pose = self.odometry.odom_from_base();
+        let clamp = |v: f64, r: handguide_protocol::validate::Range| {
+            if v.is_finite() {
+                v.clamp(r.min, r.max)
+            } else {
+                0.0
+            }
+        };
+        use handguide_protocol::msg::bounds as b;
+        let wheels = (0..WHEEL_COUNT)
+            .map(|i| {
+                let cmd = self.last_sent[i];
+                let (steer, speed) =
+                    self.feedback[i].map_or((cmd.steer_rad, 0.0), |f| (f.steer_rad, f.drive_mps));
+                msg::WheelState {
+                    steer_rad: clamp(steer, b::ANGLE_RAD),
+                    speed_mps: clamp(speed, b::LINEAR_SPEED_MPS),
+                    steer_cmd_rad: clamp(cmd.steer_rad, b::ANGLE_RAD),
+                    speed_cmd_mps: clamp(cmd.drive_mps, b::LINEAR_SPEED_MPS),
+                }
+            })
+            .collect();
+        msg::BaseState {
+            header: Header::new(
+                NodeName::new("base").unwrap_or_else(|_| unreachable!("valid name")),
+                0,
+                0,
+            ),
+            pose: msg::Pose2 {
+                x_m: clamp(pose.x_m, b::WORLD_POSITION_M),
+                y_m: clamp(pose.y_m, b::WORLD_POSITION_M),
+                yaw_rad: clamp(pose.yaw_rad, b::HEADING_RAD),
+            },
+            twist: msg::Twist2 {
+                x_mps: clamp(self.twist.x_mps, b::LINEAR_SPEED_MPS),
+                y_mps: clamp(self.twist.y_mps, b::LINEAR_SPEED_MPS),
+                yaw_radps: clamp(self.twist.yaw_radps, b::YAW_RATE_RADPS),
+            },
+            wheels,
+            mode: self.mode,
+            reorientation_count: u32::try_from(self.controller.reorientation_stops())
+                .unwrap_or(u32::MAX),
+            active_source: self.active,
+            estop_latched: self.estop_latched,
+        }
+    }
+
+    /// Reorientation stops since start.
+    pub fn reorientation_stops(&self) -> u64 {
+        self.controller.reorientation_stops()
+    }
+}
+
+fn mode_of(s: SteeringState) -> SteeringMode {
+    match s {
+        SteeringState::Driving => SteeringMode::Driving,
+        SteeringState::Decelerating => SteeringMode::Decelerating,
+        SteeringState::Reorienting => SteeringMode::Reorienting,
+        SteeringState::Stopped => SteeringMode::Stopped,
+        SteeringState::EStopped => SteeringMode::EStopped,
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,259 @@
+use super::*;
+use handguide_protocol::can::DeviceFrame;
+
+const P: u64 = 10 * MS;
+
+fn core() -> BaseCore {
+    let robot = RobotDescription::irl1();
+    BaseCore::new(&robot, BaseCoreConfig::for_robot(&robot).unwrap()).unwrap()
+}
+
+fn cmd(source: CmdSource, seq: u64, stamp: u64, x: f64, w: f64) -> CmdVel {
+    CmdVel {
+        header: Header::new(NodeName::new(source.as_str()).unwrap(), seq, stamp),
+        source,
+        x_mps: x,
+        y_mps: 0.0,
+        yaw_radps: w,
+    }
+}
+
+fn estop(action: EStopAction, stamp: u64) -> EStop {
+    EStop {
+        header: Header::new(NodeName::new("op").unwrap(), 0, stamp),
+        action,
+        reason: String::new(),
+    }
+}
+
+/// Every output is finite, inside the wheel's limits, and its frame decodes back to it.
+fn assert_safe(c: &BaseCore, out: &BaseOutput) {
+    let robot = RobotDescription::irl1();
+    for (i, (cmd, w)) in out.commands.iter().zip(&robot.base.wheels).enumerate() {
+        assert!(
+            cmd.steer_rad.is_finite() && cmd.drive_mps.is_finite(),
+            "{out:?}"
+        );
+        assert!((w.steer_min_rad..=w.steer_max_rad).contains(&cmd.steer_rad));
+        assert!(cmd.drive_mps.abs() <= w.max_drive_speed_mps);
+        let (node, back) = WheelCommand::decode(&out.frames[i]).unwrap();
+        assert_eq!(node.get(), w.can_node);
+        assert!((back.drive_mps - cmd.drive_mps).abs() <= 1e-4);
+    }
+    assert!(msg::Message::validate(&c.state()).is_ok());
+}
+
+fn max_speed(out: &BaseOutput) -> f64 {
+    out.commands
+        .iter()
+        .map(|c| c.drive_mps.abs())
+        .fold(0.0, f64::max)
+}
+
+/// Drives `c` with a command every 20 ms from `t0` for `n` ticks; returns the time.
+fn drive(c: &mut BaseCore, t0: u64, n: u64, x: f64, w: f64) -> u64 {
+    let mut t = t0;
+    for k in 0..n {
+        if k % 2 == 0 {
+            c.on_cmd(&cmd(CmdSource::Guide, t / P, t, x, w), t);
+        }
+        let out = c.step(t);
+        assert_safe(c, &out);
+        t += P;
+    }
+    t
+}
+
+#[test]
+fn starts_stopped_and_never_moves_without_commands() {
+    let mut c = core();
+    for k in 0..100 {
+        let out = c.step(k * P);
+        assert_safe(&c, &out);
+        assert_eq!(max_speed(&out), 0.0);
+        assert_eq!(out.mode, SteeringMode::Stopped);
+        assert_eq!(out.active_source, None);
+    }
+    assert_eq!(c.counters().get(names::WATCHDOG_TRIPS), 0);
+}
+
+#[test]
+fn watchdog_stops_within_the_bound_from_full_speed_at_every_phase() {
+    let robot = RobotDescription::irl1();
+    let cfg = BaseCoreConfig::for_robot(&robot).unwrap();
+    assert_eq!(cfg.stop_bound_ns(), 160 * MS);
+    let mut worst = 0;
+    // The last command lands at every millisecond phase of the control period, at full
+    // speed with a turn (the fastest wheel is well above the body's 0.45 m/s).
+    for phase_ms in 0..10u64 {
+        let mut c = BaseCore::new(&robot, cfg.clone()).unwrap();
+        let t = drive(&mut c, 0, 200, 0.45, 0.3);
+        let out = c.step(t);
+        let headings = out.commands.map(|w| w.steer_rad);
+        assert!(max_speed(&out) > 0.4, "{out:?}");
+        let t_last = t + phase_ms * MS;
+        c.on_cmd(&cmd(CmdSource::Guide, 1000, t_last, 0.45, 0.3), t_last);
+        let mut now = t + P;
+        let zero_at = loop {
+            let out = c.step(now);
+            assert_safe(&c, &out);
+            assert_eq!(out.commands.map(|w| w.steer_rad), headings, "headings kept");
+            if max_speed(&out) == 0.0 {
+                break now;
+            }
+            now += P;
+            assert!(now < t_last + STOP_BOUND_NS, "no stop within 200 ms");
+        };
+        let latency = zero_at - t_last;
+        assert!(latency <= cfg.stop_bound_ns(), "{latency}");
+        worst = worst.max(latency);
+        assert_eq!(c.counters().get(names::WATCHDOG_TRIPS), 1);
+        // Stopped afterwards, headings kept, until a fresh command.
+        for _ in 0..20 {
+            now += P;
+            let out = c.step(now);
+            assert_eq!(max_speed(&out), 0.0);
+            assert_eq!(out.commands.map(|w| w.steer_rad), headings);
+            assert_eq!(out.mode, SteeringMode::Stopped);
+        }
+    }
+    println!(
+        "core watchdog: worst last-command-to-zero {} ms",
+        worst / MS
+    );
+}
+
+#[test]
+fn a_late_message_cannot_extend_its_own_life() {
+    let mut c = core();
+    let t = drive(&mut c, 0, 100, 0.3, 0.0);
+    // Stamped 90 ms ago (fresh by the 100 ms window), received now: it counts from its stamp.
+    c.on_cmd(&cmd(CmdSource::Guide, 999, t - 90 * MS, 0.3, 0.0), t);
+    let mut now = t;
+    loop {
+        let out = c.step(now);
+        if max_speed(&out) == 0.0 {
+            break;
+        }
+        now += P;
+    }
+    assert!(now - (t - 90 * MS) <= c.config().stop_bound_ns());
+}
+
+#[test]
+fn priority_and_per_source_freshness() {
+    let mut c = core();
+    let mut t = 0;
+    for k in 0..50 {
+        c.on_cmd(&cmd(CmdSource::Guide, k, t, 0.3, 0.0), t);
+        c.on_cmd(&cmd(CmdSource::Scripted, k, t, -0.3, 0.0), t);
+        if k < 20 {
+            c.on_cmd(&cmd(CmdSource::Teleop, k, t, 0.0, 0.2), t);
+        }
+        let out = c.step(t);
+        let expect = if k < 20 || t < 20 * P + 100 * MS {
+            CmdSource::Teleop
+        } else {
+            CmdSource::Guide
+        };
+        assert_eq!(out.active_source, Some(expect), "k={k}");
+        t += P;
+    }
+}
+
+#[test]
+fn estop_latches_and_reset_needs_newer_commands() {
+    let mut c = core();
+    let mut t = drive(&mut c, 0, 100, 0.3, 0.0);
+    let headings = c.step(t).commands.map(|w| w.steer_rad);
+    c.on_estop(&estop(EStopAction::Engage, t));
+    let out = c.step(t);
+    assert_eq!(max_speed(&out), 0.0, "zero in the same step");
+    assert!(out.commands.iter().all(|w| !w.enable));
+    assert_eq!(out.mode, SteeringMode::EStopped);
+    assert_eq!(out.commands.map(|w| w.steer_rad), headings);
+    // Commands keep coming: ignored while latched, for as long as it takes.
+    for k in 0..100 {
+        t += P;
+        c.on_cmd(&cmd(CmdSource::Guide, 500 + k, t, 0.3, 0.0), t);
+        let out = c.step(t);
+        assert_eq!(max_speed(&out), 0.0);
+        assert!(c.state().estop_latched);
+    }
+    // Reset at t: a command stamped before it is refused even if received after.
+    let t_reset = t;
+    c.on_estop(&estop(EStopAction::Reset, t_reset));
+    c.on_cmd(&cmd(CmdSource::Guide, 700, t_reset - MS, 0.3, 0.0), t_reset);
+    for _ in 0..10 {
+        t += P;
+        let out = c.step(t);
+        assert_eq!(max_speed(&out), 0.0);
+        assert_eq!(out.mode, SteeringMode::Stopped);
+    }
+    t = drive(&mut c, t, 20, 0.3, 0.0);
+    assert!(max_speed(&c.step(t)) > 0.0, "fresh commands move it again");
+    assert_eq!(c.counters().get("cmd_vel.older_than_reset"), 1);
+}
+
+#[test]
+fn non_finite_and_huge_commands_never_reach_the_wheels() {
+    let mut c = core();
+    let mut t = 0;
+    let wild = [f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -1e300, 5.0];
+    for k in 0..300u64 {
+        let v = wild[(k % 6) as usize];
+        let mut m = cmd(CmdSource::Guide, k, t, v, 0.0);
+        m.y_mps = wild[((k + 1) % 6) as usize];
+        m.yaw_radps = wild[((k + 2) % 6) as usize];
+        c.on_cmd(&m, t);
+        let out = c.step(t);
+        assert_safe(&c, &out);
+        t += P;
+    }
+}
+
+#[test]
+fn adopts_measured_headings_before_moving() {
+    let mut c = core();
+    let robot = RobotDescription::irl1();
+    for (i, w) in robot.base.wheels.iter().enumerate() {
+        let fb = WheelFeedback {
+            steer_rad: 0.1 * (i as f64 + 1.0),
+            ..WheelFeedback::default()
+        };
+        c.on_can_frame(&fb.encode(NodeId::new(w.can_node).unwrap()).unwrap());
+    }
+    let out = c.step(0);
+    for (i, w) in out.commands.iter().enumerate() {
+        assert!((w.steer_rad - 0.1 * (i as f64 + 1.0)).abs() < 1e-12);
+        assert_eq!(w.drive_mps, 0.0);
+    }
+    c.on_can_frame(
+        &CanFrame::new(handguide_protocol::can::CanId::new(0x209).unwrap(), &[1]).unwrap(),
+    );
+    assert_eq!(c.counters().get(names::CAN_RX_INVALID), 1);
+}
+
+#[test]
+fn config_validation_keeps_the_bound() {
+    let robot = RobotDescription::irl1();
+    let ok = BaseCoreConfig::for_robot(&robot).unwrap();
+    assert!(ok.validate().is_ok());
+    let bad = |f: &dyn Fn(&mut BaseCoreConfig)| {
+        let mut c = ok.clone();
+        f(&mut c);
+        c.validate().is_err()
+    };
+    assert!(bad(&|c| c.watchdog_ns = 201 * MS));
+    assert!(bad(&|c| c.watchdog_ns = 0));
+    assert!(bad(&|c| c.watchdog_ns = 150 * MS));
+    assert!(bad(&|c| c.stop_ramp_ns = 100 * MS));
+    assert!(bad(&|c| c.stop_ramp_ns = MS));
+    assert!(bad(&|c| c.source_timeout_ns[1] = 150 * MS));
+    assert!(bad(&|c| c.period_ns = 0));
+    let mut fast = ok.clone();
+    fast.watchdog_ns = 120 * MS;
+    fast.stop_ramp_ns = 60 * MS;
+    fast.source_timeout_ns = [120 * MS; 4];
+    assert!(fast.validate().is_ok());
+}

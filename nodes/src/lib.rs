@@ -1,0 +1,21 @@
+//! # handguide
+//!
+//! The node programs of handguide, each a thin async shell over Zenoh and CAN around a pure
+//! core (from `handguide-control` or a `*::core` module here), so the logic is tested with
+//! recorded inputs and the shell with real Zenoh sessions on loopback.
+//!
+//! - [`zenoh_config`]: the one place Zenoh configs are built (deploy files + CLI flags).
+//! - [`clock`]: the injected clock (wall or simulated).
+//! - [`io`]: typed publish and the checked, counted receive path.
+//! - [`can_backend`]: SocketCAN, the simulated bus over Zenoh, loopback.
+//! - [`runtime`]: shutdown, node context, errors.
+//! - [`base`]: the base node (arbitration, limits, watchdog, e-stop, steering, odometry).
+//!
+//! Node list, keys and the watchdog proof: `docs/NODES.md`.
+
+pub mod base;
+pub mod can_backend;
+pub mod clock;
+pub mod io;
+pub mod runtime;
+pub mod zenoh_config;
