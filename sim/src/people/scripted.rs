@@ -1,0 +1,146 @@
+//! Scripted forces: constant pushes and pulls on chosen arms for chosen durations, for
+//! repeatable scenarios (step responses, a sideways pull in the door, one-arm guidance).
+
+use handguide_control::steering::Pose2;
+use handguide_protocol::robot::ArmSide;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use super::{PeopleError, invalid};
+
+/// The frame a scripted force is given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ForceFrame {
+    /// The robot's base frame `{B}`: the force turns with the robot.
+    #[default]
+    Base,
+    /// The world frame: the force keeps its direction while the robot turns.
+    World,
+}
+
+/// One constant force on one gripper over `[start_s, end_s)`.
+///
+/// In a scenario file (TOML):
+///
+/// ```toml
+/// [[forces]]
+/// arm = "left"              # "left" or "right"
+/// start_s = 1.0
+/// end_s = 3.0               # > start_s
+/// force_n = [20.0, 0.0, 0.0]
+/// frame = "base"            # "base" (default) or "world"
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceSegment {
+    /// Which gripper.
+    pub arm: ArmSide,
+    /// When the force starts (inclusive).
+    pub start_s: f64,
+    /// When it stops (exclusive).
+    pub end_s: f64,
+    /// The force, in `frame`.
+    pub force_n: [f64; 3],
+    /// The frame of `force_n`.
+    #[serde(default)]
+    pub frame: ForceFrame,
+}
+
+impl ForceSegment {
+    /// Checks the segment; `at` prefixes the field names in errors (`[2]` gives `[2].end_s`).
+    pub fn validate(&self, at: &str) -> Result<(), PeopleError> {
+        if !(self.start_s.is_finite() && self.start_s >= 0.0) {
+            return Err(invalid(
+                format!("{at}.start_s"),
+                format!("must be finite and >= 0, is {}", self.start_s),
+            ));
+        }
+        if !(self.end_s.is_finite() && self.end_s > self.start_s) {
+            return Err(invalid(
+                format!("{at}.end_s"),
+                format!(
+                    "must be finite and > start_s ({}), is {}",
+                    self.start_s, self.end_s
+                ),
+            ));
+        }
+        for (i, f) in self.force_n.iter().enumerate() {
+            if !f.is_finite() {
+                return Err(invalid(
+                    format!("{at}.force_n[{i}]"),
+                    format!("must be finite, is {f}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the segment acts at `t_s`.
+    pub fn active_at(&self, t_s: f64) -> bool {
+        self.start_s <= t_s && t_s < self.end_s
+    }
+}
+
+/// A validated list of [`ForceSegment`]s. Deserialises from a list of segments (validating
+/// it), so a scenario can hold one as `forces = [...]` or `[[forces]]` tables.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "Vec<ForceSegment>", into = "Vec<ForceSegment>")]
+pub struct ScriptedForces {
+    segments: Vec<ForceSegment>,
+}
+
+impl TryFrom<Vec<ForceSegment>> for ScriptedForces {
+    type Error = PeopleError;
+
+    fn try_from(segments: Vec<ForceSegment>) -> Result<Self, Self::Error> {
+        ScriptedForces::new(segments)
+    }
+}
+
+impl From<ScriptedForces> for Vec<ForceSegment> {
+    fn from(s: ScriptedForces) -> Self {
+        s.segments
+    }
+}
+
+impl ScriptedForces {
+    /// Validates the segments (errors name `[i].field`).
+    pub fn new(segments: Vec<ForceSegment>) -> Result<Self, PeopleError> {
+        for (i, s) in segments.iter().enumerate() {
+            s.validate(&format!("[{i}]"))?;
+        }
+        Ok(ScriptedForces { segments })
+    }
+
+    /// The segments.
+    pub fn segments(&self) -> &[ForceSegment] {
+        &self.segments
+    }
+
+    /// When the last segment ends (0 with none).
+    pub fn end_s(&self) -> f64 {
+        self.segments.iter().map(|s| s.end_s).fold(0.0, f64::max)
+    }
+
+    /// The force on each gripper (left, right) at `t_s`, in the world frame: the sum of the
+    /// active segments on that arm (base-frame ones rotated by the robot's yaw), `None` when
+    /// no segment acts on it.
+    pub fn forces_at(&self, t_s: f64, robot_pose: &Pose2) -> [Option<Vector3<f64>>; 2] {
+        let (s, c) = robot_pose.yaw_rad.sin_cos();
+        let mut out = [None; 2];
+        for seg in self.segments.iter().filter(|seg| seg.active_at(t_s)) {
+            let [x, y, z] = seg.force_n;
+            let f = match seg.frame {
+                ForceFrame::World => Vector3::new(x, y, z),
+                ForceFrame::Base => Vector3::new(c * x - s * y, s * x + c * y, z),
+            };
+            let slot = &mut out[match seg.arm {
+                ArmSide::Left => 0,
+                ArmSide::Right => 1,
+            }];
+            *slot = Some(slot.unwrap_or_else(Vector3::zeros) + f);
+        }
+        out
+    }
+}

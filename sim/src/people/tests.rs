@@ -1,0 +1,521 @@
+use std::f64::consts::FRAC_PI_2;
+
+use approx::assert_abs_diff_eq;
+use handguide_control::guidance::Twist2;
+use handguide_control::steering::Pose2;
+use handguide_protocol::robot::{ArmSide, VelocityLimits};
+use nalgebra::{Point2, Vector2, Vector3};
+use proptest::prelude::*;
+
+use super::*;
+use crate::world::World;
+
+const LIMITS: VelocityLimits = VelocityLimits {
+    max_linear_mps: 0.45,
+    max_angular_radps: 0.50,
+};
+
+fn doorway_path() -> Vec<Point2<f64>> {
+    World::doorway()
+        .path("guide")
+        .expect("doorway guide path")
+        .points()
+        .collect()
+}
+
+fn start_pose() -> Pose2 {
+    World::doorway().pose("start").expect("start pose")
+}
+
+/// Grippers at home in `{B}`: 0.45 m ahead, 0.25 m either side, 0.95 m up.
+const HOME: [Vector3<f64>; 2] = [
+    Vector3::new(0.45, 0.25, 0.95),
+    Vector3::new(0.45, -0.25, 0.95),
+];
+
+fn world_point(pose: &Pose2, p: Vector3<f64>) -> Vector3<f64> {
+    let w = pose.world_from_body(Point2::new(p.x, p.y));
+    Vector3::new(w.x, w.y, p.z)
+}
+
+fn grippers_at(pose: &Pose2) -> [Vector3<f64>; 2] {
+    [world_point(pose, HOME[0]), world_point(pose, HOME[1])]
+}
+
+// ----- path ------------------------------------------------------------------------------------
+
+#[test]
+fn path_track_points_and_local_projection() {
+    let path = PathTrack::new(doorway_path()).expect("valid");
+    assert_abs_diff_eq!(path.point_at(0.5), Point2::new(0.0, 1.5), epsilon = 1e-12);
+    assert_abs_diff_eq!(path.point_at(-1.0), Point2::new(0.0, 1.0), epsilon = 1e-12);
+    assert_abs_diff_eq!(path.point_at(1e3), Point2::new(0.0, 1.0), epsilon = 1e-12);
+    // The path folds back on itself: the same point projects onto the way in or the way out
+    // depending on where the window is.
+    let p = Point2::new(0.05, 1.5);
+    let (s_in, d_in) = path.project_within(p, 0.0, 1.0);
+    assert_abs_diff_eq!(s_in, 0.5, epsilon = 1e-12);
+    assert_abs_diff_eq!(d_in, 0.05, epsilon = 1e-12);
+    let l = path.length_m();
+    let (s_out, _) = path.project_within(p, l - 1.0, l);
+    assert_abs_diff_eq!(s_out, l - 0.5, epsilon = 1e-12);
+    assert!(PathTrack::new(vec![Point2::new(1.0, 1.0), Point2::new(1.0, 1.0)]).is_err());
+    match PathTrack::new(vec![Point2::new(0.0, 0.0), Point2::new(f64::NAN, 1.0)]) {
+        Err(PeopleError::Invalid { field, .. }) => assert_eq!(field, "path[1]"),
+        other => panic!("{other:?}"),
+    }
+}
+
+// ----- guide -----------------------------------------------------------------------------------
+
+#[test]
+fn sampled_participants_are_reproducible_and_valid() {
+    assert_eq!(GuideParams::sample(42), GuideParams::sample(42));
+    assert_ne!(GuideParams::sample(42), GuideParams::sample(43));
+    assert_eq!(GamepadParams::sample(42), GamepadParams::sample(42));
+    for seed in 0..200 {
+        let g = GuideParams::sample(seed);
+        g.validate().expect("sampled guide is valid");
+        assert!(g.walking_speed_mps <= 1.0);
+        GamepadParams::sample(seed)
+            .validate()
+            .expect("sampled operator is valid");
+    }
+    GuideParams::default().validate().expect("default is valid");
+    let bad = GuideParams {
+        walking_speed_mps: 1.5,
+        ..GuideParams::default()
+    };
+    match bad.validate() {
+        Err(PeopleError::Invalid { field, .. }) => assert_eq!(field, "walking_speed_mps"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn guide_waits_for_a_robot_that_does_not_move() {
+    let params = GuideParams::default();
+    let mut guide = Guide::new(params, doorway_path(), Hold::Both, 1).expect("valid");
+    let pose = start_pose();
+    let grippers = grippers_at(&pose);
+    let dt = 0.01;
+    let mut progress = Vec::new();
+    for k in 0..500 {
+        let t = k as f64 * dt;
+        let f = guide.step(t, dt, &pose, grippers, [Vector3::zeros(); 2]);
+        progress.push(guide.progress());
+        if t > 1.5 {
+            for fi in f.iter().map(|f| f.expect("both held")) {
+                // Saturated: 300 N/m × 0.25 m = 75 N > 40 N, pulling forward (+y in world).
+                assert_abs_diff_eq!(fi.norm(), params.max_force_n, epsilon = 1e-9);
+                assert!(fi.y > 39.9);
+            }
+        }
+    }
+    let lead_progress = params.lead_m / PathTrack::new(doorway_path()).expect("ok").length_m();
+    assert_abs_diff_eq!(progress[499], lead_progress, epsilon = 1e-9);
+    assert_eq!(progress[499], progress[300], "the person stopped advancing");
+    assert!(!guide.finished());
+    assert_eq!(guide.peak_force_n(), params.max_force_n);
+}
+
+#[test]
+fn a_gripper_at_the_guides_hand_feels_no_force() {
+    let mut guide =
+        Guide::new(GuideParams::sample(3), doorway_path(), Hold::Both, 3).expect("valid");
+    let pose = start_pose();
+    let dt = 0.01;
+    let mut t = 0.0;
+    for _ in 0..300 {
+        guide.step(t, dt, &pose, grippers_at(&pose), [Vector3::zeros(); 2]);
+        t += dt;
+    }
+    // The person has stopped; put the grippers where their hands are.
+    let hands = guide.hands_world_m().map(|h| h.expect("held"));
+    for _ in 0..10 {
+        let f = guide.step(t, dt, &pose, hands, [Vector3::zeros(); 2]);
+        t += dt;
+        for fi in f {
+            assert!(fi.expect("held").norm() < 1e-9, "{fi:?}");
+        }
+    }
+    // And the pure spring-damper.
+    let h = Vector3::new(1.0, 2.0, 0.9);
+    let v = Vector3::new(0.3, -0.1, 0.0);
+    assert_eq!(
+        bounded_pull(h, v, h, v, 300.0, 30.0, 40.0),
+        Vector3::zeros()
+    );
+    let f = bounded_pull(h, v, h - Vector3::new(0.01, 0.0, 0.0), v, 300.0, 30.0, 40.0);
+    assert_abs_diff_eq!(f, Vector3::new(3.0, 0.0, 0.0), epsilon = 1e-12);
+    let f = bounded_pull(h, v, h - Vector3::new(0.0, 1.0, 0.0), v, 300.0, 30.0, 40.0);
+    assert_abs_diff_eq!(f, Vector3::new(0.0, 40.0, 0.0), epsilon = 1e-12);
+}
+
+#[test]
+fn one_hand_holds_only_that_gripper_and_the_delay_is_honoured() {
+    let params = GuideParams {
+        reaction_delay_s: 0.3,
+        ..GuideParams::default()
+    };
+    let mut guide = Guide::new(params, doorway_path(), Hold::Right, 0).expect("valid");
+    let pose = start_pose();
+    let dt = 0.01;
+    let mut first_force_t = None;
+    for k in 0..100 {
+        let t = k as f64 * dt;
+        let f = guide.step(t, dt, &pose, grippers_at(&pose), [Vector3::zeros(); 2]);
+        assert!(f[0].is_none());
+        let right = f[1].expect("right held");
+        if first_force_t.is_none() && right.norm() > 1e-9 {
+            first_force_t = Some(t);
+        }
+    }
+    // The person starts walking at once; the hand acts on it 0.3 s later.
+    let t = first_force_t.expect("pulls eventually");
+    assert!((0.3 - 1e-9..0.32).contains(&t), "first force at {t} s");
+}
+
+/// A kinematic stand-in for the robot under guidance: arms of stiffness `k_A` in series with
+/// the person (deflected by the last force), velocity `k_f F` and yaw rate `k_τ τ` within the
+/// paper's limits.
+/// Returns whether the guide finished, when, the largest distance of the robot's centre
+/// from the path, and the furthest it got into the room (largest y).
+fn follow_guide(guide: &mut Guide, seconds: f64) -> (bool, f64, f64, f64) {
+    let (k_a, k_f, k_tau) = (150.0, 0.03, 0.08);
+    let dt = 0.01;
+    let mut pose = start_pose();
+    let tau_arm = 0.1; // the arm's deflection settles to F / k_A with this time constant
+    let mut deflection = [Vector3::zeros(); 2];
+    let mut t = 0.0;
+    let mut max_off_path: f64 = 0.0;
+    let mut max_y: f64 = pose.y_m;
+    let path = PathTrack::new(doorway_path()).expect("ok");
+    while t < seconds && !guide.finished() {
+        let grippers: [Vector3<f64>; 2] =
+            std::array::from_fn(|i| world_point(&pose, HOME[i]) + deflection[i]);
+        let f = guide.step(t, dt, &pose, grippers, [Vector3::zeros(); 2]);
+        let forces = f.map(|f| f.unwrap_or_else(Vector3::zeros));
+        for i in 0..2 {
+            deflection[i] += (forces[i] / k_a - deflection[i]) * (dt / tau_arm);
+        }
+        let total: Vector3<f64> = forces.iter().sum();
+        let torque: f64 = (0..2)
+            .map(|i| {
+                let r = grippers[i] - Vector3::new(pose.x_m, pose.y_m, 0.0);
+                r.x * forces[i].y - r.y * forces[i].x
+            })
+            .sum();
+        let (s, c) = pose.yaw_rad.sin_cos();
+        let fb = Vector2::new(c * total.x + s * total.y, -s * total.x + c * total.y);
+        let mut v = fb * k_f;
+        if v.norm() > LIMITS.max_linear_mps {
+            v *= LIMITS.max_linear_mps / v.norm();
+        }
+        let w = (k_tau * torque).clamp(-LIMITS.max_angular_radps, LIMITS.max_angular_radps);
+        pose = pose.integrate(
+            &Twist2 {
+                x_mps: v.x,
+                y_mps: v.y,
+                yaw_radps: w,
+            },
+            dt,
+        );
+        max_off_path = max_off_path.max(path.project_within(pose.position(), 0.0, 1e9).1);
+        max_y = max_y.max(pose.y_m);
+        t += dt;
+    }
+    (guide.finished(), t, max_off_path, max_y)
+}
+
+#[test]
+fn a_compliant_follower_is_led_along_the_doorway_path() {
+    for seed in [0, 1, 5, 7, 11] {
+        let mut guide =
+            Guide::new(GuideParams::sample(seed), doorway_path(), Hold::Both, seed).expect("valid");
+        let (finished, t, off, _) = follow_guide(&mut guide, 180.0);
+        eprintln!(
+            "guide seed {seed} both hands: finished {finished} in {t:.1} s, max {off:.3} m off \
+             the path, peak force {:.1} N",
+            guide.peak_force_n()
+        );
+        assert!(finished, "seed {seed}: not finished after {t} s");
+        assert!(off < 0.5, "seed {seed}: {off} m off the path");
+        assert!(guide.peak_force_n() <= guide.params().max_force_n + 1e-9);
+    }
+}
+
+#[test]
+fn a_one_handed_guide_pulls_the_follower_into_the_room() {
+    // With one hand the person has no direct hold on the robot's yaw: this toy follower
+    // gets into the room but is not brought round the loop reliably (see the report).
+    for (seed, hold) in [(2, Hold::Left), (3, Hold::Right)] {
+        let mut guide =
+            Guide::new(GuideParams::sample(seed), doorway_path(), hold, seed).expect("valid");
+        let (_, _, _, max_y) = follow_guide(&mut guide, 20.0);
+        assert!(max_y > 3.3, "seed {seed} {hold:?}: only got to y = {max_y}");
+        assert!(guide.peak_force_n() <= guide.params().max_force_n + 1e-9);
+    }
+}
+
+proptest! {
+    #[test]
+    fn guide_force_is_bounded_and_finite(
+        seed in 0u64..1000,
+        moves in prop::collection::vec(
+            (-0.5..0.5f64, -0.5..0.5f64, -1.0..1.0f64, -2.0..2.0f64, -2.0..2.0f64), 1..60),
+        hold in prop_oneof![Just(Hold::Left), Just(Hold::Right), Just(Hold::Both)],
+    ) {
+        let params = GuideParams::sample(seed);
+        let mut guide = Guide::new(params, doorway_path(), hold, seed).expect("valid");
+        let mut pose = start_pose();
+        let mut t = 0.0;
+        for (dx, dy, dyaw, vx, vy) in moves {
+            pose = Pose2::new(pose.x_m + dx * 0.1, pose.y_m + dy * 0.1, pose.yaw_rad + dyaw * 0.1);
+            let g = grippers_at(&pose);
+            let v = [Vector3::new(vx, vy, 0.1), Vector3::new(-vy, vx, 0.0)];
+            let f = guide.step(t, 0.02, &pose, g, v);
+            for (i, fi) in f.iter().enumerate() {
+                prop_assert_eq!(fi.is_some(), hold.holds(i));
+                if let Some(fi) = fi {
+                    prop_assert!(fi.iter().all(|c| c.is_finite()));
+                    prop_assert!(fi.norm() <= params.max_force_n * (1.0 + 1e-12));
+                }
+            }
+            t += 0.02;
+        }
+        // Non-finite input: zero force, counted, state untouched.
+        let before = guide.progress();
+        let f = guide.step(t, 0.02, &Pose2::new(f64::NAN, 0.0, 0.0), grippers_at(&pose), [Vector3::zeros(); 2]);
+        prop_assert!(f.iter().flatten().all(|f| *f == Vector3::zeros()));
+        prop_assert_eq!(guide.rejected_inputs(), 1);
+        prop_assert_eq!(guide.progress(), before);
+    }
+}
+
+// ----- gamepad ---------------------------------------------------------------------------------
+
+fn pad(lx: f64, rx: f64, ry: f64) -> GamepadState {
+    let mut axes = [0.0; 4];
+    axes[GamepadState::LEFT_X] = lx;
+    axes[GamepadState::RIGHT_X] = rx;
+    axes[GamepadState::RIGHT_Y] = ry;
+    GamepadState { axes, enable: true }
+}
+
+#[test]
+fn f710_mapping_signs_scale_and_dead_zone() {
+    let t = f710_twist(&pad(0.0, 0.0, 1.0), &LIMITS);
+    assert_eq!((t.x_mps, t.y_mps, t.yaw_radps), (0.45, 0.0, 0.0)); // right stick up: forward
+    let t = f710_twist(&pad(0.0, 0.0, -1.0), &LIMITS);
+    assert_eq!(t.x_mps, -0.45);
+    let t = f710_twist(&pad(0.0, 1.0, 0.0), &LIMITS);
+    assert_eq!((t.x_mps, t.y_mps), (0.0, -0.45)); // right stick right: move right
+    let t = f710_twist(&pad(-1.0, 0.0, 0.0), &LIMITS);
+    assert_eq!(t.yaw_radps, 0.5); // left stick left: turn left (counter-clockwise)
+    let t = f710_twist(&pad(1.0, 0.0, 0.0), &LIMITS);
+    assert_eq!(t.yaw_radps, -0.5);
+    // Dead zone, then rescaled: half-way beyond the dead zone is half speed.
+    let t = f710_twist(&pad(0.07, -0.08, 0.05), &LIMITS);
+    assert_eq!(t, Twist2::ZERO);
+    let half = F710_DEAD_ZONE + 0.5 * (1.0 - F710_DEAD_ZONE);
+    assert_abs_diff_eq!(
+        f710_twist(&pad(0.0, 0.0, half), &LIMITS).x_mps,
+        0.225,
+        epsilon = 1e-12
+    );
+    // Beyond ±1 is clamped; a diagonal is scaled to the speed limit.
+    assert_eq!(f710_twist(&pad(0.0, 0.0, 3.0), &LIMITS).x_mps, 0.45);
+    let t = f710_twist(&pad(0.0, 1.0, 1.0), &LIMITS);
+    assert_abs_diff_eq!(t.x_mps.hypot(t.y_mps), 0.45, epsilon = 1e-12);
+    assert_abs_diff_eq!(t.x_mps, -t.y_mps, epsilon = 1e-12);
+    // Deadman released, or garbage: nothing.
+    let mut released = pad(0.0, 0.0, 1.0);
+    released.enable = false;
+    assert_eq!(f710_twist(&released, &LIMITS), Twist2::ZERO);
+    let t = f710_twist(&pad(f64::NAN, f64::INFINITY, 1.0), &LIMITS);
+    assert_eq!((t.x_mps, t.y_mps, t.yaw_radps), (0.45, 0.0, 0.0));
+}
+
+/// Returns whether the operator finished, when, the operator, and the largest distance of
+/// the robot's centre from the path anywhere and in the door.
+fn drive_with_gamepad(seed: u64, params: GamepadParams) -> (bool, f64, GamepadOperator, f64, f64) {
+    let path = doorway_path();
+    let track = PathTrack::new(path.clone()).expect("ok");
+    let mut op = GamepadOperator::new(params, path, seed).expect("valid");
+    let mut pose = start_pose();
+    let dt = 0.02;
+    let mut t = 0.0;
+    let mut max_off: f64 = 0.0;
+    let mut max_off_door: f64 = 0.0;
+    while t < 150.0 && !op.finished() {
+        let state = op.step(t, dt, &pose);
+        pose = pose.integrate(&f710_twist(&state, &LIMITS), dt);
+        let off = track.project_within(pose.position(), 0.0, 1e9).1;
+        max_off = max_off.max(off);
+        // In the door: the footprint (0.31 m half-length) overlaps the door wall's depth.
+        if (pose.y_m - 2.05).abs() < 0.36 {
+            max_off_door = max_off_door.max(off);
+        }
+        t += dt;
+    }
+    (op.finished(), t, op, max_off, max_off_door)
+}
+
+#[test]
+fn the_gamepad_operator_drives_an_ideal_robot_through_the_doorway_path() {
+    for seed in 0..12 {
+        let params = if seed == 0 {
+            GamepadParams::default()
+        } else {
+            GamepadParams::sample(seed)
+        };
+        let (finished, t, op, off, off_door) = drive_with_gamepad(seed, params);
+        eprintln!(
+            "gamepad seed {seed}: finished {finished} in {t:.1} s, {} turns on the spot, max \
+             {off:.3} m off the path ({off_door:.3} m in the door)",
+            op.turns_on_spot()
+        );
+        assert!(
+            off_door < 0.1, // 0.15 m of clearance on each side of the door when centred
+            "seed {seed}: {off_door} m off the path in the door"
+        );
+        assert!(finished, "seed {seed}: not at the end after {t} s");
+        assert!(op.turns_on_spot() >= 1, "the turn-around needs a stop");
+        assert!(off < 0.3, "seed {seed}: {off} m off the path");
+        assert_eq!(op.mode(), OperatorMode::Done);
+    }
+    // Deterministic.
+    let (_, t1, _, _, _) = drive_with_gamepad(9, GamepadParams::sample(9));
+    let (_, t2, _, _, _) = drive_with_gamepad(9, GamepadParams::sample(9));
+    assert_eq!(t1, t2);
+}
+
+#[test]
+fn the_operator_holds_the_deadman_until_done_and_stops_to_turn() {
+    let mut op = GamepadOperator::new(GamepadParams::default(), doorway_path(), 4).expect("valid");
+    // Robot facing away from the path: the operator turns on the spot, no forward stick.
+    let pose = Pose2::new(0.0, 1.0, -FRAC_PI_2);
+    let s = op.step(0.0, 0.02, &pose);
+    assert!(s.enable);
+    assert_eq!(op.mode(), OperatorMode::Turning);
+    let t = f710_twist(&s, &LIMITS);
+    assert_eq!((t.x_mps, t.y_mps), (0.0, 0.0)); // released sticks drift inside the dead zone
+    assert!(t.yaw_radps.abs() > 0.2);
+    assert_eq!(op.turns_on_spot(), 1);
+    let s = op.step(0.02, 0.02, &Pose2::new(f64::NAN, 0.0, 0.0));
+    assert_eq!(s, GamepadState::RELEASED);
+    assert_eq!(op.rejected_inputs(), 1);
+}
+
+// ----- scripted --------------------------------------------------------------------------------
+
+#[test]
+fn scripted_segments_timing_frames_and_sums() {
+    let forces = ScriptedForces::new(vec![
+        ForceSegment {
+            arm: ArmSide::Left,
+            start_s: 1.0,
+            end_s: 2.0,
+            force_n: [10.0, 0.0, 0.0],
+            frame: ForceFrame::Base,
+        },
+        ForceSegment {
+            arm: ArmSide::Left,
+            start_s: 1.5,
+            end_s: 3.0,
+            force_n: [0.0, 5.0, 0.0],
+            frame: ForceFrame::World,
+        },
+        ForceSegment {
+            arm: ArmSide::Right,
+            start_s: 0.0,
+            end_s: 0.5,
+            force_n: [0.0, 0.0, -2.0],
+            frame: ForceFrame::World,
+        },
+    ])
+    .expect("valid");
+    let pose = Pose2::new(3.0, 4.0, FRAC_PI_2); // facing world +y
+    let at = |t: f64| forces.forces_at(t, &pose);
+    assert_eq!(at(0.0)[0], None);
+    assert_eq!(at(0.0)[1], Some(Vector3::new(0.0, 0.0, -2.0)));
+    assert_eq!(at(0.5), [None, None]); // end is exclusive
+    let f = at(1.0)[0].expect("active from start_s");
+    assert_abs_diff_eq!(f, Vector3::new(0.0, 10.0, 0.0), epsilon = 1e-12); // base x → world y
+    let f = at(1.7)[0].expect("both left segments");
+    assert_abs_diff_eq!(f, Vector3::new(0.0, 15.0, 0.0), epsilon = 1e-12);
+    assert_abs_diff_eq!(at(2.0)[0].expect("world one"), Vector3::new(0.0, 5.0, 0.0));
+    assert_eq!(at(3.0), [None, None]);
+    assert_eq!(forces.end_s(), 3.0);
+}
+
+#[test]
+fn scripted_forces_deserialise_strictly_and_validate_naming_the_field() {
+    #[derive(serde::Deserialize, Debug)]
+    struct Scenario {
+        forces: ScriptedForces,
+    }
+    let ok: Scenario = toml::from_str(
+        r#"
+        [[forces]]
+        arm = "left"
+        start_s = 1.0
+        end_s = 3.0
+        force_n = [20.0, 0.0, 0.0]
+
+        [[forces]]
+        arm = "right"
+        start_s = 0.0
+        end_s = 1.0
+        force_n = [0.0, -5.0, 0.0]
+        frame = "world"
+        "#,
+    )
+    .expect("parses");
+    assert_eq!(ok.forces.segments().len(), 2);
+    assert_eq!(ok.forces.segments()[0].frame, ForceFrame::Base);
+    assert_eq!(ok.forces.segments()[1].frame, ForceFrame::World);
+
+    let unknown = toml::from_str::<Scenario>(
+        r#"
+        [[forces]]
+        arm = "left"
+        start_s = 1.0
+        end_s = 3.0
+        force_n = [20.0, 0.0, 0.0]
+        duration_s = 2.0
+        "#,
+    )
+    .expect_err("unknown field");
+    assert!(unknown.to_string().contains("duration_s"), "{unknown}");
+
+    let backwards = toml::from_str::<Scenario>(
+        r#"
+        [[forces]]
+        arm = "left"
+        start_s = 1.0
+        end_s = 3.0
+        force_n = [20.0, 0.0, 0.0]
+
+        [[forces]]
+        arm = "left"
+        start_s = 2.0
+        end_s = 1.0
+        force_n = [20.0, 0.0, 0.0]
+        "#,
+    )
+    .expect_err("end before start");
+    assert!(backwards.to_string().contains("[1].end_s"), "{backwards}");
+
+    match ScriptedForces::new(vec![ForceSegment {
+        arm: ArmSide::Right,
+        start_s: 0.0,
+        end_s: 1.0,
+        force_n: [0.0, f64::NAN, 0.0],
+        frame: ForceFrame::Base,
+    }]) {
+        Err(PeopleError::Invalid { field, .. }) => assert_eq!(field, "[0].force_n[1]"),
+        other => panic!("{other:?}"),
+    }
+}
