@@ -3,6 +3,7 @@
 //! The deterministic simulator: it plays IRL-1's hardware (CAN devices, arm and base physics)
 //! and the people around it, so the real nodes run against it unchanged.
 
+pub mod arm_plant;
 pub mod base_plant;
 pub mod canbus;
 pub mod clock;
