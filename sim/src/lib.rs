@@ -9,4 +9,6 @@ pub mod canbus;
 pub mod clock;
 pub mod devices;
 pub mod people;
+pub mod runner;
+pub mod scenario;
 pub mod world;

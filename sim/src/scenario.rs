@@ -1,0 +1,998 @@
+//! Scenario files: what one simulated run is (world, robot, operator, rates, options,
+//! faults, when it ends), parsed from TOML and validated.
+//!
+//! The format is documented key by key in `docs/SCENARIOS.md`; in short:
+//!
+//! ```toml
+//! name = "doorway"                  # required
+//! description = "free text"         # optional
+//! seed = 1                          # default 0: seeds the people (and any noise)
+//! world = "doorway"                 # a built-in world name or a file path
+//! robot = "irl1"                    # default: the built-in IRL-1 description, or a path
+//! start_pose = "start"              # a named pose of the world, default "start"
+//! duration_s = 150.0                # required: the longest the run may take
+//! estimator_mode = "paper"          # paper (default) | exact | exact_axial
+//!
+//! [end]                             # all given conditions must hold at once
+//! operator_finished = true          #   the operator reached the end of its path
+//! in_region = "return_goal"         #   the robot's centre is in this world region
+//! after_visiting = ["goal"]         #   after its centre entered these regions, in order
+//!
+//! [rates]                           # Hz; every rate must divide physics_hz
+//! physics_hz = 1000
+//! arm_control_hz = 1000
+//! guidance_hz = 100
+//! base_control_hz = 100
+//!
+//! [guidance]
+//! min_turning_radius = true         # the description's 0.35 m limit
+//! spin = true                       # on-the-spot rotation with a raised arm
+//! icr_zone = true                   # |y_dot| < |x_dot|
+//!
+//! [operator]                        # guide | gamepad | scripted
+//! kind = "guide"
+//! hold = "both"                     # left | right | both
+//! path = "guide"                    # a named path of the world
+//!
+//! [[faults]]                        # optional, any number
+//! kind = "command_loss"
+//! start_s = 10.0
+//! end_s = 10.5
+//! ```
+//!
+//! Relative `world` and `robot` paths are taken from the scenario file's directory. Every
+//! table uses `deny_unknown_fields`: a misspelt key is an error, never silently a default.
+//! Values are checked after parsing; an error names the field (`rates.guidance_hz`,
+//! `faults[1].end_s`, `operator.segments[0].end_s`).
+//!
+//! The scenarios shipped in `sim/scenarios/` are compiled in: [`Scenario::builtin`].
+
+use std::path::{Path, PathBuf};
+
+use handguide_control::estimator::EstimatorMode;
+use handguide_protocol::robot::{ArmSide, DescriptionError, RobotDescription};
+use serde::{Deserialize, Serialize};
+
+use crate::people::{ForceSegment, GamepadParams, GuideParams, Hold, PeopleError, ScriptedForces};
+use crate::world::{Pose2, World, WorldError};
+
+/// The scenarios shipped in `sim/scenarios/`, by name.
+pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
+    ("doorway", include_str!("../scenarios/doorway.toml")),
+    (
+        "doorway-gamepad",
+        include_str!("../scenarios/doorway-gamepad.toml"),
+    ),
+    (
+        "pull-both-forward",
+        include_str!("../scenarios/pull-both-forward.toml"),
+    ),
+    (
+        "pull-left-forward",
+        include_str!("../scenarios/pull-left-forward.toml"),
+    ),
+    (
+        "pull-right-forward",
+        include_str!("../scenarios/pull-right-forward.toml"),
+    ),
+    (
+        "pull-sideways",
+        include_str!("../scenarios/pull-sideways.toml"),
+    ),
+];
+
+/// The worlds that can be named instead of given as a path: `doorway` (the paper's,
+/// `sim/worlds/doorway.toml`) and `open` (no walls, one pose `origin` at the origin facing
+/// +x, for scripted pulls).
+pub const BUILTIN_WORLDS: &[&str] = &["doorway", "open"];
+
+/// A built-in world by name.
+pub fn builtin_world(name: &str) -> Option<World> {
+    match name {
+        "doorway" => Some(World::doorway()),
+        "open" => {
+            let mut w = World::empty("open");
+            w.description = "Open floor, no walls.".to_string();
+            w.poses.insert("origin".to_string(), Pose2::ORIGIN);
+            Some(w)
+        }
+        _ => None,
+    }
+}
+
+/// The robots that can be named instead of given as a path.
+pub const BUILTIN_ROBOTS: &[&str] = &["irl1"];
+
+/// The home (rest) pose of both arms: pan 0, tilt −0.45 rad, roll 0, elbow 0.9 rad
+/// (Table II `θ4`). The grippers then sit 0.45 m from the shoulders.
+pub const DEFAULT_ARM_HOME_RAD: [f64; 4] = [0.0, -0.45, 0.0, 0.9];
+
+/// A scenario that could not be read or is not valid.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("cannot read scenario file {path}: {source}")]
+    Io {
+        /// The path that was read.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or a key is missing, unknown or of the wrong type (the message
+    /// names the key and the line).
+    #[error("scenario does not parse: {0}")]
+    Parse(String),
+    /// A field has a value that cannot be right.
+    #[error("scenario field `{field}` {reason}")]
+    Invalid {
+        /// Dotted path of the field, e.g. `rates.guidance_hz`.
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The world the scenario names could not be loaded.
+    #[error("scenario field `world` = {source_name:?}: {error}")]
+    World {
+        /// What the scenario says.
+        source_name: String,
+        /// Why it failed.
+        error: WorldError,
+    },
+    /// The robot the scenario names could not be loaded.
+    #[error("scenario field `robot` = {source_name:?}: {error}")]
+    Robot {
+        /// What the scenario says.
+        source_name: String,
+        /// Why it failed.
+        error: DescriptionError,
+    },
+    /// No built-in scenario has this name.
+    #[error("no built-in scenario named {name:?} (built-in: {known})")]
+    UnknownBuiltin {
+        /// The name asked for.
+        name: String,
+        /// The names that exist.
+        known: String,
+    },
+}
+
+fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
+fn finite(field: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite, is {v}")))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<(), ScenarioError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be > 0, is {v}")))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<(), ScenarioError> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be >= 0, is {v}")))
+    }
+}
+
+fn window(field: &str, start_s: f64, end_s: f64) -> Result<(), ScenarioError> {
+    non_negative(&format!("{field}.start_s"), start_s)?;
+    finite(&format!("{field}.end_s"), end_s)?;
+    if end_s > start_s {
+        Ok(())
+    } else {
+        Err(invalid(
+            format!("{field}.end_s"),
+            format!("must be after start_s = {start_s}, is {end_s}"),
+        ))
+    }
+}
+
+/// When a run is over. Every condition given must hold at the same instant; with none, the
+/// run lasts [`Scenario::duration_s`] and counts as completed.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EndConditions {
+    /// The operator has reached the end of its path (guide, gamepad) or of its script.
+    pub operator_finished: bool,
+    /// The robot's centre is inside this named region of the world.
+    pub in_region: Option<String>,
+    /// Regions the robot's centre must have entered first, in this order.
+    pub after_visiting: Vec<String>,
+}
+
+impl EndConditions {
+    /// True when no condition is given: the run simply lasts its duration.
+    pub fn is_time_only(&self) -> bool {
+        !self.operator_finished && self.in_region.is_none() && self.after_visiting.is_empty()
+    }
+}
+
+/// Loop rates in hertz. The physics runs at `physics_hz`; every other loop runs every
+/// `physics_hz / rate` physics steps, so each must divide `physics_hz` exactly.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Rates {
+    /// Plant integration rate (must divide 1 GHz so the clock step is exact).
+    pub physics_hz: u32,
+    /// Joint impedance control rate (the arm modules run it at 1 kHz).
+    pub arm_control_hz: u32,
+    /// Force estimation and guidance rate (and the gamepad operator's).
+    pub guidance_hz: u32,
+    /// Base steering control rate.
+    pub base_control_hz: u32,
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Rates {
+            physics_hz: 1000,
+            arm_control_hz: 1000,
+            guidance_hz: 100,
+            base_control_hz: 100,
+        }
+    }
+}
+
+impl Rates {
+    /// Checks the rates divide evenly.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        if self.physics_hz == 0 || !1_000_000_000u32.is_multiple_of(self.physics_hz) {
+            return Err(invalid(
+                "rates.physics_hz",
+                format!("must divide 1 000 000 000 (1 GHz), is {}", self.physics_hz),
+            ));
+        }
+        for (field, r) in [
+            ("rates.arm_control_hz", self.arm_control_hz),
+            ("rates.guidance_hz", self.guidance_hz),
+            ("rates.base_control_hz", self.base_control_hz),
+        ] {
+            if r == 0 || r > self.physics_hz || !self.physics_hz.is_multiple_of(r) {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "must be a divisor of rates.physics_hz = {}, is {r}",
+                        self.physics_hz
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Physics steps per loop period of a rate.
+    pub fn divider(&self, rate_hz: u32) -> u64 {
+        u64::from(self.physics_hz / rate_hz.max(1))
+    }
+}
+
+/// Which force estimate the built-in controller uses (see
+/// `handguide_control::estimator`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorModeSpec {
+    /// The paper's virtual spring `k_A` (default).
+    #[default]
+    Paper,
+    /// The general constrained least squares over every stiff joint (exact in statics).
+    Exact,
+    /// The 3-DOF closed forms (exact axial part from the elbow torque, roll ignored).
+    ExactAxial,
+}
+
+impl EstimatorModeSpec {
+    /// The control core's mode.
+    pub fn mode(self) -> EstimatorMode {
+        match self {
+            EstimatorModeSpec::Paper => EstimatorMode::Paper,
+            EstimatorModeSpec::Exact => EstimatorMode::ExactLeastSquares,
+            EstimatorModeSpec::ExactAxial => EstimatorMode::ExactAxial,
+        }
+    }
+}
+
+/// How the summed wrench becomes a velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MappingSpec {
+    /// Eq. 9 corrected, `v = k_f f`, `θ̇ = k_τ τ` (default).
+    #[default]
+    Linear,
+    /// Mass-damper with the same steady state (`D = 1/k_f`).
+    Admittance,
+}
+
+/// Options of the guidance stage on top of the robot description's `[guidance]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GuidanceOptions {
+    /// Enforce the description's minimum turning radius (paper section VI, 0.35 m).
+    pub min_turning_radius: bool,
+    /// On-the-spot rotation with an arm raised above the description's tilt threshold.
+    pub spin: bool,
+    /// The ICR zone `|ẏ| < |ẋ|` (paper section III).
+    pub icr_zone: bool,
+    /// Overrides the description's `k_f` (m/(N·s)).
+    pub k_f_m_per_ns: Option<f64>,
+    /// Overrides the description's `k_τ` (rad/(N·m·s)).
+    pub k_tau_rad_per_nms: Option<f64>,
+    /// Linear law or admittance.
+    pub mapping: MappingSpec,
+    /// Virtual mass of the admittance (both linear axes).
+    pub admittance_mass_kg: f64,
+    /// Virtual yaw inertia of the admittance.
+    pub admittance_yaw_inertia_kgm2: f64,
+}
+
+impl Default for GuidanceOptions {
+    fn default() -> Self {
+        GuidanceOptions {
+            min_turning_radius: true,
+            spin: true,
+            icr_zone: true,
+            k_f_m_per_ns: None,
+            k_tau_rad_per_nms: None,
+            mapping: MappingSpec::Linear,
+            admittance_mass_kg: 10.0,
+            admittance_yaw_inertia_kgm2: 2.0,
+        }
+    }
+}
+
+impl GuidanceOptions {
+    fn validate(&self) -> Result<(), ScenarioError> {
+        if let Some(k) = self.k_f_m_per_ns {
+            positive("guidance.k_f_m_per_ns", k)?;
+        }
+        if let Some(k) = self.k_tau_rad_per_nms {
+            positive("guidance.k_tau_rad_per_nms", k)?;
+        }
+        positive("guidance.admittance_mass_kg", self.admittance_mass_kg)?;
+        positive(
+            "guidance.admittance_yaw_inertia_kgm2",
+            self.admittance_yaw_inertia_kgm2,
+        )
+    }
+}
+
+/// Options of the base controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SteeringOptions {
+    /// The base controller keeps the last velocity command this long, then commands zero
+    /// (the watchdog that a lost command stream trips).
+    pub command_timeout_s: f64,
+    /// Slow the wheels until their steering arrives (default on).
+    pub slow_until_aligned: bool,
+    /// Add `−d ṡ` to the drive speed of a steering wheel (default off).
+    pub compensate_steer_rate: bool,
+    /// Hold the command that started a reorientation until the wheels have arrived
+    /// (default on; see `crate::runner`).
+    pub hold_command_while_reorienting: bool,
+}
+
+impl Default for SteeringOptions {
+    fn default() -> Self {
+        SteeringOptions {
+            command_timeout_s: 0.25,
+            slow_until_aligned: true,
+            compensate_steer_rate: false,
+            hold_command_while_reorienting: true,
+        }
+    }
+}
+
+/// Who moves the robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum OperatorSpec {
+    /// A person who walks a path holding one or both grippers (`crate::people::Guide`).
+    Guide {
+        /// Which gripper(s) the guide holds.
+        hold: Hold,
+        /// The world path the guide leads the robot along.
+        #[serde(default = "default_path")]
+        path: String,
+        /// Draw the guide's parameters from the seed instead of the defaults.
+        #[serde(default)]
+        sample_params: bool,
+        /// Overrides of individual guide parameters (keys of `GuideParams`).
+        #[serde(default)]
+        params: toml::Table,
+    },
+    /// A person driving with the F710 gamepad (`crate::people::GamepadOperator`).
+    Gamepad {
+        /// The world path the operator drives the robot along.
+        #[serde(default = "default_path")]
+        path: String,
+        /// Draw the operator's parameters from the seed instead of the defaults.
+        #[serde(default)]
+        sample_params: bool,
+        /// Overrides of individual operator parameters (keys of `GamepadParams`).
+        #[serde(default)]
+        params: toml::Table,
+    },
+    /// Forces on the grippers from a script (`crate::people::ScriptedForces`).
+    Scripted {
+        /// The force segments.
+        segments: Vec<ForceSegment>,
+    },
+}
+
+fn default_path() -> String {
+    "guide".to_string()
+}
+
+/// A fault to inject. The built-in runner simulates no CAN bus and no device emulators, so
+/// it refuses `can_drop` and `device_silent` (see [`Fault::builtin_support`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Fault {
+    /// Every CAN frame is lost with this probability (needs the simulated CAN bus).
+    CanDrop {
+        /// Probability in `[0, 1]`.
+        fraction: f64,
+    },
+    /// A device (CAN node) stops sending from `at_s` (until `until_s`, or for good); needs the
+    /// device emulators.
+    DeviceSilent {
+        /// CAN node id of the device, as in the robot description.
+        can_node: u8,
+        /// When it falls silent.
+        at_s: f64,
+        /// When it comes back (never if absent).
+        #[serde(default)]
+        until_s: Option<f64>,
+    },
+    /// The base velocity commands sent in `[start_s, end_s)` are lost; the base controller
+    /// holds the last one for `steering.command_timeout_s`, then stops.
+    CommandLoss {
+        /// Start of the window.
+        start_s: f64,
+        /// End of the window.
+        end_s: f64,
+    },
+    /// Gaussian noise on every joint angle the controllers read (not on the plant).
+    JointNoise {
+        /// Standard deviation.
+        std_rad: f64,
+    },
+    /// An arm's joint readings are non-finite in `[start_s, end_s)`: its impedance controller
+    /// commands zero torque and its estimate is invalid.
+    ArmSensorFault {
+        /// Which arm.
+        arm: ArmSide,
+        /// Start of the window.
+        start_s: f64,
+        /// End of the window.
+        end_s: f64,
+    },
+}
+
+impl Fault {
+    /// The fault's `kind` as written in the file.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Fault::CanDrop { .. } => "can_drop",
+            Fault::DeviceSilent { .. } => "device_silent",
+            Fault::CommandLoss { .. } => "command_loss",
+            Fault::JointNoise { .. } => "joint_noise",
+            Fault::ArmSensorFault { .. } => "arm_sensor_fault",
+        }
+    }
+
+    /// `Err(reason)` when the built-in runner cannot simulate this fault.
+    pub fn builtin_support(&self) -> Result<(), &'static str> {
+        match self {
+            Fault::CanDrop { .. } | Fault::DeviceSilent { .. } => Err(
+                "needs the simulated CAN bus and device emulators, which the built-in runner \
+                 (control core called directly) does not run",
+            ),
+            _ => Ok(()),
+        }
+    }
+
+    fn validate(&self, field: &str, robot: &RobotDescription) -> Result<(), ScenarioError> {
+        match *self {
+            Fault::CanDrop { fraction } => {
+                finite(&format!("{field}.fraction"), fraction)?;
+                if !(0.0..=1.0).contains(&fraction) {
+                    return Err(invalid(
+                        format!("{field}.fraction"),
+                        format!("must be in [0, 1], is {fraction}"),
+                    ));
+                }
+                Ok(())
+            }
+            Fault::DeviceSilent {
+                can_node,
+                at_s,
+                until_s,
+            } => {
+                let nodes = robot
+                    .arms
+                    .left
+                    .joints
+                    .iter()
+                    .chain(&robot.arms.right.joints)
+                    .map(|j| j.can_node)
+                    .chain(robot.base.wheels.iter().map(|w| w.can_node));
+                if !nodes.clone().any(|n| n == can_node) {
+                    let known: Vec<String> = nodes.map(|n| n.to_string()).collect();
+                    return Err(invalid(
+                        format!("{field}.can_node"),
+                        format!(
+                            "is {can_node}, not a device of robot {:?} ({})",
+                            robot.name,
+                            known.join(", ")
+                        ),
+                    ));
+                }
+                match until_s {
+                    Some(u) => window(field, at_s, u).map_err(|e| match e {
+                        ScenarioError::Invalid { field: f, reason } => ScenarioError::Invalid {
+                            field: f.replace(".start_s", ".at_s").replace(".end_s", ".until_s"),
+                            reason: reason.replace("start_s", "at_s"),
+                        },
+                        e => e,
+                    }),
+                    None => non_negative(&format!("{field}.at_s"), at_s),
+                }
+            }
+            Fault::CommandLoss { start_s, end_s }
+            | Fault::ArmSensorFault { start_s, end_s, .. } => window(field, start_s, end_s),
+            Fault::JointNoise { std_rad } => non_negative(&format!("{field}.std_rad"), std_rad),
+        }
+    }
+}
+
+/// The scenario file exactly as written (before the world and robot are loaded).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Scenario name.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Seed of everything random in the run.
+    #[serde(default)]
+    pub seed: u64,
+    /// A built-in world name or a world file path.
+    pub world: String,
+    /// A built-in robot name or a robot description path.
+    #[serde(default = "default_robot")]
+    pub robot: String,
+    /// The named world pose the robot starts at.
+    #[serde(default = "default_start")]
+    pub start_pose: String,
+    /// The longest the run may last.
+    pub duration_s: f64,
+    /// When the run is complete.
+    #[serde(default)]
+    pub end: EndConditions,
+    /// Loop rates.
+    #[serde(default)]
+    pub rates: Rates,
+    /// Force estimator mode.
+    #[serde(default)]
+    pub estimator_mode: EstimatorModeSpec,
+    /// Guidance options.
+    #[serde(default)]
+    pub guidance: GuidanceOptions,
+    /// Base controller options.
+    #[serde(default)]
+    pub steering: SteeringOptions,
+    /// Arm home pose, one angle per joint (default [`DEFAULT_ARM_HOME_RAD`]).
+    #[serde(default)]
+    pub arm_home_rad: Option<Vec<f64>>,
+    /// Who moves the robot.
+    pub operator: OperatorSpec,
+    /// Injected faults.
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+}
+
+fn default_robot() -> String {
+    "irl1".to_string()
+}
+
+fn default_start() -> String {
+    "start".to_string()
+}
+
+/// The operator, resolved: parameters merged over their defaults.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Operator {
+    /// A guide walking a path.
+    Guide {
+        /// Which gripper(s).
+        hold: Hold,
+        /// Path name in the world.
+        path: String,
+        /// Parameters.
+        params: GuideParams,
+    },
+    /// A gamepad operator.
+    Gamepad {
+        /// Path name in the world.
+        path: String,
+        /// Parameters.
+        params: GamepadParams,
+    },
+    /// Scripted forces.
+    Scripted {
+        /// The segments.
+        segments: Vec<ForceSegment>,
+    },
+}
+
+impl Operator {
+    /// `guide`, `gamepad` or `scripted`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Operator::Guide { .. } => "guide",
+            Operator::Gamepad { .. } => "gamepad",
+            Operator::Scripted { .. } => "scripted",
+        }
+    }
+}
+
+/// A loaded, validated scenario: the file's settings with its world and robot.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file as written (for reports; `seed` here is the original).
+    pub file: ScenarioFile,
+    /// Seed of this run (the file's, or an override).
+    pub seed: u64,
+    /// The world.
+    pub world: World,
+    /// The robot.
+    pub robot: RobotDescription,
+    /// The start pose (from `start_pose`).
+    pub start: Pose2,
+    /// The operator with its parameters resolved.
+    pub operator: Operator,
+    /// Arm home pose.
+    pub arm_home_rad: Vec<f64>,
+}
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file; relative `world` and `robot` paths are
+    /// resolved against the file's directory.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ScenarioError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path.parent())
+    }
+
+    /// A scenario shipped in `sim/scenarios/` ([`BUILTIN_SCENARIOS`]).
+    pub fn builtin(name: &str) -> Result<Self, ScenarioError> {
+        let name = name.strip_suffix(".toml").unwrap_or(name);
+        let text = BUILTIN_SCENARIOS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| ScenarioError::UnknownBuiltin {
+                name: name.to_string(),
+                known: Self::builtin_names().join(", "),
+            })?;
+        Self::from_toml_str(text, None)
+    }
+
+    /// The TOML text of a built-in scenario.
+    pub fn builtin_text(name: &str) -> Option<&'static str> {
+        let name = name.strip_suffix(".toml").unwrap_or(name);
+        BUILTIN_SCENARIOS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+    }
+
+    /// Names of the built-in scenarios.
+    pub fn builtin_names() -> Vec<&'static str> {
+        BUILTIN_SCENARIOS.iter().map(|(n, _)| *n).collect()
+    }
+
+    /// A built-in name, else a file path.
+    pub fn builtin_or_file(name_or_path: &str) -> Result<Self, ScenarioError> {
+        let stem = name_or_path.strip_suffix(".toml").unwrap_or(name_or_path);
+        if BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == stem) && !Path::new(name_or_path).exists() {
+            Self::builtin(stem)
+        } else {
+            Self::load(name_or_path)
+        }
+    }
+
+    /// Parses and validates a scenario from TOML text. `base_dir` resolves relative world
+    /// and robot paths (the current directory if `None`).
+    pub fn from_toml_str(text: &str, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
+        let file: ScenarioFile =
+            toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        Self::from_file(file, base_dir)
+    }
+
+    /// Validates a parsed file and loads its world and robot.
+    pub fn from_file(file: ScenarioFile, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
+        let resolve = |s: &str| -> PathBuf {
+            let p = Path::new(s);
+            match base_dir {
+                Some(d) if p.is_relative() => d.join(p),
+                _ => p.to_path_buf(),
+            }
+        };
+        if file.name.trim().is_empty() {
+            return Err(invalid("name", "must not be empty"));
+        }
+        let world = if let Some(w) = builtin_world(&file.world) {
+            w
+        } else {
+            World::load(resolve(&file.world)).map_err(|error| ScenarioError::World {
+                source_name: file.world.clone(),
+                error,
+            })?
+        };
+        let robot = if BUILTIN_ROBOTS.contains(&file.robot.as_str()) {
+            RobotDescription::irl1()
+        } else {
+            RobotDescription::load(resolve(&file.robot)).map_err(|error| ScenarioError::Robot {
+                source_name: file.robot.clone(),
+                error,
+            })?
+        };
+        let start = world.pose(&file.start_pose).ok_or_else(|| {
+            invalid(
+                "start_pose",
+                format!(
+                    "is {:?}, not a pose of world {:?} ({})",
+                    file.start_pose,
+                    world.name,
+                    world.poses.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })?;
+        positive("duration_s", file.duration_s)?;
+        file.rates.validate()?;
+        file.guidance.validate()?;
+        positive(
+            "steering.command_timeout_s",
+            file.steering.command_timeout_s,
+        )?;
+        let region = |field: String, name: &str| -> Result<(), ScenarioError> {
+            if world.region(name).is_some() {
+                Ok(())
+            } else {
+                Err(invalid(
+                    field,
+                    format!(
+                        "is {name:?}, not a region of world {:?} ({})",
+                        world.name,
+                        world.regions.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                ))
+            }
+        };
+        if let Some(r) = &file.end.in_region {
+            region("end.in_region".to_string(), r)?;
+        }
+        for (i, r) in file.end.after_visiting.iter().enumerate() {
+            region(format!("end.after_visiting[{i}]"), r)?;
+        }
+        let dof_left = robot.arms.left.joints.len();
+        let dof_right = robot.arms.right.joints.len();
+        let arm_home_rad = match &file.arm_home_rad {
+            Some(h) => h.clone(),
+            None if dof_left == DEFAULT_ARM_HOME_RAD.len() => DEFAULT_ARM_HOME_RAD.to_vec(),
+            None => robot
+                .arms
+                .left
+                .joints
+                .iter()
+                .map(|j| j.impedance.neutral_rad)
+                .collect(),
+        };
+        if arm_home_rad.len() != dof_left || dof_left != dof_right {
+            return Err(invalid(
+                "arm_home_rad",
+                format!(
+                    "must have one angle per joint ({dof_left} left, {dof_right} right), has {}",
+                    arm_home_rad.len()
+                ),
+            ));
+        }
+        for (i, (q, j)) in arm_home_rad.iter().zip(&robot.arms.left.joints).enumerate() {
+            finite(&format!("arm_home_rad[{i}]"), *q)?;
+            if !(j.limits.min_rad..=j.limits.max_rad).contains(q) {
+                return Err(invalid(
+                    format!("arm_home_rad[{i}]"),
+                    format!(
+                        "= {q} is outside joint `{}`'s limits [{}, {}]",
+                        j.name, j.limits.min_rad, j.limits.max_rad
+                    ),
+                ));
+            }
+        }
+        let path = |field: &str, name: &str| -> Result<(), ScenarioError> {
+            match world.path(name) {
+                Some(_) => Ok(()),
+                None => Err(invalid(
+                    field,
+                    format!(
+                        "is {name:?}, not a path of world {:?} ({})",
+                        world.name,
+                        world.paths.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                )),
+            }
+        };
+        let operator = match &file.operator {
+            OperatorSpec::Guide {
+                hold,
+                path: p,
+                sample_params,
+                params,
+            } => {
+                path("operator.path", p)?;
+                let base = if *sample_params {
+                    GuideParams::sample(file.seed)
+                } else {
+                    GuideParams::default()
+                };
+                let params = overlay(base, params, "operator.params")?;
+                params.validate().map_err(people_error("operator.params"))?;
+                Operator::Guide {
+                    hold: *hold,
+                    path: p.clone(),
+                    params,
+                }
+            }
+            OperatorSpec::Gamepad {
+                path: p,
+                sample_params,
+                params,
+            } => {
+                path("operator.path", p)?;
+                let base = if *sample_params {
+                    GamepadParams::sample(file.seed)
+                } else {
+                    GamepadParams::default()
+                };
+                let params = overlay(base, params, "operator.params")?;
+                params.validate().map_err(people_error("operator.params"))?;
+                Operator::Gamepad {
+                    path: p.clone(),
+                    params,
+                }
+            }
+            OperatorSpec::Scripted { segments } => {
+                for (i, s) in segments.iter().enumerate() {
+                    let f = format!("operator.segments[{i}]");
+                    window(&f, s.start_s, s.end_s)?;
+                    for (k, v) in s.force_n.iter().enumerate() {
+                        finite(&format!("{f}.force_n[{k}]"), *v)?;
+                    }
+                }
+                Operator::Scripted {
+                    segments: segments.clone(),
+                }
+            }
+        };
+        if let Operator::Scripted { segments } = &operator {
+            ScriptedForces::new(segments.clone()).map_err(people_error("operator.segments"))?;
+        }
+        for (i, f) in file.faults.iter().enumerate() {
+            f.validate(&format!("faults[{i}]"), &robot)?;
+        }
+        Ok(Scenario {
+            seed: file.seed,
+            world,
+            robot,
+            start,
+            operator,
+            arm_home_rad,
+            file,
+        })
+    }
+
+    /// The scenario name.
+    pub fn name(&self) -> &str {
+        &self.file.name
+    }
+
+    /// The same scenario with another seed (a guide with `sample_params` is re-sampled).
+    pub fn with_seed(mut self, seed: u64) -> Result<Self, ScenarioError> {
+        self.seed = seed;
+        match (&self.file.operator, &mut self.operator) {
+            (
+                OperatorSpec::Guide {
+                    sample_params: true,
+                    params: overrides,
+                    ..
+                },
+                Operator::Guide { params, .. },
+            ) => {
+                *params = overlay(GuideParams::sample(seed), overrides, "operator.params")?;
+                params.validate().map_err(people_error("operator.params"))?;
+            }
+            (
+                OperatorSpec::Gamepad {
+                    sample_params: true,
+                    params: overrides,
+                    ..
+                },
+                Operator::Gamepad { params, .. },
+            ) => {
+                *params = overlay(GamepadParams::sample(seed), overrides, "operator.params")?;
+                params.validate().map_err(people_error("operator.params"))?;
+            }
+            _ => {}
+        }
+        Ok(self)
+    }
+
+    /// Faults the built-in runner refuses: `(field, kind, reason)` of the first one.
+    pub fn unsupported_fault(&self) -> Option<(String, &'static str, &'static str)> {
+        self.file.faults.iter().enumerate().find_map(|(i, f)| {
+            f.builtin_support()
+                .err()
+                .map(|r| (format!("faults[{i}]"), f.kind(), r))
+        })
+    }
+}
+
+/// Maps a people error to a scenario error under `prefix`.
+fn people_error(prefix: &'static str) -> impl Fn(PeopleError) -> ScenarioError {
+    move |e| match e {
+        PeopleError::Invalid { field, reason } => {
+            let sep = if field.starts_with('[') { "" } else { "." };
+            invalid(format!("{prefix}{sep}{field}"), reason)
+        }
+    }
+}
+
+/// `base` with the keys of `overrides` replaced; an unknown key or a wrong type is an error
+/// naming `field.key`.
+fn overlay<T>(base: T, overrides: &toml::Table, field: &str) -> Result<T, ScenarioError>
+where
+    T: Serialize + for<'de> Deserialize<'de>,
+{
+    if overrides.is_empty() {
+        return Ok(base);
+    }
+    let mut table = toml::Table::try_from(&base)
+        .map_err(|e| invalid(field, format!("cannot hold the defaults: {e}")))?;
+    for (k, v) in overrides {
+        if !table.contains_key(k) {
+            let known: Vec<&str> = table.keys().map(String::as_str).collect();
+            return Err(invalid(
+                format!("{field}.{k}"),
+                format!("is not a parameter (known: {})", known.join(", ")),
+            ));
+        }
+        table.insert(k.clone(), v.clone());
+    }
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(|e| invalid(field, format!("does not fit: {e}")))
+}
+
+#[cfg(test)]
+mod tests;

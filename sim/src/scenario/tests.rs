@@ -1,0 +1,189 @@
+use super::*;
+
+const MINIMAL: &str = r#"
+name = "t"
+world = "open"
+start_pose = "origin"
+duration_s = 1.0
+[operator]
+kind = "scripted"
+segments = []
+"#;
+
+fn err_of(text: &str) -> String {
+    Scenario::from_toml_str(text, None).unwrap_err().to_string()
+}
+
+fn field_of(text: &str) -> String {
+    match Scenario::from_toml_str(text, None).unwrap_err() {
+        ScenarioError::Invalid { field, .. } => field,
+        e => panic!("expected an invalid field, got {e}"),
+    }
+}
+
+#[test]
+fn every_builtin_scenario_loads() {
+    for name in Scenario::builtin_names() {
+        let s = Scenario::builtin(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.name(), name);
+        assert!(s.unsupported_fault().is_none());
+    }
+    assert!(Scenario::builtin("doorway.toml").is_ok());
+    let e = Scenario::builtin("nope").unwrap_err().to_string();
+    assert!(e.contains("doorway") && e.contains("nope"), "{e}");
+}
+
+#[test]
+fn defaults_are_the_documented_ones() {
+    let s = Scenario::from_toml_str(MINIMAL, None).unwrap();
+    assert_eq!(s.seed, 0);
+    assert_eq!(s.file.robot, "irl1");
+    assert_eq!(s.file.rates, Rates::default());
+    assert_eq!(s.file.rates.physics_hz, 1000);
+    assert_eq!(s.file.rates.guidance_hz, 100);
+    assert_eq!(s.file.estimator_mode, EstimatorModeSpec::Paper);
+    assert!(s.file.guidance.min_turning_radius && s.file.guidance.spin);
+    assert!(s.file.end.is_time_only());
+    assert_eq!(s.arm_home_rad, DEFAULT_ARM_HOME_RAD.to_vec());
+    assert_eq!(s.start, Pose2::ORIGIN);
+}
+
+#[test]
+fn unknown_keys_are_refused_everywhere() {
+    for (extra, key) in [
+        ("colour = 1\n", "colour"),
+        ("[rates]\nphysic_hz = 10\n", "physic_hz"),
+        ("[guidance]\nspinn = true\n", "spinn"),
+        ("[end]\nregion = \"goal\"\n", "region"),
+    ] {
+        let e = err_of(&format!("{MINIMAL}{extra}"));
+        assert!(e.contains(key), "{key}: {e}");
+    }
+    let e = err_of(&MINIMAL.replace("segments = []", "segments = []\nhold = \"left\""));
+    assert!(e.contains("hold"), "{e}");
+    let e = err_of(&format!(
+        "{MINIMAL}[[faults]]\nkind = \"command_loss\"\nstart_s = 1.0\nend_s = 2.0\nextra = 1\n"
+    ));
+    assert!(e.contains("extra"), "{e}");
+    let e = err_of(&format!("{MINIMAL}[[faults]]\nkind = \"gremlins\"\n"));
+    assert!(e.contains("gremlins"), "{e}");
+}
+
+#[test]
+fn invalid_values_name_their_field() {
+    let cases = [
+        (MINIMAL.replace("duration_s = 1.0", "duration_s = 0.0"), "duration_s"),
+        (MINIMAL.replace("name = \"t\"", "name = \" \""), "name"),
+        (MINIMAL.replace("\"origin\"", "\"nowhere\""), "start_pose"),
+        (format!("{MINIMAL}[rates]\nguidance_hz = 300\n"), "rates.guidance_hz"),
+        (format!("{MINIMAL}[rates]\nphysics_hz = 3\n"), "rates.physics_hz"),
+        (format!("{MINIMAL}[rates]\nbase_control_hz = 0\n"), "rates.base_control_hz"),
+        (format!("{MINIMAL}[end]\nin_region = \"goal\"\n"), "end.in_region"),
+        (
+            format!("{MINIMAL}[guidance]\nk_f_m_per_ns = -1.0\n"),
+            "guidance.k_f_m_per_ns",
+        ),
+        (
+            format!("{MINIMAL}[steering]\ncommand_timeout_s = 0.0\n"),
+            "steering.command_timeout_s",
+        ),
+        (format!("arm_home_rad = [0.0, 0.0]\n{MINIMAL}"), "arm_home_rad"),
+        (
+            format!("arm_home_rad = [0.0, 0.0, 0.0, 3.0]\n{MINIMAL}"),
+            "arm_home_rad[3]",
+        ),
+        (
+            format!("{MINIMAL}[[faults]]\nkind = \"command_loss\"\nstart_s = 2.0\nend_s = 1.0\n"),
+            "faults[0].end_s",
+        ),
+        (
+            format!("{MINIMAL}[[faults]]\nkind = \"can_drop\"\nfraction = 1.5\n"),
+            "faults[0].fraction",
+        ),
+        (
+            format!("{MINIMAL}[[faults]]\nkind = \"joint_noise\"\nstd_rad = -0.1\n"),
+            "faults[0].std_rad",
+        ),
+        (
+            format!("{MINIMAL}[[faults]]\nkind = \"device_silent\"\ncan_node = 60\nat_s = 1.0\n"),
+            "faults[0].can_node",
+        ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "[[operator.segments]]\narm = \"left\"\nstart_s = 1.0\nend_s = 0.5\nforce_n = [1.0, 0.0, 0.0]\nframe = \"base\"",
+            ),
+            "operator.segments[0].end_s",
+        ),
+    ];
+    for (text, field) in cases {
+        assert_eq!(field_of(&text), field, "{text}");
+    }
+}
+
+#[test]
+fn operator_paths_and_params_are_checked() {
+    let guide = |extra: &str| {
+        format!(
+            "name = \"g\"\nworld = \"doorway\"\nduration_s = 10.0\n[operator]\nkind = \"guide\"\nhold = \"both\"\n{extra}"
+        )
+    };
+    assert!(Scenario::from_toml_str(&guide(""), None).is_ok());
+    assert_eq!(field_of(&guide("path = \"nope\"\n")), "operator.path");
+    assert_eq!(
+        field_of(&guide("[operator.params]\nno_such_param = 1.0\n")),
+        "operator.params.no_such_param"
+    );
+    let e = err_of(&guide("").replace("\"both\"", "\"tail\""));
+    assert!(e.contains("tail"), "{e}");
+}
+
+#[test]
+fn missing_files_are_named() {
+    let e = err_of(&MINIMAL.replace("\"open\"", "\"/no/such/world.toml\""));
+    assert!(
+        e.contains("world") && e.contains("/no/such/world.toml"),
+        "{e}"
+    );
+    let e = err_of(&format!("robot = \"/no/robot.toml\"\n{MINIMAL}"));
+    assert!(e.contains("robot") && e.contains("/no/robot.toml"), "{e}");
+    let e = Scenario::load("/no/such/scenario.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/no/such/scenario.toml"), "{e}");
+}
+
+#[test]
+fn relative_world_paths_use_the_scenario_directory() {
+    let dir = std::env::temp_dir().join(format!("handguide-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("w.toml"), crate::world::DOORWAY_TOML).unwrap();
+    std::fs::write(
+        dir.join("s.toml"),
+        MINIMAL
+            .replace("\"open\"", "\"w.toml\"")
+            .replace("\"origin\"", "\"start\""),
+    )
+    .unwrap();
+    let s = Scenario::load(dir.join("s.toml")).unwrap();
+    assert_eq!(s.world.name, "doorway");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn unsupported_faults_are_reported_not_ignored() {
+    let s = Scenario::from_toml_str(
+        &format!("{MINIMAL}[[faults]]\nkind = \"joint_noise\"\nstd_rad = 0.001\n[[faults]]\nkind = \"can_drop\"\nfraction = 0.1\n"),
+        None,
+    )
+    .unwrap();
+    let (field, kind, _) = s.unsupported_fault().unwrap();
+    assert_eq!((field.as_str(), kind), ("faults[1]", "can_drop"));
+}
+
+#[test]
+fn with_seed_changes_the_seed() {
+    let s = Scenario::builtin("doorway").unwrap().with_seed(42).unwrap();
+    assert_eq!(s.seed, 42);
+    assert_eq!(s.file.seed, 1);
+}

@@ -1,0 +1,218 @@
+//! End-to-end runs of the built-in scenarios with the built-in controller: the paper's
+//! doorway task with the guide and with the gamepad, the scripted pulls that check the
+//! "cart on castors" behaviour, faults, and determinism.
+
+#![allow(missing_docs, clippy::unwrap_used)]
+
+use std::hash::{DefaultHasher, Hash, Hasher};
+
+use handguide_sim::runner::{RunError, RunSummary, Runner, Snapshot};
+use handguide_sim::scenario::Scenario;
+
+fn run(name: &str) -> RunSummary {
+    let scenario = Scenario::builtin(name).unwrap();
+    Runner::new(&scenario).unwrap().run()
+}
+
+fn run_text(text: &str) -> RunSummary {
+    let scenario = Scenario::from_toml_str(text, None).unwrap();
+    Runner::new(&scenario).unwrap().run()
+}
+
+fn assert_doorway_done(s: &RunSummary) {
+    assert!(s.completed, "{}", s.to_text());
+    let regions: Vec<&str> = s.visits.iter().map(|v| v.region.as_str()).collect();
+    assert_eq!(regions, ["goal", "return_goal"], "{}", s.to_text());
+    assert!(s.visits[0].t_s < s.visits[1].t_s);
+    assert_eq!(s.collisions, 0, "{}", s.to_text());
+    assert!(s.min_clearance_m > 0.0 && s.min_clearance_with_arms_m > 0.0);
+    // The robot is 0.60 m wide in a 0.90 m door: at best 0.15 m each side.
+    assert!(s.min_clearance_m <= 0.15 + 1e-9, "{}", s.to_text());
+    assert!(s.duration_s.is_finite() && (10.0..120.0).contains(&s.duration_s));
+    // Back in the hallway facing away from the door.
+    assert!(
+        s.final_pose.y_m < 1.5 && s.final_pose.yaw_rad < -1.0,
+        "{}",
+        s.to_text()
+    );
+    assert!(s.path_length_m > 7.0, "{}", s.to_text());
+}
+
+#[test]
+fn doorway_with_the_guide_goes_through_the_door_and_back() {
+    let s = run("doorway");
+    assert_doorway_done(&s);
+    assert!(s.peak_force_n > 0.0 && s.peak_force_n <= 40.0 + 1e-9);
+    assert_eq!(s.estimator_invalid_count, 0);
+}
+
+#[test]
+fn doorway_with_the_gamepad_goes_through_the_door_and_back() {
+    let s = run("doorway-gamepad");
+    assert_doorway_done(&s);
+    assert_eq!(s.peak_force_n, 0.0);
+}
+
+#[test]
+fn equal_pulls_on_both_arms_go_straight() {
+    let s = run("pull-both-forward");
+    assert!(s.completed);
+    assert!(s.final_pose.x_m > 0.2, "{}", s.to_text());
+    assert!(s.final_pose.y_m.abs() < 0.01, "{}", s.to_text());
+    assert!(s.final_pose.yaw_rad.abs() < 0.01, "{}", s.to_text());
+    assert_eq!(s.reorientation_stops, 0);
+}
+
+#[test]
+fn one_arm_pulled_forward_turns_the_robot_toward_that_arm_like_a_cart() {
+    let left = run("pull-left-forward");
+    let right = run("pull-right-forward");
+    // Left gripper pulled: forward and clockwise (yaw decreases), drifting right.
+    assert!(left.final_pose.x_m > 0.1, "{}", left.to_text());
+    assert!(left.final_pose.yaw_rad < -0.1, "{}", left.to_text());
+    // Right gripper: the mirror image.
+    assert!(right.final_pose.x_m > 0.1, "{}", right.to_text());
+    assert!(right.final_pose.yaw_rad > 0.1, "{}", right.to_text());
+    assert!((left.final_pose.yaw_rad + right.final_pose.yaw_rad).abs() < 1e-3);
+    assert!((left.final_pose.y_m + right.final_pose.y_m).abs() < 1e-3);
+    assert!((left.final_pose.x_m - right.final_pose.x_m).abs() < 1e-3);
+}
+
+/// Runs a scenario and checks the ICR zone on every step: `|ẏ| ≤ |ẋ|` for the command and
+/// (with a little slack for the wheels' transients) for the actual motion; returns the
+/// summary and the lateral distance travelled in the body frame.
+fn sideways(text: &str) -> (RunSummary, f64) {
+    let scenario = Scenario::from_toml_str(text, None).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let dt = runner.dt_s();
+    let mut lateral = 0.0;
+    let summary = runner.run_with(&mut |s: &Snapshot| {
+        assert!(
+            s.twist_cmd.y_mps.abs() <= s.twist_cmd.x_mps.abs() + 1e-12,
+            "command outside the ICR zone at {} s: {:?}",
+            s.t_s,
+            s.twist_cmd
+        );
+        assert!(
+            s.body_twist.y_mps.abs() <= s.body_twist.x_mps.abs() + 0.02,
+            "motion outside the ICR zone at {} s: {:?}",
+            s.t_s,
+            s.body_twist
+        );
+        lateral += s.body_twist.y_mps * dt;
+    });
+    (summary, lateral)
+}
+
+#[test]
+fn a_sideways_pull_moves_the_robot_sideways_only_within_the_icr_zone() {
+    let text = Scenario::builtin_text("pull-sideways").unwrap();
+    let (s, lateral) = sideways(text);
+    assert!(lateral > 0.2, "lateral {lateral} m\n{}", s.to_text());
+    // With the paper's estimator (virtual spring k_A) the axial part of a sideways pull is
+    // read at about a third of its size, so the estimate swings toward the arm's normal;
+    // the ICR zone still holds.
+    let (_, _) =
+        sideways(&text.replace("estimator_mode = \"exact\"", "estimator_mode = \"paper\""));
+}
+
+fn trace_hash(name: &str, seed: u64, steps: u64) -> u64 {
+    let scenario = Scenario::builtin(name).unwrap().with_seed(seed).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let mut h = DefaultHasher::new();
+    for _ in 0..steps {
+        runner.step();
+        let s = runner.snapshot();
+        let mut bits: Vec<u64> = vec![s.step];
+        let mut f = |v: f64| bits.push(v.to_bits());
+        f(s.t_s);
+        for v in [s.pose.x_m, s.pose.y_m, s.pose.yaw_rad] {
+            f(v);
+        }
+        for t in [s.body_twist, s.twist_cmd, s.twist_requested] {
+            for v in [t.x_mps, t.y_mps, t.yaw_radps] {
+                f(v);
+            }
+        }
+        for w in s.wheels {
+            for v in [w.steer_rad, w.steer_rate_radps, w.drive_mps] {
+                f(v);
+            }
+        }
+        for q in s.q_rad {
+            q.iter().for_each(|v| f(*v));
+        }
+        for i in 0..2 {
+            let applied = s.force_world_n[i].unwrap_or_default();
+            let base = s.force_base_n[i].unwrap_or_default();
+            for v in applied
+                .iter()
+                .chain(base.iter())
+                .chain(s.estimated_force_base_n[i].iter())
+            {
+                f(*v);
+            }
+        }
+        f(s.footprint_clearance.distance_m);
+        f(s.robot_clearance.distance_m);
+        bits.hash(&mut h);
+        format!("{:?}", s.steering_state).hash(&mut h);
+    }
+    h.finish()
+}
+
+#[test]
+fn same_seed_same_trace_bit_for_bit_and_different_seeds_differ() {
+    let a = trace_hash("doorway", 1, 2000);
+    let b = trace_hash("doorway", 1, 2000);
+    assert_eq!(a, b);
+    assert_ne!(a, trace_hash("doorway", 2, 2000));
+    assert_eq!(
+        trace_hash("doorway-gamepad", 3, 1000),
+        trace_hash("doorway-gamepad", 3, 1000)
+    );
+}
+
+#[test]
+fn faults_the_builtin_runner_cannot_simulate_are_refused() {
+    let text = format!(
+        "{}\n[[faults]]\nkind = \"can_drop\"\nfraction = 0.05\n",
+        Scenario::builtin_text("pull-both-forward").unwrap()
+    );
+    let scenario = Scenario::from_toml_str(&text, None).unwrap();
+    match Runner::new(&scenario) {
+        Err(e @ RunError::Unsupported { .. }) => {
+            let m = e.to_string();
+            assert!(m.contains("faults[0]") && m.contains("can_drop"), "{m}");
+        }
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("can_drop must be refused by the built-in runner"),
+    }
+}
+
+#[test]
+fn a_lost_command_stream_stops_the_base_after_the_watchdog() {
+    let base = Scenario::builtin_text("pull-both-forward").unwrap();
+    let clean = run_text(base);
+    let lossy = run_text(&format!(
+        "{base}\n[[faults]]\nkind = \"command_loss\"\nstart_s = 1.5\nend_s = 4.5\n"
+    ));
+    assert_eq!(lossy.commands_lost, 300);
+    assert!(lossy.watchdog_zero_steps > 200, "{}", lossy.to_text());
+    // It stopped 0.25 s after the loss began instead of pulling on to 4.5 s.
+    assert!(
+        lossy.final_pose.x_m < 0.6 * clean.final_pose.x_m,
+        "{}",
+        lossy.to_text()
+    );
+}
+
+#[test]
+fn a_faulted_arm_sensor_is_flagged_and_the_other_arm_still_guides() {
+    let base = Scenario::builtin_text("pull-both-forward").unwrap();
+    let s = run_text(&format!(
+        "{base}\n[[faults]]\nkind = \"arm_sensor_fault\"\narm = \"right\"\nstart_s = 1.0\nend_s = 2.0\n"
+    ));
+    assert_eq!(s.estimator_invalid_count, 100);
+    assert!(s.final_pose.x_m > 0.1);
+}
