@@ -715,7 +715,10 @@ impl Scenario {
     /// A built-in name, else a file path.
     pub fn builtin_or_file(name_or_path: &str) -> Result<Self, ScenarioError> {
         let stem = name_or_path.strip_suffix(".toml").unwrap_or(name_or_path);
-        if BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == stem) && !Path::new(name_or_path).exists() {
+        let looks_like_name =
+            !name_or_path.contains(['/', '\\']) && !name_or_path.ends_with(".toml");
+        let known = BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == stem);
+        if !Path::new(name_or_path).exists() && (known || looks_like_name) {
             Self::builtin(stem)
         } else {
             Self::load(name_or_path)
