@@ -6,8 +6,9 @@
 //!     ▲  │ heading change > threshold        │  ▲ zero command, wheels moving ───────────▶ │
 //!     │  ▼                                   │  │                                          │
 //!     │ Reorienting ◀────────────────────────┘  └── command needs no reorientation ────────┤
-//!     │   │  (wheels stopped, change > threshold)                                          │
-//!     │   └── all headings arrived ──▶ Driving              wheels stopped: Reorienting ◀──┘
+//!     │   │  (wheels stopped, change > threshold)         (and is clear of the range edges)│
+//!     │   └── committed headings arrived ──▶ Driving        wheels stopped: Reorienting ◀──┘
+//!     │       (or, if the latest command needs it: a new, counted Reorienting)
 //!     └──────────── zero command (from Reorienting / Decelerating once stopped / Driving)
 //!  any ── estop() ──▶ EStopped (zero speed at once, headings held) ── release_estop() ──▶ Stopped
 //! ```
@@ -20,8 +21,9 @@
 //!   toward their targets, the largest fraction that keeps every wheel within its
 //!   acceleration limit: the body motion stays (nearly) rigid while it ramps.
 //! - **Decelerating**: headings held, speeds ramped to zero the same way.
-//! - **Reorienting**: zero speed, steering toward the new headings; when every wheel is
-//!   within [`SteeringConfig::arrival_tolerance_rad`], back to Driving.
+//! - **Reorienting**: zero speed, steering toward the headings *committed* when it started;
+//!   when every wheel is within [`SteeringConfig::arrival_tolerance_rad`] of them, the latest
+//!   command is evaluated again (see below).
 //! - **Stopped**: zero speed; headings held (default) or steered home.
 //! - **EStopped**: zero speed commanded at once (bypassing the ramp, deliberately), headings
 //!   held, commands ignored until [`SteeringController::release_estop`].
@@ -32,10 +34,45 @@
 //! solution left the steering range (the nearest admissible angle of a line is otherwise
 //! never more than 90° away). Each such event while the wheels turn counts one
 //! reorientation stop.
+//!
+//! ## Committed reorientations and range-edge hysteresis
+//!
+//! A line near ±75° or ±105° sits where the range overlaps itself (±105° spans π + 30°):
+//! just on one side it has two admissible angles π apart, just on the other only one. Jitter
+//! of the command of a degree or two there flips a wheel's target by π, which the
+//! continuation hysteresis of [`SteerBranchPolicy::Continuous`] cannot prevent (the branch it
+//! would continue has left the range). Re-targeting every step while reorienting thus made
+//! the wheel turn back and forth and never arrive: a live-lock. The rules:
+//!
+//! 1. **Commit.** Entering Reorienting fixes each wheel's target (its branch) for the whole
+//!    reorientation; the command is not looked at until every wheel has arrived, except that
+//!    a zero command still stops and [`SteeringController::estop`] still latches. On arrival
+//!    the latest command is evaluated with the committed targets as branch memory: Driving if
+//!    it needs no reorientation from there, otherwise a new reorientation (counted in
+//!    [`SteeringController::reorientations`]; not a new stop, the wheels are already still).
+//! 2. **Edge margin at commit.** With the flip-and-reverse policy, a wheel whose target lies
+//!    within [`SteeringConfig::edge_margin_rad`] (default 10°) of a range limit is committed
+//!    to the other admissible angle of the same line, the one farthest inside the range: the
+//!    wheels are stopping anyway, and that branch survives jitter of the line by the margin.
+//!    On a range of π + 2o one of the two angles is always ≥ o inside (o = 15° on IRL-1), so
+//!    for margins up to o the committed travel is below π + margin, and a reorientation
+//!    lasts at most `(π + edge_margin_rad) / max_steer_rate` (2.2 s on IRL-1).
+//!    [`SteerBranchPolicy::NearestToHome`] is memoryless, so its targets are committed as
+//!    they are (a different branch would only be undone at the next evaluation).
+//! 3. **Edge margin on resuming.** Decelerating for a reorientation returns to Driving only
+//!    for a command that needs no reorientation *and* whose every target is at least the
+//!    margin inside its range; otherwise the stop is carried out (and rule 2 moves the wheel
+//!    off the edge). Without this, the line crossing ±75° every other step counted a new stop
+//!    each time.
+//!
+//! Driving itself is unchanged: a wheel may drive on an angle close to its limit, and the
+//! first time jitter pushes its line out of range costs one stop, after which rules 2 and 3
+//! keep it on the clear branch.
 
-use super::geometry::{SteeringGeometry, WHEEL_COUNT};
+use super::geometry::{SteeringGeometry, WHEEL_COUNT, WheelGeometry};
 use super::kinematics::{
-    SteerBranchPolicy, WheelTarget, drive_speed_mps, icr_in_base_m, wheel_targets,
+    SteerBranchPolicy, WheelTarget, candidate_steer_angles, drive_speed_mps, icr_in_base_m,
+    wheel_targets,
 };
 use crate::guidance::Twist2;
 use nalgebra::Vector2;
@@ -87,6 +124,16 @@ pub struct SteeringConfig {
     pub zero_linear_mps: f64,
     /// See `zero_linear_mps`.
     pub zero_angular_radps: f64,
+    /// Range-edge hysteresis (default 10°): a reorientation commits each wheel (with the
+    /// flip-and-reverse policy) to an angle at least this far inside its steering range when
+    /// the line allows one, and a deceleration for a reorientation is only abandoned for a
+    /// command whose every target is this far inside. See the module docs.
+    #[serde(default = "default_edge_margin_rad")]
+    pub edge_margin_rad: f64,
+}
+
+fn default_edge_margin_rad() -> f64 {
+    10f64.to_radians()
 }
 
 impl Default for SteeringConfig {
@@ -101,6 +148,7 @@ impl Default for SteeringConfig {
             compensate_steer_rate: false,
             zero_linear_mps: 1e-4,
             zero_angular_radps: 1e-4,
+            edge_margin_rad: default_edge_margin_rad(),
         }
     }
 }
@@ -160,7 +208,9 @@ impl SteeringConfig {
             ">= 0",
         )?;
         let z = self.zero_angular_radps;
-        check("zero_angular_radps", z >= 0.0, z, ">= 0")
+        check("zero_angular_radps", z >= 0.0, z, ">= 0")?;
+        let m = self.edge_margin_rad;
+        check("edge_margin_rad", m >= 0.0, m, ">= 0")
     }
 }
 
@@ -206,6 +256,8 @@ pub struct SteeringController {
     steer_rad: [f64; WHEEL_COUNT],
     drive_mps: [f64; WHEEL_COUNT],
     previous_target_rad: [f64; WHEEL_COUNT],
+    /// The headings a reorientation in progress steers to (see the module docs).
+    committed_rad: [f64; WHEEL_COUNT],
     stop_counted: bool,
     reorientation_stops: u64,
     reorientations: u64,
@@ -239,6 +291,7 @@ impl SteeringController {
             steer_rad,
             drive_mps: [0.0; WHEEL_COUNT],
             previous_target_rad: steer_rad,
+            committed_rad: steer_rad,
             stop_counted: false,
             reorientation_stops: 0,
             reorientations: 0,
@@ -319,14 +372,18 @@ impl SteeringController {
                 self.config.branch_policy,
             )
         });
-        if let Some(t) = &targets {
+        self.transition(targets.as_ref());
+        // While reorienting the branch memory is the committed targets (set by `commit`).
+        if let Some(t) = &targets
+            && self.state != SteeringState::Reorienting
+        {
             self.previous_target_rad = t.map(|w| w.steer_rad);
         }
-        self.transition(targets.as_ref());
         let body_scale = match (self.state, &targets) {
             (SteeringState::Driving, Some(t)) => self.drive(&cmd, t, dt),
-            (SteeringState::Reorienting, Some(t)) => {
-                self.steer_toward(&t.map(|w| w.steer_rad), dt);
+            (SteeringState::Reorienting, Some(_)) => {
+                let committed = self.committed_rad;
+                self.steer_toward(&committed, dt);
                 0.0
             }
             (SteeringState::Stopped, _) if !self.config.hold_headings_at_zero_speed => {
@@ -390,11 +447,41 @@ impl SteeringController {
         self.previous_target_rad = self.steer_rad;
     }
 
-    fn enter_reorienting(&mut self) {
-        if self.state != SteeringState::Reorienting {
-            self.reorientations += 1;
-        }
+    /// Starts a reorientation (counted in [`Self::reorientations`]) to `targets`, committed.
+    fn enter_reorienting(&mut self, targets: &[WheelTarget; WHEEL_COUNT]) {
+        self.reorientations += 1;
         self.state = SteeringState::Reorienting;
+        self.commit(targets);
+    }
+
+    /// Fixes the headings the reorientation steers to until they are reached. With the
+    /// flip-and-reverse policy a wheel whose target is within `edge_margin_rad` of a range
+    /// limit takes the admissible angle of the same line farthest inside the range instead
+    /// (the wheels are stopping anyway, and that branch survives jitter of the line).
+    fn commit(&mut self, targets: &[WheelTarget; WHEEL_COUNT]) {
+        let edge_aware = matches!(
+            self.config.branch_policy,
+            SteerBranchPolicy::Continuous { .. }
+        );
+        let margin = self.config.edge_margin_rad;
+        for (i, (w, t)) in self.geometry.wheels().iter().zip(targets).enumerate() {
+            let mut s = t.steer_rad;
+            if edge_aware && t.heading_defined && edge_clearance(w, s) < margin {
+                s = candidate_steer_angles(w, s)
+                    .max_by(|a, b| edge_clearance(w, *a).total_cmp(&edge_clearance(w, *b)))
+                    .unwrap_or(s);
+            }
+            self.committed_rad[i] = w.clamp_steer(s);
+        }
+        self.previous_target_rad = self.committed_rad;
+    }
+
+    /// Every wheel's target is at least `edge_margin_rad` inside its range (or undefined):
+    /// jitter of the command within that margin cannot force a flip.
+    fn clear_of_range_edges(&self, targets: &[WheelTarget; WHEEL_COUNT]) -> bool {
+        self.geometry.wheels().iter().zip(targets).all(|(w, t)| {
+            !t.heading_defined || edge_clearance(w, t.steer_rad) >= self.config.edge_margin_rad
+        })
     }
 
     fn enter_driving(&mut self) {
@@ -408,7 +495,7 @@ impl SteeringController {
         let error = targets.map(|t| self.max_error(t));
         let needs_reorientation =
             error.is_some_and(|e| e > self.config.reorientation_threshold_rad);
-        match (self.state, error) {
+        match (self.state, targets) {
             (EStopped, _) => {}
             (Stopped | Reorienting, None) => self.enter_stopped(),
             (Driving | Decelerating, None) => {
@@ -418,29 +505,47 @@ impl SteeringController {
                     self.enter_stopped();
                 }
             }
-            (Stopped, Some(_)) => {
+            (Stopped, Some(t)) => {
                 if needs_reorientation {
-                    self.enter_reorienting();
+                    self.enter_reorienting(t);
                 } else {
                     self.enter_driving();
                 }
             }
-            (Reorienting, Some(e)) => {
-                if e <= self.config.arrival_tolerance_rad {
-                    self.enter_driving();
+            (Reorienting, Some(t)) => {
+                // Committed: the command is only looked at again once the wheels arrived.
+                let arrived = self
+                    .committed_rad
+                    .iter()
+                    .zip(self.steer_rad)
+                    .all(|(c, s)| (c - s).abs() <= self.config.arrival_tolerance_rad);
+                if arrived {
+                    if needs_reorientation {
+                        self.enter_reorienting(t);
+                    } else {
+                        self.enter_driving();
+                    }
                 }
             }
-            (Driving | Decelerating, Some(_)) => {
-                if !needs_reorientation {
+            (Driving | Decelerating, Some(t)) => {
+                // A deceleration for a reorientation is abandoned only for a command that
+                // jitter at a range edge cannot immediately turn back into one.
+                let resume = !needs_reorientation
+                    && (self.state == Driving
+                        || !self.stop_counted
+                        || self.clear_of_range_edges(t));
+                if resume {
                     self.enter_driving();
-                } else if self.moving() {
+                } else if needs_reorientation && self.moving() {
                     if !self.stop_counted {
                         self.reorientation_stops += 1;
                         self.stop_counted = true;
                     }
                     self.state = Decelerating;
+                } else if self.moving() {
+                    self.state = Decelerating;
                 } else {
-                    self.enter_reorienting();
+                    self.enter_reorienting(t);
                 }
             }
         }
@@ -528,6 +633,11 @@ impl SteeringController {
             }
         })
     }
+}
+
+/// Distance of `steer_rad` from the nearer end of the wheel's steering range.
+fn edge_clearance(w: &WheelGeometry, steer_rad: f64) -> f64 {
+    (steer_rad - w.steer_min_rad).min(w.steer_max_rad - steer_rad)
 }
 
 /// `min(1, limit / demand)`, 1 for a zero demand.
@@ -793,6 +903,294 @@ mod tests {
         };
         assert!(c.set_config(cfg).is_err());
         assert_eq!(*c.config(), SteeringConfig::default());
+    }
+
+    /// The front-left wheel's steering axis rotated by `delta_rad` about `icr`'s partner:
+    /// the ICR `c(δ) = r_s − R(δ) (r_s − c₀)`, so that the front-left rolling line is the
+    /// nominal one turned by exactly `δ` (the other wheels move a little too).
+    fn about_rotated_for_front_left(
+        c: &SteeringController,
+        icr: [f64; 2],
+        delta_rad: f64,
+        yaw_radps: f64,
+    ) -> Twist2 {
+        let r = c.geometry().wheels()[0].steer_axis_in_base_m;
+        let d = r - Vector2::new(icr[0], icr[1]);
+        let (sin, cos) = delta_rad.sin_cos();
+        let rd = Vector2::new(cos * d.x - sin * d.y, sin * d.x + cos * d.y);
+        let c = r - rd;
+        about([c.x, c.y], yaw_radps)
+    }
+
+    /// ICR at which the front-left rolling line is at +75°, i.e. its flipped angle −105° sits
+    /// exactly on the range limit (the other wheels' lines are well inside the range).
+    fn front_left_edge_icr(c: &SteeringController) -> [f64; 2] {
+        let r = c.geometry().wheels()[0].steer_axis_in_base_m;
+        let line = 75f64.to_radians();
+        // v_s = ω ẑ × (r − c) ∥ (cos ℓ, sin ℓ)  ⇔  r − c = k (sin ℓ, −cos ℓ).
+        let k = 0.3;
+        [r.x - k * line.sin(), r.y + k * line.cos()]
+    }
+
+    /// What happened after the command switched to the jittering edge command.
+    #[derive(Debug)]
+    struct EdgeRun {
+        /// From the switch until the controller is Driving for good (None: it never is).
+        recover_s: Option<f64>,
+        /// Longest uninterrupted stretch in Reorienting.
+        longest_reorienting_s: f64,
+        stops: u64,
+        reorientations: u64,
+    }
+
+    /// For `seconds` at 100 Hz, commands the front-left-at-the-edge ICR turned so that the
+    /// front-left line is at `75° + centre_deg`, jittered uniformly by ±`jitter_deg`.
+    fn jitter_at_the_edge(
+        c: &mut SteeringController,
+        centre_deg: f64,
+        jitter_deg: f64,
+        seed: u64,
+        seconds: f64,
+    ) -> EdgeRun {
+        use rand::{Rng, SeedableRng};
+        let (stops0, reor0) = (c.reorientation_stops(), c.reorientations());
+        let icr = front_left_edge_icr(c);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let wheels = c.geometry().wheels().clone();
+        let mut prev = (*c.steer_rad(), *c.drive_mps());
+        let n = (seconds / DT).round() as usize;
+        let (mut last_not_driving, mut streak, mut longest) = (None, 0usize, 0usize);
+        for k in 0..n {
+            let delta = (centre_deg + rng.random_range(-jitter_deg..=jitter_deg)).to_radians();
+            let cmd = about_rotated_for_front_left(c, icr, delta, 0.3);
+            let out = c.step(&cmd, DT);
+            assert_limits(&wheels, &prev, &out, DT);
+            prev = (
+                out.wheels.map(|w| w.steer_rad),
+                out.wheels.map(|w| w.drive_mps),
+            );
+            if out.state != SteeringState::Driving {
+                last_not_driving = Some(k);
+            }
+            if out.state == SteeringState::Reorienting {
+                streak += 1;
+                longest = longest.max(streak);
+            } else {
+                streak = 0;
+            }
+        }
+        EdgeRun {
+            recover_s: match last_not_driving {
+                None => Some(0.0),
+                Some(k) if k + 1 < n => Some((k + 1) as f64 * DT),
+                Some(_) => None,
+            },
+            longest_reorienting_s: longest as f64 * DT,
+            stops: c.reorientation_stops() - stops0,
+            reorientations: c.reorientations() - reor0,
+        }
+    }
+
+    #[test]
+    fn jitter_at_the_range_edge_while_reorienting_does_not_live_lock() {
+        // Prelude: ICR 0.10 m left, the front-left wheel at −66.8°. Then its line at 75° ± 2°
+        // (the switch needs a stop anyway: the rear-left wheel turns 126°). At > 75° the
+        // front-left's nearest angle is line − 180° ≈ −103° (36° away), at < 75° that one is
+        // out of range and the only angle is 140° away. While the wheels turn at standstill
+        // its line keeps crossing 75°.
+        // Before the fix: 7 seeds of 8 never left Reorienting (9.84 s of 10 s), the 8th
+        // chattered Driving ⇄ Decelerating for 102 stops. After: Driving again in 1.8 s.
+        for seed in 0..8 {
+            let mut c = controller(SteeringConfig::default());
+            run(&mut c, about([0.0, 0.10], 0.3), 400);
+            let r = jitter_at_the_edge(&mut c, 0.0, 2.0, seed, 10.0);
+            let recover = r.recover_s.unwrap_or(f64::INFINITY);
+            assert!(recover < 3.0, "seed {seed}: {r:?}");
+            assert!(
+                r.longest_reorienting_s < reorientation_bound_s(&c),
+                "seed {seed}: {r:?}"
+            );
+            assert!(r.stops <= 1 && r.reorientations <= 2, "seed {seed}: {r:?}");
+            // Once the wheel has committed to the branch clear of the limit it stays there.
+            assert!(
+                c.steer_rad()[0] > 1.0 && c.state() == SteeringState::Driving,
+                "seed {seed}: {r:?} {:?}",
+                c.steer_rad()
+            );
+        }
+    }
+
+    /// The longest a reorientation may take: `(π + edge margin) / max_steer_rate` (the
+    /// committed travel is below `π + margin`), plus a few steps.
+    fn reorientation_bound_s(c: &SteeringController) -> f64 {
+        let rate = c
+            .geometry()
+            .wheels()
+            .iter()
+            .map(|w| w.max_steer_rate_radps)
+            .fold(f64::INFINITY, f64::min);
+        (std::f64::consts::PI + c.config().edge_margin_rad) / rate + 5.0 * DT
+    }
+
+    #[test]
+    fn a_wheel_parked_at_the_range_edge_costs_one_stop_under_jitter() {
+        let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
+        let probe = controller(SteeringConfig::default());
+        let steady = about_rotated_for_front_left(
+            &probe,
+            front_left_edge_icr(&probe),
+            4f64.to_radians(),
+            0.3,
+        );
+        // Start at the exact solution for the front-left line at 79° with that wheel at
+        // −101°, 4° from its limit (the others nearest 0).
+        let from = [-1.7, 0.0, 0.0, 0.0];
+        let start = wheel_targets(&g, &steady, &from, &from, SteerBranchPolicy::default())
+            .map(|t| t.steer_rad);
+        assert!((start[0].to_degrees() + 101.0).abs() < 1e-6);
+        for seed in 0..8 {
+            let mut c =
+                SteeringController::with_headings(g.clone(), SteeringConfig::default(), start)
+                    .unwrap();
+            // Line steady at 79°: it drives on there, no stop.
+            let r = jitter_at_the_edge(&mut c, 4.0, 0.0, seed, 3.0);
+            assert_eq!((r.stops, r.reorientations, r.recover_s), (0, 0, Some(0.0)));
+            assert!((c.steer_rad()[0].to_degrees() + 101.0).abs() < 1e-6);
+            // Now 76° ± 3°: the first sample under 75° forces a stop. Jitter back over 75°
+            // does not abandon it (the −10x° angle is inside the edge margin); the wheel
+            // commits to the +7x° angle, clear of the limit, and stays there.
+            let r = jitter_at_the_edge(&mut c, 1.0, 3.0, seed, 10.0);
+            assert_eq!((r.stops, r.reorientations), (1, 1), "seed {seed}: {r:?}");
+            assert!(r.recover_s.is_some_and(|t| t < 3.0), "seed {seed}: {r:?}");
+            assert!(c.steer_rad()[0] > 1.0, "{:?}", c.steer_rad());
+        }
+    }
+
+    #[test]
+    fn a_reorientation_commits_a_wheel_near_its_limit_to_the_branch_clear_of_it() {
+        let mut c = controller(SteeringConfig::default());
+        run(&mut c, about([0.0, 0.10], 0.3), 400);
+        // The front-left line at 78°: its nearest angle is −102°, 3° from the limit. Driving
+        // on, the wheel goes there; but when the wheels stop anyway (here: the command
+        // jumps so that the rear-left wheel needs a 180° turn)...
+        let r = c.geometry().wheels()[0].steer_axis_in_base_m;
+        let line = 78f64.to_radians();
+        let icr = [r.x - 0.3 * line.sin(), r.y + 0.3 * line.cos()];
+        let cmd = about(icr, 0.3);
+        assert!((exact(&c, &cmd)[0].steer_rad.to_degrees() + 102.0).abs() < 1e-6);
+        let outs = run(&mut c, cmd, 400);
+        assert_eq!((c.reorientation_stops(), c.reorientations()), (1, 1));
+        // ...the front-left wheel takes +78° instead, 27° inside its range.
+        assert!((c.steer_rad()[0].to_degrees() - 78.0).abs() < 1e-6);
+        assert_eq!(outs.last().map(|o| o.state), Some(SteeringState::Driving));
+        assert_at_exact_solution(&c, &cmd);
+    }
+
+    /// A nominal command: rotation about an ICR, or translation along a direction.
+    #[derive(Debug, Clone, Copy)]
+    enum Nominal {
+        About { icr: [f64; 2], yaw_radps: f64 },
+        Along { dir_rad: f64, speed_mps: f64 },
+    }
+
+    /// Lines near the ends of the range overlap (±75°, ±105°), where branches appear and
+    /// vanish, or anywhere.
+    fn edge_line() -> impl Strategy<Value = f64> {
+        let edge = prop_oneof![Just(75.0), Just(-75.0), Just(105.0), Just(-105.0)];
+        prop_oneof![
+            3 => (edge, -4.0..4.0f64).prop_map(|(e, o)| (e + o).to_radians()),
+            1 => -std::f64::consts::PI..std::f64::consts::PI,
+        ]
+    }
+
+    fn nominal() -> impl Strategy<Value = Nominal> {
+        let axes = RobotDescription::irl1()
+            .base
+            .wheels
+            .iter()
+            .map(|w| w.steer_axis_xy_m)
+            .collect::<Vec<_>>();
+        let yaw = (0.15..0.5f64, any::<bool>()).prop_map(|(w, neg)| if neg { -w } else { w });
+        let far = move |icr: &[f64; 2]| {
+            axes.iter()
+                .all(|a| (a[0] - icr[0]).hypot(a[1] - icr[1]) >= 0.3)
+        };
+        // ICR placing wheel `i`'s rolling line at `line`, `rho` from its axis.
+        let edge_icr =
+            (0usize..4, edge_line(), 0.3..2.0f64, yaw.clone()).prop_map(|(i, line, rho, w)| {
+                let a = RobotDescription::irl1().base.wheels[i].steer_axis_xy_m;
+                let k = rho * w.signum();
+                Nominal::About {
+                    icr: [a[0] - k * line.sin(), a[1] + k * line.cos()],
+                    yaw_radps: w,
+                }
+            });
+        let any_icr = (prop::array::uniform2(-3.0..3.0f64), yaw)
+            .prop_map(|(icr, w)| Nominal::About { icr, yaw_radps: w });
+        let rotation = prop_oneof![3 => edge_icr, 1 => any_icr].prop_filter(
+            "ICR at least 0.3 m from every steering axis",
+            move |n| match n {
+                Nominal::About { icr, .. } => far(icr),
+                Nominal::Along { .. } => true,
+            },
+        );
+        let translation = (edge_line(), 0.1..0.4f64)
+            .prop_map(|(dir_rad, speed_mps)| Nominal::Along { dir_rad, speed_mps });
+        prop_oneof![3 => rotation, 1 => translation]
+    }
+
+    /// The nominal command with seeded jitter: the ICR moved up to 7 mm in each axis (each
+    /// wheel's line by < 2°), the direction by up to 2°, the speeds by up to 10 %.
+    fn jittered(n: Nominal, rng: &mut rand_chacha::ChaCha8Rng) -> Twist2 {
+        use rand::Rng;
+        let gain = rng.random_range(0.9..1.1);
+        match n {
+            Nominal::About { icr, yaw_radps } => {
+                let dx = rng.random_range(-0.007..0.007);
+                let dy = rng.random_range(-0.007..0.007);
+                about([icr[0] + dx, icr[1] + dy], yaw_radps * gain)
+            }
+            Nominal::Along { dir_rad, speed_mps } => {
+                let d = dir_rad + rng.random_range(-2.0..2.0f64).to_radians();
+                Twist2::new(speed_mps * gain * d.cos(), speed_mps * gain * d.sin(), 0.0)
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// Whatever the headings and however a jittery command sits at the range edges, a
+        /// reorientation ends within `(π + edge margin) / max_steer_rate` and costs at most
+        /// one stop per change of nominal command.
+        #[test]
+        fn jittery_commands_never_hold_the_wheels_in_reorienting(
+            start in prop::array::uniform4(-1.8326..=1.8326f64),
+            segments in prop::collection::vec(nominal(), 1..4),
+            seed in any::<u64>(),
+        ) {
+            use rand::SeedableRng;
+            let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
+            let mut c = SteeringController::with_headings(g, SteeringConfig::default(), start)
+                .unwrap();
+            let bound = reorientation_bound_s(&c);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut streak = 0usize;
+            for (k, n) in segments.iter().enumerate() {
+                for _ in 0..500 {
+                    let out = c.step(&jittered(*n, &mut rng), DT);
+                    streak = if out.state == SteeringState::Reorienting { streak + 1 } else { 0 };
+                    prop_assert!(
+                        streak as f64 * DT <= bound,
+                        "segment {k} {n:?}: {streak} steps in Reorienting, headings {:?}",
+                        c.steer_rad()
+                    );
+                }
+                prop_assert_eq!(c.state(), SteeringState::Driving, "segment {} {:?}", k, n);
+                let most = k as u64 + 1;
+                prop_assert!(c.reorientation_stops() <= most && c.reorientations() <= most,
+                    "segment {k}: {} stops, {} reorientations", c.reorientation_stops(), c.reorientations());
+            }
+        }
     }
 
     fn wild() -> impl Strategy<Value = f64> {
