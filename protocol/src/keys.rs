@@ -164,6 +164,21 @@ impl KeySpace {
         self.key(&["sim", "clock"])
     }
 
+    /// `<ns>/sim/tick_done/<node>`: a node's lockstep acknowledgement.
+    pub fn sim_tick_done(&self, node: &NodeName) -> String {
+        self.key(&["sim", "tick_done", node.as_str()])
+    }
+
+    /// `<ns>/sim/tick_done/*`: every node's lockstep acknowledgement.
+    pub fn sim_tick_done_any(&self) -> String {
+        self.key(&["sim", "tick_done", "*"])
+    }
+
+    /// `<ns>/sim/summary`: the simulator's final run summary (JSON).
+    pub fn sim_summary(&self) -> String {
+        self.key(&["sim", "summary"])
+    }
+
     /// `<ns>/sim/truth`.
     pub fn sim_truth(&self) -> String {
         self.key(&["sim", "truth"])

@@ -8,6 +8,7 @@ pub mod base_plant;
 pub mod canbus;
 pub mod clock;
 pub mod devices;
+pub mod hardware;
 pub mod people;
 pub mod runner;
 pub mod scenario;

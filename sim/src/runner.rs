@@ -41,18 +41,18 @@ use handguide_control::kinematics::{ArmModel, MAX_DOF};
 use handguide_control::steering::{
     SteeringConfig, SteeringController, SteeringGeometry, SteeringOutput, SteeringState,
 };
-use handguide_protocol::robot::{ArmSide, Footprint, JointRole, VelocityLimits};
-use nalgebra::{Point2, Vector3};
+use handguide_protocol::robot::ArmSide;
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::arm_plant::{ArmPlant, ArmPlantParams, ExternalForce};
+use crate::arm_plant::ArmPlant;
 use crate::base_plant::{BasePlant, WheelActual, WheelCommand};
 use crate::clock::{Clock, SimClock};
-use crate::people::{GamepadOperator, Guide, ScriptedForces, f710_twist};
-use crate::scenario::{EndConditions, Fault, MappingSpec, Operator, Rates, Scenario};
-use crate::world::{BodyCircle, Clearance, Pose2, World};
+use crate::hardware::{ControlCounts, OperatorState, Physics, gripper_in_world};
+use crate::scenario::{Fault, MappingSpec, Rates, Scenario};
+use crate::world::{Clearance, Pose2, World};
 
 /// Radius of the gripper disc used for the arm clearance.
 pub const GRIPPER_RADIUS_M: f64 = 0.05;
@@ -82,11 +82,6 @@ pub enum RunError {
         /// Its error.
         message: String,
     },
-}
-
-fn setup(what: impl Into<String>) -> impl FnOnce(String) -> RunError {
-    let what = what.into();
-    move |message| RunError::Setup { what, message }
 }
 
 /// A planar pose for reports.
@@ -231,27 +226,12 @@ pub struct Snapshot<'a> {
 }
 
 struct ArmSlot {
-    plant: ArmPlant,
     impedance: ImpedanceController,
     estimator: Estimator,
     tau: [f64; MAX_DOF],
     q_meas: [f64; MAX_DOF],
     qd_meas: [f64; MAX_DOF],
     estimate: Option<ForceEstimate>,
-    elbow: usize,
-    dof: usize,
-}
-
-enum OperatorState {
-    Guide(Box<Guide>),
-    Gamepad {
-        op: Box<GamepadOperator>,
-        limits: VelocityLimits,
-    },
-    Scripted {
-        forces: ScriptedForces,
-        end_s: f64,
-    },
 }
 
 struct FaultState {
@@ -266,49 +246,22 @@ impl FaultState {
     }
 }
 
-#[derive(Default)]
-struct Metrics {
-    collisions: u64,
-    footprint_collisions: u64,
-    in_collision: bool,
-    footprint_in_collision: bool,
-    collision_steps: u64,
-    min_clearance_m: f64,
-    min_clearance_with_arms_m: f64,
-    peak_force_n: f64,
-    peak_estimated_force_n: f64,
-    force_sum_n: f64,
-    peak_speed_mps: f64,
-    estimator_invalid_count: u64,
-    commands_lost: u64,
-    watchdog_zero_steps: u64,
+fn setup(what: impl Into<String>) -> impl FnOnce(String) -> RunError {
+    let what = what.into();
+    move |message| RunError::Setup { what, message }
 }
 
 /// Runs one scenario. Build with [`Runner::new`], then [`Runner::run`] (or
 /// [`Runner::run_with`] to watch every step, or [`Runner::step`] by hand).
 pub struct Runner {
-    name: String,
-    seed: u64,
-    operator_kind: &'static str,
-    rates: Rates,
-    dt_s: f64,
-    duration_ns: u64,
+    phys: Physics,
     arm_div: u64,
-    guide_div: u64,
     base_div: u64,
-    clock: SimClock,
-    world: World,
-    footprint: Footprint,
     arms: [ArmSlot; 2],
-    base: BasePlant,
-    wheels: [WheelActual; 4],
     steering: SteeringController,
     steering_out: Option<SteeringOutput>,
     guidance: Guidance,
     twist_limits: TwistLimits,
-    operator: OperatorState,
-    force_world: [Option<Vector3<f64>>; 2],
-    force_base: [Option<Vector3<f64>>; 2],
     twist_requested: Twist2,
     delivered: Option<(Twist2, u64)>,
     twist_cmd: Twist2,
@@ -317,13 +270,6 @@ pub struct Runner {
     command_timeout_ns: u64,
     faults: FaultState,
     rng: ChaCha8Rng,
-    end: EndConditions,
-    visits: Vec<Visit>,
-    metrics: Metrics,
-    last_footprint_clearance: Clearance,
-    last_robot_clearance: Clearance,
-    finished: Option<EndReason>,
-    circles: Vec<BodyCircle>,
 }
 
 /// Physics-rate timing split of [`Runner::step`] measured by [`Runner::step_timed`].
@@ -353,17 +299,6 @@ impl StepTimes {
     }
 }
 
-/// Hand point and velocity of one arm in the world.
-fn gripper_in_world(pose: &Pose2, hand_b: &Vector3<f64>) -> Vector3<f64> {
-    let p = pose.world_from_body(Point2::new(hand_b.x, hand_b.y));
-    Vector3::new(p.x, p.y, hand_b.z)
-}
-
-fn rotate_to_world(pose: &Pose2, v_b: &Vector3<f64>) -> Vector3<f64> {
-    let (s, c) = pose.yaw_rad.sin_cos();
-    Vector3::new(c * v_b.x - s * v_b.y, s * v_b.x + c * v_b.y, v_b.z)
-}
-
 /// A standard normal draw (Box-Muller), so that only `rand` is needed.
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
@@ -385,23 +320,13 @@ impl Runner {
         let robot = &scenario.robot;
         let file = &scenario.file;
         let rates = file.rates;
-        let clock = SimClock::with_rate_hz(rates.physics_hz).map_err(|e| RunError::Setup {
-            what: "clock".into(),
-            message: e.to_string(),
-        })?;
-        let dt_s = clock.step_s();
+        let phys = Physics::new(scenario)?;
 
         let make_arm = |side: ArmSide| -> Result<ArmSlot, RunError> {
             let desc = robot.arms.get(side);
             let what = |w: &str| format!("{side} arm {w}");
             let model = ArmModel::new(desc, robot.gravity_mps2)
                 .map_err(|e| setup(what("model"))(e.to_string()))?;
-            let plant = ArmPlant::new(
-                model.clone(),
-                ArmPlantParams::default(),
-                &scenario.arm_home_rad,
-            )
-            .map_err(|e| setup(what("plant"))(e.to_string()))?;
             let mut impedance = ImpedanceController::new(model);
             for (j, q) in scenario.arm_home_rad.iter().enumerate() {
                 impedance
@@ -418,22 +343,17 @@ impl Runner {
             let mut q_meas = [0.0; MAX_DOF];
             q_meas[..dof].copy_from_slice(&scenario.arm_home_rad);
             Ok(ArmSlot {
-                plant,
                 impedance,
                 estimator,
                 tau: [0.0; MAX_DOF],
                 q_meas,
                 qd_meas: [0.0; MAX_DOF],
                 estimate: None,
-                elbow: desc.joint_index(JointRole::Elbow).unwrap_or(dof - 1),
-                dof,
             })
         };
         let arms = [make_arm(ArmSide::Left)?, make_arm(ArmSide::Right)?];
 
-        let base = BasePlant::new(&robot.base, scenario.start)
-            .map_err(|e| setup("base plant")(e.to_string()))?;
-        let wheels = base.wheels();
+        let wheels = phys.wheels;
         let geometry = SteeringGeometry::from_description(&robot.base)
             .map_err(|e| setup("steering geometry")(e.to_string()))?;
         let steering_cfg = SteeringConfig {
@@ -482,32 +402,6 @@ impl Runner {
         let twist_limits = cfg.limits;
         let guidance = Guidance::new(cfg).map_err(|e| setup("guidance")(e.to_string()))?;
 
-        let path_points = |name: &str| -> Result<Vec<Point2<f64>>, RunError> {
-            scenario
-                .world
-                .path(name)
-                .map(|p| p.points().collect())
-                .ok_or_else(|| setup("operator")(format!("the world has no path {name:?}")))
-        };
-        let operator = match &scenario.operator {
-            Operator::Guide { hold, path, params } => OperatorState::Guide(Box::new(
-                Guide::new(*params, path_points(path)?, *hold, scenario.seed)
-                    .map_err(|e| setup("guide")(e.to_string()))?,
-            )),
-            Operator::Gamepad { path, params } => OperatorState::Gamepad {
-                op: Box::new(
-                    GamepadOperator::new(*params, path_points(path)?, scenario.seed)
-                        .map_err(|e| setup("gamepad operator")(e.to_string()))?,
-                ),
-                limits: robot.limits,
-            },
-            Operator::Scripted { segments } => OperatorState::Scripted {
-                end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
-                forces: ScriptedForces::new(segments.clone())
-                    .map_err(|e| setup("scripted forces")(e.to_string()))?,
-            },
-        };
-
         let mut faults = FaultState {
             command_loss: Vec::new(),
             joint_noise_std_rad: 0.0,
@@ -528,30 +422,15 @@ impl Runner {
             }
         }
 
-        let duration_ns = (file.duration_s * 1e9).round().min(u64::MAX as f64) as u64;
         let mut runner = Runner {
-            name: file.name.clone(),
-            seed: scenario.seed,
-            operator_kind: scenario.operator.kind(),
-            rates,
-            dt_s,
-            duration_ns,
             arm_div: rates.divider(rates.arm_control_hz),
-            guide_div: rates.divider(rates.guidance_hz),
             base_div: rates.divider(rates.base_control_hz),
-            clock,
-            world: scenario.world.clone(),
-            footprint: robot.base.footprint,
+            phys,
             arms,
-            base,
-            wheels,
             steering,
             steering_out: None,
             guidance,
             twist_limits,
-            operator,
-            force_world: [None; 2],
-            force_base: [None; 2],
             twist_requested: Twist2::ZERO,
             delivered: None,
             twist_cmd: Twist2::ZERO,
@@ -560,75 +439,70 @@ impl Runner {
             command_timeout_ns: (file.steering.command_timeout_s * 1e9).round() as u64,
             faults,
             rng: ChaCha8Rng::seed_from_u64(scenario.seed ^ 0x6a09_e667_f3bc_c908),
-            end: file.end.clone(),
-            visits: Vec::new(),
-            metrics: Metrics {
-                min_clearance_m: f64::INFINITY,
-                min_clearance_with_arms_m: f64::INFINITY,
-                ..Metrics::default()
-            },
-            last_footprint_clearance: Clearance {
-                distance_m: f64::INFINITY,
-                wall: None,
-                robot_point: Point2::origin(),
-                wall_point: Point2::origin(),
-            },
-            last_robot_clearance: Clearance {
-                distance_m: f64::INFINITY,
-                wall: None,
-                robot_point: Point2::origin(),
-                wall_point: Point2::origin(),
-            },
-            finished: None,
-            circles: Vec::with_capacity(6),
         };
-        runner.update_metrics();
+        runner.phys.update_metrics(runner.estimated_norms());
         Ok(runner)
     }
 
     /// Simulated time now.
     pub fn now_ns(&self) -> u64 {
-        self.clock.now_ns()
+        self.phys.clock.now_ns()
     }
 
     /// The simulator's clock.
     pub fn clock(&self) -> &SimClock {
-        &self.clock
+        &self.phys.clock
     }
 
     /// The world.
     pub fn world(&self) -> &World {
-        &self.world
+        &self.phys.world
     }
 
     /// The base plant.
     pub fn base(&self) -> &BasePlant {
-        &self.base
+        &self.phys.base
     }
 
     /// The arm plant of `side`.
     pub fn arm(&self, side: ArmSide) -> &ArmPlant {
-        &self.arms[side as usize].plant
+        &self.phys.arms[side as usize].plant
     }
 
     /// `Some` once the run has ended.
     pub fn finished(&self) -> Option<EndReason> {
-        self.finished
+        self.phys.finished
     }
 
     /// Physics step period.
     pub fn dt_s(&self) -> f64 {
-        self.dt_s
+        self.phys.dt_s
     }
 
     /// The rates in use.
     pub fn rates(&self) -> Rates {
-        self.rates
+        self.phys.rates
+    }
+
+    fn estimated_norms(&self) -> [Option<f64>; 2] {
+        [0, 1].map(|i| {
+            self.arms[i]
+                .estimate
+                .as_ref()
+                .map(|e| e.hand_force_n.norm())
+        })
+    }
+
+    fn counts(&self) -> ControlCounts {
+        ControlCounts {
+            reorientation_stops: self.steering.reorientation_stops(),
+            reorientations: self.steering.reorientations(),
+        }
     }
 
     /// Plays the whole scenario and returns its metrics.
     pub fn run(&mut self) -> RunSummary {
-        while self.finished.is_none() {
+        while self.phys.finished.is_none() {
             self.step();
         }
         self.summary()
@@ -636,7 +510,7 @@ impl Runner {
 
     /// Plays the whole scenario, calling `observer` after every physics step.
     pub fn run_with(&mut self, observer: &mut dyn FnMut(&Snapshot)) -> RunSummary {
-        while self.finished.is_none() {
+        while self.phys.finished.is_none() {
             self.step();
             observer(&self.snapshot());
         }
@@ -646,20 +520,20 @@ impl Runner {
     /// One physics step (does nothing once the run has ended). Returns whether the run goes
     /// on.
     pub fn step(&mut self) -> bool {
-        if self.finished.is_some() {
+        if self.phys.finished.is_some() {
             return false;
         }
         self.operator_phase();
         self.control_phase();
-        self.plant_phase();
-        self.clock.advance();
-        self.update_metrics();
-        self.finished.is_none()
+        self.phys.plant_phase();
+        self.phys.clock.advance();
+        self.phys.update_metrics(self.estimated_norms());
+        self.phys.finished.is_none()
     }
 
     /// [`Runner::step`] with the wall time of each phase (for the benchmark).
     pub fn step_timed(&mut self, times: &mut StepTimes) -> bool {
-        if self.finished.is_some() {
+        if self.phys.finished.is_some() {
             return false;
         }
         let t0 = std::time::Instant::now();
@@ -667,10 +541,10 @@ impl Runner {
         let t1 = std::time::Instant::now();
         self.control_phase();
         let t2 = std::time::Instant::now();
-        self.plant_phase();
+        self.phys.plant_phase();
         let t3 = std::time::Instant::now();
-        self.clock.advance();
-        self.update_metrics();
+        self.phys.clock.advance();
+        self.phys.update_metrics(self.estimated_norms());
         let t4 = std::time::Instant::now();
         let ns = |a: std::time::Instant, b: std::time::Instant| {
             u64::try_from((b - a).as_nanos()).unwrap_or(u64::MAX)
@@ -681,65 +555,31 @@ impl Runner {
             plants_ns: ns(t2, t3),
             metrics_ns: ns(t3, t4),
         });
-        self.finished.is_none()
+        self.phys.finished.is_none()
     }
 
     fn operator_phase(&mut self) {
-        let t_s = self.clock.now_s();
-        let k = self.clock.steps();
-        let pose = self.base.pose();
-        match &mut self.operator {
-            OperatorState::Guide(guide) => {
-                let twist = self.base.body_twist();
-                let mut pos = [Vector3::zeros(); 2];
-                let mut vel = [Vector3::zeros(); 2];
-                for (i, arm) in self.arms.iter().enumerate() {
-                    let hand = arm.plant.hand_in_base_m();
-                    pos[i] = gripper_in_world(&pose, &hand);
-                    // Rigid motion of the hand point with the base plus the arm's own motion.
-                    let v_b = Vector3::new(
-                        twist.x_mps - twist.yaw_radps * hand.y,
-                        twist.y_mps + twist.yaw_radps * hand.x,
-                        0.0,
-                    ) + arm.plant.hand_velocity_base_mps();
-                    vel[i] = rotate_to_world(&pose, &v_b);
-                }
-                self.force_world = guide.step(t_s, self.dt_s, &pose, pos, vel);
-            }
-            OperatorState::Scripted { forces, .. } => {
-                self.force_world = forces.forces_at(t_s, &pose);
-            }
-            OperatorState::Gamepad { op, limits } => {
-                self.force_world = [None; 2];
-                if k.is_multiple_of(self.guide_div) {
-                    let dt = self.dt_s * self.guide_div as f64;
-                    let state = op.step(t_s, dt, &pose);
-                    let raw = f710_twist(&state, limits);
-                    // A pure stick rotation is a deliberate on-the-spot turn: the turning
-                    // radius limit (which would forbid it) does not apply, as for spin mode.
-                    let spin = raw.linear_speed_mps() < 1e-3 && raw.yaw_radps != 0.0;
-                    self.twist_requested = self.twist_limits.apply(raw, spin).0;
-                }
-            }
-        }
-        for i in 0..2 {
-            self.force_base[i] = self.force_world[i].map(|f| self.base.base_from_world_vector(f));
-            let plant = &mut self.arms[i].plant;
-            match self.force_base[i] {
-                Some(f) => plant.set_external_forces(&[ExternalForce::AtHand { force_base_n: f }]),
-                None => plant.set_external_forces(&[]),
-            }
+        if let Some(raw) = self.phys.operator_phase() {
+            // A pure stick rotation is a deliberate on-the-spot turn: the turning radius
+            // limit (which would forbid it) does not apply, as for spin mode.
+            let spin = raw.linear_speed_mps() < 1e-3 && raw.yaw_radps != 0.0;
+            self.twist_requested = self.twist_limits.apply(raw, spin).0;
         }
     }
 
     fn control_phase(&mut self) {
-        let k = self.clock.steps();
-        let t_s = self.clock.now_s();
-        let t_ns = self.clock.now_ns();
+        let k = self.phys.clock.steps();
+        let t_s = self.phys.clock.now_s();
+        let t_ns = self.phys.clock.now_ns();
         if k.is_multiple_of(self.arm_div) {
             let std = self.faults.joint_noise_std_rad;
-            for (i, arm) in self.arms.iter_mut().enumerate() {
-                let dof = arm.dof;
+            for (i, (arm, body)) in self
+                .arms
+                .iter_mut()
+                .zip(self.phys.arms.iter_mut())
+                .enumerate()
+            {
+                let dof = body.dof;
                 let faulted = FaultState::in_window(&self.faults.sensor_fault[i], t_s);
                 for j in 0..dof {
                     let noise = if std > 0.0 {
@@ -750,9 +590,9 @@ impl Runner {
                     arm.q_meas[j] = if faulted {
                         f64::NAN
                     } else {
-                        arm.plant.q_rad()[j] + noise
+                        body.plant.q_rad()[j] + noise
                     };
-                    arm.qd_meas[j] = arm.plant.qd_radps()[j];
+                    arm.qd_meas[j] = body.plant.qd_radps()[j];
                 }
                 // On a faulted reading the controller zeroes every torque itself.
                 let _ = arm.impedance.torques_into(
@@ -760,32 +600,37 @@ impl Runner {
                     &arm.qd_meas[..dof],
                     &mut arm.tau[..dof],
                 );
-                if arm.plant.set_torque_command_nm(&arm.tau[..dof]).is_err() {
+                if body.plant.set_torque_command_nm(&arm.tau[..dof]).is_err() {
                     arm.tau = [0.0; MAX_DOF];
-                    let _ = arm.plant.set_torque_command_nm(&arm.tau[..dof]);
+                    let _ = body.plant.set_torque_command_nm(&arm.tau[..dof]);
                 }
             }
         }
-        if k.is_multiple_of(self.guide_div) {
-            if !matches!(self.operator, OperatorState::Gamepad { .. }) {
+        if k.is_multiple_of(self.phys.guide_div) {
+            if !matches!(self.phys.operator, OperatorState::Gamepad { .. }) {
                 let mut inputs = [ArmGuidanceInput::INVALID; 2];
-                for (arm, input) in self.arms.iter_mut().zip(inputs.iter_mut()) {
-                    arm.estimate = arm.estimator.estimate(&arm.q_meas[..arm.dof]).ok();
+                for ((arm, body), input) in self
+                    .arms
+                    .iter_mut()
+                    .zip(&self.phys.arms)
+                    .zip(inputs.iter_mut())
+                {
+                    arm.estimate = arm.estimator.estimate(&arm.q_meas[..body.dof]).ok();
                     match &arm.estimate {
                         Some(e) => {
                             if !e.is_valid() {
-                                self.metrics.estimator_invalid_count += 1;
+                                self.phys.metrics.estimator_invalid_count += 1;
                             }
                             *input = e.guidance_input();
                         }
-                        None => self.metrics.estimator_invalid_count += 1,
+                        None => self.phys.metrics.estimator_invalid_count += 1,
                     }
                 }
-                let dt = self.dt_s * self.guide_div as f64;
+                let dt = self.phys.dt_s * self.phys.guide_div as f64;
                 self.twist_requested = self.guidance.step(&inputs, dt).twist;
             }
             if FaultState::in_window(&self.faults.command_loss, t_s) {
-                self.metrics.commands_lost += 1;
+                self.phys.metrics.commands_lost += 1;
             } else {
                 self.delivered = Some((self.twist_requested, t_ns));
             }
@@ -794,7 +639,7 @@ impl Runner {
             self.twist_cmd = match self.delivered {
                 Some((tw, at)) if t_ns.saturating_sub(at) <= self.command_timeout_ns => tw,
                 Some(_) => {
-                    self.metrics.watchdog_zero_steps += 1;
+                    self.phys.metrics.watchdog_zero_steps += 1;
                     Twist2::ZERO
                 }
                 None => Twist2::ZERO,
@@ -806,7 +651,7 @@ impl Runner {
                     _ => self.latched = None,
                 }
             }
-            let dt = self.dt_s * self.base_div as f64;
+            let dt = self.phys.dt_s * self.base_div as f64;
             let out = self.steering.step(&self.twist_cmd, dt);
             if self.hold_while_reorienting
                 && out.state == SteeringState::Reorienting
@@ -818,144 +663,15 @@ impl Runner {
                 steer_rad: w.steer_rad,
                 drive_mps: w.drive_mps,
             });
-            self.base.set_wheel_commands(&cmds);
+            self.phys.base.set_wheel_commands(&cmds);
             self.steering_out = Some(out);
-        }
-    }
-
-    fn plant_phase(&mut self) {
-        for arm in &mut self.arms {
-            arm.plant.step(self.dt_s);
-        }
-        self.base.step(self.dt_s);
-        self.wheels = self.base.wheels();
-    }
-
-    fn operator_progress(&self) -> f64 {
-        match &self.operator {
-            OperatorState::Guide(g) => g.progress(),
-            OperatorState::Gamepad { op, .. } => op.progress(),
-            OperatorState::Scripted { end_s, .. } => {
-                if *end_s > 0.0 {
-                    (self.clock.now_s() / end_s).min(1.0)
-                } else {
-                    1.0
-                }
-            }
-        }
-    }
-
-    fn operator_finished(&self) -> bool {
-        match &self.operator {
-            OperatorState::Guide(g) => g.finished(),
-            OperatorState::Gamepad { op, .. } => op.finished(),
-            OperatorState::Scripted { end_s, .. } => self.clock.now_s() >= *end_s,
-        }
-    }
-
-    fn update_metrics(&mut self) {
-        let pose = self.base.pose();
-        self.circles.clear();
-        for arm in &self.arms {
-            let poses = arm.plant.poses();
-            let elbow = poses.joint_origin_m(arm.elbow);
-            let hand = poses.hand_position_m();
-            let mid = (elbow + hand) * 0.5;
-            for (p, r) in [
-                (elbow, FOREARM_RADIUS_M),
-                (mid, FOREARM_RADIUS_M),
-                (hand, GRIPPER_RADIUS_M),
-            ] {
-                self.circles.push(BodyCircle {
-                    x_m: p.x,
-                    y_m: p.y,
-                    radius_m: r,
-                });
-            }
-        }
-        let fc = self.world.footprint_clearance(&self.footprint, &pose);
-        let ac = self.world.body_circles_clearance(&pose, &self.circles);
-        let rc = if ac.distance_m < fc.distance_m {
-            ac
-        } else {
-            fc
-        };
-        let m = &mut self.metrics;
-        m.min_clearance_m = m.min_clearance_m.min(fc.distance_m);
-        m.min_clearance_with_arms_m = m.min_clearance_with_arms_m.min(rc.distance_m);
-        let hit = rc.is_collision();
-        if hit && !m.in_collision {
-            m.collisions += 1;
-        }
-        if hit {
-            m.collision_steps += 1;
-        }
-        m.in_collision = hit;
-        let fhit = fc.is_collision();
-        if fhit && !m.footprint_in_collision {
-            m.footprint_collisions += 1;
-        }
-        m.footprint_in_collision = fhit;
-        let mut sum = 0.0;
-        for f in self.force_world.iter().flatten() {
-            let n = f.norm();
-            m.peak_force_n = m.peak_force_n.max(n);
-            sum += n;
-        }
-        m.force_sum_n += sum;
-        for arm in &self.arms {
-            if let Some(e) = &arm.estimate {
-                m.peak_estimated_force_n = m.peak_estimated_force_n.max(e.hand_force_n.norm());
-            }
-        }
-        m.peak_speed_mps = m
-            .peak_speed_mps
-            .max(self.base.body_twist().linear_speed_mps());
-        self.last_footprint_clearance = fc;
-        self.last_robot_clearance = rc;
-
-        // End conditions.
-        let centre = pose.position();
-        let t_s = self.clock.now_s();
-        let visited = self.visits.len();
-        if let Some(next) = self.end.after_visiting.get(visited)
-            && self.world.region(next).is_some_and(|r| r.contains(centre))
-        {
-            self.visits.push(Visit {
-                region: next.clone(),
-                t_s,
-            });
-        }
-        let visits_done = self.visits.len() >= self.end.after_visiting.len();
-        let region_ok = match &self.end.in_region {
-            Some(r) => visits_done && self.world.region(r).is_some_and(|r| r.contains(centre)),
-            None => true,
-        };
-        let operator_ok = !self.end.operator_finished || self.operator_finished();
-        let done = !self.end.is_time_only() && visits_done && region_ok && operator_ok;
-        if done {
-            if let Some(r) = &self.end.in_region
-                && !self.visits.iter().any(|v| &v.region == r)
-            {
-                self.visits.push(Visit {
-                    region: r.clone(),
-                    t_s,
-                });
-            }
-            self.finished = Some(EndReason::Completed);
-        } else if self.clock.now_ns() >= self.duration_ns {
-            self.finished = Some(if self.end.is_time_only() {
-                EndReason::Completed
-            } else {
-                EndReason::Timeout
-            });
         }
     }
 
     /// The state now.
     pub fn snapshot(&self) -> Snapshot<'_> {
-        let pose = self.base.pose();
-        let grip = |i: usize| gripper_in_world(&pose, &self.arms[i].plant.hand_in_base_m());
+        let pose = self.phys.base.pose();
+        let grip = |i: usize| gripper_in_world(&pose, &self.phys.arms[i].plant.hand_in_base_m());
         let est = |i: usize| {
             self.arms[i]
                 .estimate
@@ -963,70 +679,33 @@ impl Runner {
                 .map_or_else(Vector3::zeros, |e| e.hand_force_n)
         };
         Snapshot {
-            step: self.clock.steps(),
-            t_ns: self.clock.now_ns(),
-            t_s: self.clock.now_s(),
+            step: self.phys.clock.steps(),
+            t_ns: self.phys.clock.now_ns(),
+            t_s: self.phys.clock.now_s(),
             pose,
-            body_twist: self.base.body_twist(),
+            body_twist: self.phys.base.body_twist(),
             twist_cmd: self.twist_cmd,
             twist_requested: self.twist_requested,
-            wheels: &self.wheels,
+            wheels: &self.phys.wheels,
             steering_state: self.steering.state(),
             reorientation_stops: self.steering.reorientation_stops(),
-            q_rad: [self.arms[0].plant.q_rad(), self.arms[1].plant.q_rad()],
+            q_rad: [
+                self.phys.arms[0].plant.q_rad(),
+                self.phys.arms[1].plant.q_rad(),
+            ],
             gripper_world_m: [grip(0), grip(1)],
-            force_world_n: self.force_world,
-            force_base_n: self.force_base,
+            force_world_n: self.phys.force_world,
+            force_base_n: self.phys.force_base,
             estimated_force_base_n: [est(0), est(1)],
-            footprint_clearance: self.last_footprint_clearance,
-            robot_clearance: self.last_robot_clearance,
-            operator_progress: self.operator_progress(),
+            footprint_clearance: self.phys.last_footprint_clearance,
+            robot_clearance: self.phys.last_robot_clearance,
+            operator_progress: self.phys.operator_progress(),
         }
     }
 
     /// The metrics so far.
     pub fn summary(&self) -> RunSummary {
-        let m = &self.metrics;
-        let duration_s = self.clock.now_s();
-        let path_length_m = self.base.path_length_m();
-        let steps = self.clock.steps();
-        RunSummary {
-            scenario: self.name.clone(),
-            seed: self.seed,
-            operator: self.operator_kind.to_string(),
-            completed: self.finished == Some(EndReason::Completed),
-            end_reason: self.finished.unwrap_or(EndReason::Timeout),
-            duration_s,
-            sim_steps: steps,
-            reorientation_stops: self.steering.reorientation_stops(),
-            reorientations: self.steering.reorientations(),
-            collisions: m.collisions,
-            footprint_collisions: m.footprint_collisions,
-            time_in_collision_s: m.collision_steps as f64 * self.dt_s,
-            min_clearance_m: m.min_clearance_m,
-            min_clearance_with_arms_m: m.min_clearance_with_arms_m,
-            peak_force_n: m.peak_force_n,
-            peak_estimated_force_n: m.peak_estimated_force_n,
-            mean_force_n: if steps > 0 {
-                m.force_sum_n / steps as f64
-            } else {
-                0.0
-            },
-            path_length_m,
-            mean_speed_mps: if duration_s > 0.0 {
-                path_length_m / duration_s
-            } else {
-                0.0
-            },
-            peak_speed_mps: m.peak_speed_mps,
-            final_pose: self.base.pose().into(),
-            estimator_invalid_count: m.estimator_invalid_count,
-            commands_lost: m.commands_lost,
-            watchdog_zero_steps: m.watchdog_zero_steps,
-            slip_rms_mps: self.base.slip_rms_mps(),
-            visits: self.visits.clone(),
-            operator_progress: self.operator_progress(),
-        }
+        self.phys.summary(self.counts())
     }
 }
 

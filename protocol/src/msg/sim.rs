@@ -33,6 +33,52 @@ impl Message for SimClock {
     }
 }
 
+/// A node's acknowledgement of a simulator tick (lockstep simulation,
+/// `<ns>/sim/tick_done/<node>`): every message the node publishes stamped at or before
+/// `tick_ns` has been put before this one. The simulator advances only when every
+/// participating node has acknowledged the current tick.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SimTickDone {
+    /// Envelope (`source` is the acknowledging node).
+    pub header: Header,
+    /// The `SimClock::sim_time_ns` acknowledged, ns.
+    pub tick_ns: u64,
+}
+
+impl Message for SimTickDone {
+    const KIND: &'static str = "sim_tick_done";
+
+    fn header(&self) -> &Header {
+        &self.header
+    }
+
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()
+    }
+}
+
+#[cfg(test)]
+mod tick_done_tests {
+    use super::*;
+    use crate::NodeName;
+    use crate::codec;
+
+    #[test]
+    fn tick_done_round_trips() {
+        let m = SimTickDone {
+            header: Header::new(NodeName::new("guide").unwrap(), 7, 5_000_000),
+            tick_ns: 5_000_000,
+        };
+        let bytes = codec::encode(&m).unwrap();
+        assert_eq!(codec::decode::<SimTickDone>(&bytes).unwrap(), m);
+        assert!(codec::decode::<SimTickDone>(&bytes[..bytes.len() - 1]).is_err());
+    }
+}
+
 /// A value per arm. On the wire: `{"left": ..., "right": ...}`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Sided<T> {

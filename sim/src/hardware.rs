@@ -1,0 +1,747 @@
+//! The simulated hardware: the physical world of a scenario (walls, both arm plants, the
+//! base plant, the operator, the metrics), and [`SimHardware`], which drives those plants
+//! from the CAN device emulators on a simulated bus instead of a built-in controller.
+//!
+//! [`Physics`] is shared by the built-in [`Runner`](crate::runner::Runner) (control core
+//! called directly, no CAN) and [`SimHardware`] (actuation from the [`DeviceSet`], the
+//! controllers being the real nodes on the other side of the bus), so both report the same
+//! [`RunSummary`] computed by the same code.
+//!
+//! # One [`SimHardware::step`] (1 ms by default)
+//!
+//! 1. Faults: `device_silent` windows silence (or revive) a device's transmitter.
+//! 2. Operator: forces at the grippers (guide, script), or the gamepad's stick twist at the
+//!    guidance rate (taken with [`SimHardware::take_gamepad_command`]).
+//! 3. Devices: the bus runs to now; every emulator gets the frames that reached it (the
+//!    hosts' frames queued with [`SimHardware::transmit`]) and queues its feedback and
+//!    heartbeats; the hosts' bus nodes collect what reached them
+//!    ([`SimHardware::take_received`]).
+//! 4. Actuation: each joint module's power-stage torque goes to its arm plant; each wheel
+//!    module's setpoint to the base plant.
+//! 5. Plants step, the measurements go back to the emulators, the clock advances, metrics.
+//!
+//! One physical bus: IRL-1 has a single 1 Mbps bus shared by the torso and base computers.
+//! Each host name given to [`SimHardware::new`] is a controller of its own on that one bus
+//! (so each host also sees the other's frames, as on the robot). `can_drop` is the bus's
+//! drop probability (seeded from the scenario's seed); `device_silent` silences one
+//! module's transmitter for a window.
+
+use handguide_control::guidance::Twist2;
+use handguide_control::kinematics::ArmModel;
+use handguide_protocol::can::{CanFrame, NodeId as CanNodeId};
+use handguide_protocol::robot::{ArmSide, Footprint, JointRole, VelocityLimits};
+use nalgebra::{Point2, Vector3};
+use serde::Serialize;
+
+use crate::arm_plant::{ArmPlant, ArmPlantParams, ExternalForce};
+use crate::base_plant::{BasePlant, WheelActual, WheelCommand};
+use crate::canbus::{BusConfig, BusStats, CanBus, FaultConfig, NodeId as BusNode, StampedFrame};
+use crate::clock::{Clock, SimClock};
+use crate::devices::{DeviceSet, DeviceSetConfig, JointSensors, WheelSensors};
+use crate::people::{GamepadOperator, Guide, ScriptedForces, f710_twist};
+use crate::runner::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
+use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario};
+use crate::world::{BodyCircle, Clearance, Pose2, World};
+
+fn setup(what: impl Into<String>) -> impl FnOnce(String) -> RunError {
+    let what = what.into();
+    move |message| RunError::Setup { what, message }
+}
+
+/// Counts that only the base's steering controller knows (the built-in one, or the base
+/// node's as reported in its `BaseState`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct ControlCounts {
+    /// Stops to reorient while moving.
+    pub reorientation_stops: u64,
+    /// Entries into reorientation.
+    pub reorientations: u64,
+}
+
+pub(crate) struct ArmBody {
+    pub(crate) plant: ArmPlant,
+    pub(crate) elbow: usize,
+    pub(crate) dof: usize,
+}
+
+pub(crate) enum OperatorState {
+    Guide(Box<Guide>),
+    Gamepad {
+        op: Box<GamepadOperator>,
+        limits: VelocityLimits,
+    },
+    Scripted {
+        forces: ScriptedForces,
+        end_s: f64,
+    },
+}
+
+#[derive(Default)]
+pub(crate) struct Metrics {
+    pub(crate) collisions: u64,
+    pub(crate) footprint_collisions: u64,
+    pub(crate) in_collision: bool,
+    pub(crate) footprint_in_collision: bool,
+    pub(crate) collision_steps: u64,
+    pub(crate) min_clearance_m: f64,
+    pub(crate) min_clearance_with_arms_m: f64,
+    pub(crate) peak_force_n: f64,
+    pub(crate) peak_estimated_force_n: f64,
+    pub(crate) force_sum_n: f64,
+    pub(crate) peak_speed_mps: f64,
+    pub(crate) estimator_invalid_count: u64,
+    pub(crate) commands_lost: u64,
+    pub(crate) watchdog_zero_steps: u64,
+}
+
+/// Hand point of one arm in the world.
+pub(crate) fn gripper_in_world(pose: &Pose2, hand_b: &Vector3<f64>) -> Vector3<f64> {
+    let p = pose.world_from_body(Point2::new(hand_b.x, hand_b.y));
+    Vector3::new(p.x, p.y, hand_b.z)
+}
+
+fn rotate_to_world(pose: &Pose2, v_b: &Vector3<f64>) -> Vector3<f64> {
+    let (s, c) = pose.yaw_rad.sin_cos();
+    Vector3::new(c * v_b.x - s * v_b.y, s * v_b.x + c * v_b.y, v_b.z)
+}
+
+const NO_CLEARANCE: Clearance = Clearance {
+    distance_m: f64::INFINITY,
+    wall: None,
+    robot_point: Point2::new(0.0, 0.0),
+    wall_point: Point2::new(0.0, 0.0),
+};
+
+/// The physical side of a run: world, plants, operator, clock, metrics and end conditions.
+pub(crate) struct Physics {
+    pub(crate) name: String,
+    pub(crate) seed: u64,
+    pub(crate) operator_kind: &'static str,
+    pub(crate) rates: Rates,
+    pub(crate) dt_s: f64,
+    pub(crate) duration_ns: u64,
+    pub(crate) guide_div: u64,
+    pub(crate) clock: SimClock,
+    pub(crate) world: World,
+    pub(crate) footprint: Footprint,
+    pub(crate) arms: [ArmBody; 2],
+    pub(crate) base: BasePlant,
+    pub(crate) wheels: [WheelActual; 4],
+    pub(crate) operator: OperatorState,
+    pub(crate) force_world: [Option<Vector3<f64>>; 2],
+    pub(crate) force_base: [Option<Vector3<f64>>; 2],
+    pub(crate) end: EndConditions,
+    pub(crate) visits: Vec<Visit>,
+    pub(crate) metrics: Metrics,
+    pub(crate) last_footprint_clearance: Clearance,
+    pub(crate) last_robot_clearance: Clearance,
+    pub(crate) finished: Option<EndReason>,
+    pub(crate) circles: Vec<BodyCircle>,
+}
+
+impl Physics {
+    /// Plants, world and operator of `scenario` (faults are the caller's business).
+    pub(crate) fn new(scenario: &Scenario) -> Result<Physics, RunError> {
+        let robot = &scenario.robot;
+        let file = &scenario.file;
+        let rates = file.rates;
+        let clock = SimClock::with_rate_hz(rates.physics_hz).map_err(|e| RunError::Setup {
+            what: "clock".into(),
+            message: e.to_string(),
+        })?;
+        let make_arm = |side: ArmSide| -> Result<ArmBody, RunError> {
+            let desc = robot.arms.get(side);
+            let model = ArmModel::new(desc, robot.gravity_mps2)
+                .map_err(|e| setup(format!("{side} arm model"))(e.to_string()))?;
+            let plant = ArmPlant::new(model, ArmPlantParams::default(), &scenario.arm_home_rad)
+                .map_err(|e| setup(format!("{side} arm plant"))(e.to_string()))?;
+            let dof = desc.joints.len();
+            Ok(ArmBody {
+                plant,
+                elbow: desc.joint_index(JointRole::Elbow).unwrap_or(dof - 1),
+                dof,
+            })
+        };
+        let arms = [make_arm(ArmSide::Left)?, make_arm(ArmSide::Right)?];
+        let base = BasePlant::new(&robot.base, scenario.start)
+            .map_err(|e| setup("base plant")(e.to_string()))?;
+        let wheels = base.wheels();
+
+        let path_points = |name: &str| -> Result<Vec<Point2<f64>>, RunError> {
+            scenario
+                .world
+                .path(name)
+                .map(|p| p.points().collect())
+                .ok_or_else(|| setup("operator")(format!("the world has no path {name:?}")))
+        };
+        let operator = match &scenario.operator {
+            Operator::Guide { hold, path, params } => OperatorState::Guide(Box::new(
+                Guide::new(*params, path_points(path)?, *hold, scenario.seed)
+                    .map_err(|e| setup("guide")(e.to_string()))?,
+            )),
+            Operator::Gamepad { path, params } => OperatorState::Gamepad {
+                op: Box::new(
+                    GamepadOperator::new(*params, path_points(path)?, scenario.seed)
+                        .map_err(|e| setup("gamepad operator")(e.to_string()))?,
+                ),
+                limits: robot.limits,
+            },
+            Operator::Scripted { segments } => OperatorState::Scripted {
+                end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
+                forces: ScriptedForces::new(segments.clone())
+                    .map_err(|e| setup("scripted forces")(e.to_string()))?,
+            },
+        };
+        let dt_s = clock.step_s();
+        Ok(Physics {
+            name: file.name.clone(),
+            seed: scenario.seed,
+            operator_kind: scenario.operator.kind(),
+            rates,
+            dt_s,
+            duration_ns: (file.duration_s * 1e9).round().min(u64::MAX as f64) as u64,
+            guide_div: rates.divider(rates.guidance_hz),
+            clock,
+            world: scenario.world.clone(),
+            footprint: robot.base.footprint,
+            arms,
+            base,
+            wheels,
+            operator,
+            force_world: [None; 2],
+            force_base: [None; 2],
+            end: file.end.clone(),
+            visits: Vec::new(),
+            metrics: Metrics {
+                min_clearance_m: f64::INFINITY,
+                min_clearance_with_arms_m: f64::INFINITY,
+                ..Metrics::default()
+            },
+            last_footprint_clearance: NO_CLEARANCE,
+            last_robot_clearance: NO_CLEARANCE,
+            finished: None,
+            circles: Vec::with_capacity(6),
+        })
+    }
+
+    /// The operator acts: forces on the hands (routed into the arm plants), or, for the
+    /// gamepad at the guidance rate, the raw F710 twist it asks for.
+    pub(crate) fn operator_phase(&mut self) -> Option<Twist2> {
+        let t_s = self.clock.now_s();
+        let k = self.clock.steps();
+        let pose = self.base.pose();
+        let mut gamepad = None;
+        match &mut self.operator {
+            OperatorState::Guide(guide) => {
+                let twist = self.base.body_twist();
+                let mut pos = [Vector3::zeros(); 2];
+                let mut vel = [Vector3::zeros(); 2];
+                for (i, arm) in self.arms.iter().enumerate() {
+                    let hand = arm.plant.hand_in_base_m();
+                    pos[i] = gripper_in_world(&pose, &hand);
+                    // Rigid motion of the hand point with the base plus the arm's own motion.
+                    let v_b = Vector3::new(
+                        twist.x_mps - twist.yaw_radps * hand.y,
+                        twist.y_mps + twist.yaw_radps * hand.x,
+                        0.0,
+                    ) + arm.plant.hand_velocity_base_mps();
+                    vel[i] = rotate_to_world(&pose, &v_b);
+                }
+                self.force_world = guide.step(t_s, self.dt_s, &pose, pos, vel);
+            }
+            OperatorState::Scripted { forces, .. } => {
+                self.force_world = forces.forces_at(t_s, &pose);
+            }
+            OperatorState::Gamepad { op, limits } => {
+                self.force_world = [None; 2];
+                if k.is_multiple_of(self.guide_div) {
+                    let dt = self.dt_s * self.guide_div as f64;
+                    let state = op.step(t_s, dt, &pose);
+                    gamepad = Some(f710_twist(&state, limits));
+                }
+            }
+        }
+        for i in 0..2 {
+            self.force_base[i] = self.force_world[i].map(|f| self.base.base_from_world_vector(f));
+            let plant = &mut self.arms[i].plant;
+            match self.force_base[i] {
+                Some(f) => plant.set_external_forces(&[ExternalForce::AtHand { force_base_n: f }]),
+                None => plant.set_external_forces(&[]),
+            }
+        }
+        gamepad
+    }
+
+    pub(crate) fn plant_phase(&mut self) {
+        for arm in &mut self.arms {
+            arm.plant.step(self.dt_s);
+        }
+        self.base.step(self.dt_s);
+        self.wheels = self.base.wheels();
+    }
+
+    pub(crate) fn operator_progress(&self) -> f64 {
+        match &self.operator {
+            OperatorState::Guide(g) => g.progress(),
+            OperatorState::Gamepad { op, .. } => op.progress(),
+            OperatorState::Scripted { end_s, .. } => {
+                if *end_s > 0.0 {
+                    (self.clock.now_s() / end_s).min(1.0)
+                } else {
+                    1.0
+                }
+            }
+        }
+    }
+
+    fn operator_finished(&self) -> bool {
+        match &self.operator {
+            OperatorState::Guide(g) => g.finished(),
+            OperatorState::Gamepad { op, .. } => op.finished(),
+            OperatorState::Scripted { end_s, .. } => self.clock.now_s() >= *end_s,
+        }
+    }
+
+    pub(crate) fn update_metrics(&mut self, estimated_force_n: [Option<f64>; 2]) {
+        let pose = self.base.pose();
+        self.circles.clear();
+        for arm in &self.arms {
+            let poses = arm.plant.poses();
+            let elbow = poses.joint_origin_m(arm.elbow);
+            let hand = poses.hand_position_m();
+            let mid = (elbow + hand) * 0.5;
+            for (p, r) in [
+                (elbow, FOREARM_RADIUS_M),
+                (mid, FOREARM_RADIUS_M),
+                (hand, GRIPPER_RADIUS_M),
+            ] {
+                self.circles.push(BodyCircle {
+                    x_m: p.x,
+                    y_m: p.y,
+                    radius_m: r,
+                });
+            }
+        }
+        let fc = self.world.footprint_clearance(&self.footprint, &pose);
+        let ac = self.world.body_circles_clearance(&pose, &self.circles);
+        let rc = if ac.distance_m < fc.distance_m {
+            ac
+        } else {
+            fc
+        };
+        let m = &mut self.metrics;
+        m.min_clearance_m = m.min_clearance_m.min(fc.distance_m);
+        m.min_clearance_with_arms_m = m.min_clearance_with_arms_m.min(rc.distance_m);
+        let hit = rc.is_collision();
+        if hit && !m.in_collision {
+            m.collisions += 1;
+        }
+        if hit {
+            m.collision_steps += 1;
+        }
+        m.in_collision = hit;
+        let fhit = fc.is_collision();
+        if fhit && !m.footprint_in_collision {
+            m.footprint_collisions += 1;
+        }
+        m.footprint_in_collision = fhit;
+        let mut sum = 0.0;
+        for f in self.force_world.iter().flatten() {
+            let n = f.norm();
+            m.peak_force_n = m.peak_force_n.max(n);
+            sum += n;
+        }
+        m.force_sum_n += sum;
+        for n in estimated_force_n.into_iter().flatten() {
+            m.peak_estimated_force_n = m.peak_estimated_force_n.max(n);
+        }
+        m.peak_speed_mps = m
+            .peak_speed_mps
+            .max(self.base.body_twist().linear_speed_mps());
+        self.last_footprint_clearance = fc;
+        self.last_robot_clearance = rc;
+
+        // End conditions.
+        let centre = pose.position();
+        let t_s = self.clock.now_s();
+        let visited = self.visits.len();
+        if let Some(next) = self.end.after_visiting.get(visited)
+            && self.world.region(next).is_some_and(|r| r.contains(centre))
+        {
+            self.visits.push(Visit {
+                region: next.clone(),
+                t_s,
+            });
+        }
+        let visits_done = self.visits.len() >= self.end.after_visiting.len();
+        let region_ok = match &self.end.in_region {
+            Some(r) => visits_done && self.world.region(r).is_some_and(|r| r.contains(centre)),
+            None => true,
+        };
+        let operator_ok = !self.end.operator_finished || self.operator_finished();
+        let done = !self.end.is_time_only() && visits_done && region_ok && operator_ok;
+        if done {
+            if let Some(r) = &self.end.in_region
+                && !self.visits.iter().any(|v| &v.region == r)
+            {
+                self.visits.push(Visit {
+                    region: r.clone(),
+                    t_s,
+                });
+            }
+            self.finished = Some(EndReason::Completed);
+        } else if self.clock.now_ns() >= self.duration_ns {
+            self.finished = Some(if self.end.is_time_only() {
+                EndReason::Completed
+            } else {
+                EndReason::Timeout
+            });
+        }
+    }
+
+    /// The metrics so far; the steering counts come from whoever runs the steering.
+    pub(crate) fn summary(&self, counts: ControlCounts) -> RunSummary {
+        let m = &self.metrics;
+        let duration_s = self.clock.now_s();
+        let path_length_m = self.base.path_length_m();
+        let steps = self.clock.steps();
+        RunSummary {
+            scenario: self.name.clone(),
+            seed: self.seed,
+            operator: self.operator_kind.to_string(),
+            completed: self.finished == Some(EndReason::Completed),
+            end_reason: self.finished.unwrap_or(EndReason::Timeout),
+            duration_s,
+            sim_steps: steps,
+            reorientation_stops: counts.reorientation_stops,
+            reorientations: counts.reorientations,
+            collisions: m.collisions,
+            footprint_collisions: m.footprint_collisions,
+            time_in_collision_s: m.collision_steps as f64 * self.dt_s,
+            min_clearance_m: m.min_clearance_m,
+            min_clearance_with_arms_m: m.min_clearance_with_arms_m,
+            peak_force_n: m.peak_force_n,
+            peak_estimated_force_n: m.peak_estimated_force_n,
+            mean_force_n: if steps > 0 {
+                m.force_sum_n / steps as f64
+            } else {
+                0.0
+            },
+            path_length_m,
+            mean_speed_mps: if duration_s > 0.0 {
+                path_length_m / duration_s
+            } else {
+                0.0
+            },
+            peak_speed_mps: m.peak_speed_mps,
+            final_pose: self.base.pose().into(),
+            estimator_invalid_count: m.estimator_invalid_count,
+            commands_lost: m.commands_lost,
+            watchdog_zero_steps: m.watchdog_zero_steps,
+            slip_rms_mps: self.base.slip_rms_mps(),
+            visits: self.visits.clone(),
+            operator_progress: self.operator_progress(),
+        }
+    }
+}
+
+/// A device falls silent in a window (`device_silent`).
+#[derive(Debug, Clone, Copy)]
+struct SilentWindow {
+    node: CanNodeId,
+    at_s: f64,
+    until_s: Option<f64>,
+    applied: bool,
+}
+
+/// The simulated robot hardware: [`Physics`] driven by the CAN device emulators, with the
+/// hosts (the real nodes, over a tunnel) attached to the bus. See the module docs.
+pub struct SimHardware {
+    phys: Physics,
+    bus: CanBus,
+    devices: DeviceSet,
+    hosts: Vec<(String, BusNode)>,
+    received: Vec<Vec<StampedFrame>>,
+    silent: Vec<SilentWindow>,
+    counts: ControlCounts,
+    gamepad: Option<Twist2>,
+    joint_scratch: Vec<JointSensors>,
+    tau_scratch: Vec<f64>,
+    tx_refused: u64,
+}
+
+impl SimHardware {
+    /// The hardware of `scenario`, with one host controller on the bus per name in `hosts`
+    /// (e.g. `["torso", "base"]`). Every scenario fault is supported except the built-in
+    /// controller's own (`command_loss`, `joint_noise`, `arm_sensor_fault`: those concern
+    /// the nodes, which are not simulated here), which are refused.
+    pub fn new(scenario: &Scenario, hosts: &[&str]) -> Result<SimHardware, RunError> {
+        let mut drop = 0.0f64;
+        let mut silent = Vec::new();
+        for (i, f) in scenario.file.faults.iter().enumerate() {
+            match *f {
+                Fault::CanDrop { fraction } => drop = 1.0 - (1.0 - drop) * (1.0 - fraction),
+                Fault::DeviceSilent {
+                    can_node,
+                    at_s,
+                    until_s,
+                } => silent.push(SilentWindow {
+                    node: CanNodeId::new(can_node)
+                        .map_err(|e| setup(format!("faults[{i}]"))(e.to_string()))?,
+                    at_s,
+                    until_s,
+                    applied: false,
+                }),
+                _ => {
+                    return Err(RunError::Unsupported {
+                        field: format!("faults[{i}]"),
+                        kind: f.kind(),
+                        reason: "acts on the built-in controller's inputs; with the CAN \
+                                 hardware the controllers are the nodes (use a node-side fault)",
+                    });
+                }
+            }
+        }
+        let phys = Physics::new(scenario)?;
+        let mut bus = CanBus::new(BusConfig {
+            seed: scenario.seed ^ 0xbb67_ae85_84ca_a73b,
+            faults: FaultConfig {
+                drop_probability: drop,
+                error_probability: 0.0,
+            },
+            ..BusConfig::default()
+        })
+        .map_err(|e| setup("CAN bus")(e.to_string()))?;
+        let devices = DeviceSet::new(&scenario.robot, &mut bus, DeviceSetConfig::default())
+            .map_err(|e| setup("CAN devices")(e.to_string()))?;
+        let mut host_nodes = Vec::new();
+        for h in hosts {
+            let node = bus
+                .attach(format!("host_{h}"))
+                .map_err(|e| setup("CAN bus")(e.to_string()))?;
+            host_nodes.push(((*h).to_owned(), node));
+        }
+        let mut hw = SimHardware {
+            received: vec![Vec::new(); host_nodes.len()],
+            hosts: host_nodes,
+            phys,
+            bus,
+            devices,
+            silent,
+            counts: ControlCounts::default(),
+            gamepad: None,
+            joint_scratch: Vec::new(),
+            tau_scratch: Vec::new(),
+            tx_refused: 0,
+        };
+        hw.feed_sensors();
+        hw.phys.update_metrics([None; 2]);
+        Ok(hw)
+    }
+
+    /// The host names, in the order of [`SimHardware::new`].
+    pub fn hosts(&self) -> impl Iterator<Item = &str> {
+        self.hosts.iter().map(|(n, _)| n.as_str())
+    }
+
+    /// Index of host `name`.
+    pub fn host_index(&self, name: &str) -> Option<usize> {
+        self.hosts.iter().position(|(n, _)| n == name)
+    }
+
+    /// Queues frames from host `host` (index) on the bus at `at_ns` (not before the bus's
+    /// current time). Frames the bus refuses (queue full, bus-off) are counted and dropped.
+    pub fn transmit(&mut self, host: usize, frames: &[CanFrame], at_ns: u64) {
+        let Some(&(_, node)) = self.hosts.get(host) else {
+            return;
+        };
+        for f in frames {
+            if self.bus.transmit(node, *f, at_ns).is_err() {
+                self.tx_refused += 1;
+            }
+        }
+    }
+
+    /// Frames that reached host `host` since the last call, in bus order.
+    pub fn take_received(&mut self, host: usize) -> Vec<StampedFrame> {
+        self.received
+            .get_mut(host)
+            .map(std::mem::take)
+            .unwrap_or_default()
+    }
+
+    /// The gamepad operator's latest raw stick twist (once per guidance period), if any.
+    pub fn take_gamepad_command(&mut self) -> Option<Twist2> {
+        self.gamepad.take()
+    }
+
+    /// The steering counts as the base node reports them (for the summary).
+    pub fn set_control_counts(&mut self, counts: ControlCounts) {
+        self.counts = counts;
+    }
+
+    /// One physics step (nothing once the run has ended). Returns whether the run goes on.
+    pub fn step(&mut self) -> bool {
+        if self.phys.finished.is_some() {
+            return false;
+        }
+        let now = self.phys.clock.now_ns();
+        let t_s = self.phys.clock.now_s();
+        for w in &mut self.silent {
+            let on = t_s >= w.at_s && w.until_s.is_none_or(|u| t_s < u);
+            if on != w.applied {
+                w.applied = on;
+                let _ = self.devices.set_silent(&mut self.bus, w.node, on);
+            }
+        }
+        if let Some(tw) = self.phys.operator_phase() {
+            self.gamepad = Some(tw);
+        }
+        self.devices.step(&mut self.bus, now);
+        for (i, (_, node)) in self.hosts.iter().enumerate() {
+            while let Some(f) = self.bus.recv(*node) {
+                self.received[i].push(f);
+            }
+        }
+        for side in ArmSide::BOTH {
+            let arm = &mut self.phys.arms[side as usize];
+            self.tau_scratch.clear();
+            self.tau_scratch.extend(
+                self.devices
+                    .arm(side)
+                    .map(|j| j.actuator_command().torque_nm),
+            );
+            self.tau_scratch.resize(arm.dof, 0.0);
+            if arm.plant.set_torque_command_nm(&self.tau_scratch).is_err() {
+                self.tau_scratch.fill(0.0);
+                let _ = arm.plant.set_torque_command_nm(&self.tau_scratch);
+            }
+        }
+        let mut cmds = [WheelCommand {
+            steer_rad: 0.0,
+            drive_mps: 0.0,
+        }; 4];
+        for (c, w) in cmds.iter_mut().zip(self.devices.wheels()) {
+            let sp = w.setpoint();
+            *c = WheelCommand {
+                steer_rad: sp.steer_rad,
+                drive_mps: sp.drive_mps,
+            };
+        }
+        self.phys.base.set_wheel_commands(&cmds);
+        self.phys.plant_phase();
+        self.feed_sensors();
+        self.phys.clock.advance();
+        self.phys.update_metrics([None; 2]);
+        self.phys.finished.is_none()
+    }
+
+    fn feed_sensors(&mut self) {
+        for side in ArmSide::BOTH {
+            let plant = &self.phys.arms[side as usize].plant;
+            self.joint_scratch.clear();
+            for j in 0..plant.q_rad().len() {
+                self.joint_scratch.push(JointSensors {
+                    position_rad: plant.q_rad()[j],
+                    velocity_radps: plant.qd_radps()[j],
+                    torque_nm: plant.actuator_torque_nm()[j],
+                });
+            }
+            let _ = self.devices.update_arm_sensors(side, &self.joint_scratch);
+        }
+        let wheels: Vec<WheelSensors> = self
+            .phys
+            .wheels
+            .iter()
+            .map(|w| WheelSensors {
+                steer_rad: w.steer_rad,
+                drive_mps: w.drive_mps,
+                steer_torque_nm: 0.0,
+            })
+            .collect();
+        let _ = self.devices.update_wheel_sensors(&wheels);
+    }
+
+    /// The metrics so far (steering counts as last set).
+    pub fn summary(&self) -> RunSummary {
+        self.phys.summary(self.counts)
+    }
+
+    /// Simulated time now, ns.
+    pub fn now_ns(&self) -> u64 {
+        self.phys.clock.now_ns()
+    }
+
+    /// The simulator's clock.
+    pub fn clock(&self) -> &SimClock {
+        &self.phys.clock
+    }
+
+    /// Physics step period, ns.
+    pub fn step_ns(&self) -> u64 {
+        self.phys.clock.step_ns()
+    }
+
+    /// The rates of the scenario.
+    pub fn rates(&self) -> Rates {
+        self.phys.rates
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.phys.world
+    }
+
+    /// The base plant.
+    pub fn base(&self) -> &BasePlant {
+        &self.phys.base
+    }
+
+    /// The arm plant of `side`.
+    pub fn arm(&self, side: ArmSide) -> &ArmPlant {
+        &self.phys.arms[side as usize].plant
+    }
+
+    /// Force the operator applies at each gripper now, in `{B}` (`[left, right]`).
+    pub fn force_base_n(&self) -> [Option<Vector3<f64>>; 2] {
+        self.phys.force_base
+    }
+
+    /// The chassis clearance after the last step.
+    pub fn footprint_clearance(&self) -> Clearance {
+        self.phys.last_footprint_clearance
+    }
+
+    /// `Some` once the run has ended.
+    pub fn finished(&self) -> Option<EndReason> {
+        self.phys.finished
+    }
+
+    /// Operator progress (0..1).
+    pub fn operator_progress(&self) -> f64 {
+        self.phys.operator_progress()
+    }
+
+    /// The guide's position in the world, when the operator is a guide.
+    pub fn guide_position(&self) -> Option<Point2<f64>> {
+        match &self.phys.operator {
+            OperatorState::Guide(g) => Some(g.position_m()),
+            _ => None,
+        }
+    }
+
+    /// Bus statistics.
+    pub fn bus_stats(&self) -> BusStats {
+        self.bus.stats()
+    }
+
+    /// Host frames the bus refused (full queue, bus-off).
+    pub fn tx_refused(&self) -> u64 {
+        self.tx_refused
+    }
+
+    /// The device emulators.
+    pub fn devices(&self) -> &DeviceSet {
+        &self.devices
+    }
+}
