@@ -10,12 +10,20 @@
 //! - [`can_backend`]: SocketCAN, the simulated bus over Zenoh, loopback.
 //! - [`runtime`]: shutdown, node context, errors.
 //! - [`base`]: the base node (arbitration, limits, watchdog, e-stop, steering, odometry).
+//! - [`arm`]: the arm node (joint modules on CAN, impedance + gravity, joint states).
+//! - [`guide`]: the guide node (joint states → force estimates → guide command).
+//! - [`teleop`]: the teleop node (evdev gamepad → F710 mapping → teleop command).
+//! - [`params`]: run-time parameters (the `<ns>/param/<node>` queryable).
 //!
 //! Node list, keys and the watchdog proof: `docs/NODES.md`.
 
+pub mod arm;
 pub mod base;
 pub mod can_backend;
 pub mod clock;
+pub mod guide;
 pub mod io;
+pub mod params;
 pub mod runtime;
+pub mod teleop;
 pub mod zenoh_config;

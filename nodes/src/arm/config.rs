@@ -1,0 +1,124 @@
+//! The arm node's configuration file (`deploy/nodes/arm.toml`).
+
+use std::path::{Path, PathBuf};
+
+use handguide_protocol::can::schedule::DEFAULT_EXCHANGE_RATE_HZ;
+use handguide_protocol::msg::ArmSide;
+use serde::Deserialize;
+
+use super::core::ArmCoreConfig;
+use crate::base::ClockKind;
+use crate::can_backend::CanBackendSpec;
+use crate::params::load_toml;
+use crate::runtime::NodeError;
+
+const MS: u64 = 1_000_000;
+
+/// Everything in an arm node config file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmNodeConfig {
+    /// Zenoh key namespace (the robot's name).
+    pub namespace: String,
+    /// Node name.
+    pub node: String,
+    /// Robot description file; absent: the built-in IRL-1.
+    pub robot: Option<PathBuf>,
+    /// CAN backend: `socketcan:<ifname>`, `sim:<bus>` or `loopback`.
+    pub can: String,
+    /// Zenoh JSON5 config file (the `--zenoh-config` flag overrides it).
+    pub zenoh: Option<PathBuf>,
+    /// Wall or simulated clock.
+    pub clock: ClockKind,
+    /// The arms this node drives (both by default: one process owns the torso's CAN host id).
+    pub arms: Vec<ArmSide>,
+    /// Control loop rate, Hz (a multiple of `exchange_rate_hz`, ≤ 2000).
+    pub control_rate_hz: f64,
+    /// CAN command exchange rate, Hz (the protocol schedule's 200 Hz: 54.8 % worst-case load).
+    pub exchange_rate_hz: f64,
+    /// A joint whose last feedback is older than this makes its arm stale, ms.
+    pub feedback_timeout_ms: u64,
+    /// E-stop resets stamped older than this are refused, ms.
+    pub max_age_ms: u64,
+    /// E-stop resets stamped further ahead than this are refused, ms.
+    pub max_future_ms: u64,
+    /// Diagnostics period, ms.
+    pub diag_period_ms: u64,
+}
+
+impl Default for ArmNodeConfig {
+    fn default() -> Self {
+        ArmNodeConfig {
+            namespace: "irl1".into(),
+            node: "arm".into(),
+            robot: None,
+            can: "loopback".into(),
+            zenoh: None,
+            clock: ClockKind::Wall,
+            arms: ArmSide::BOTH.to_vec(),
+            control_rate_hz: 1000.0,
+            exchange_rate_hz: DEFAULT_EXCHANGE_RATE_HZ,
+            feedback_timeout_ms: 20,
+            max_age_ms: 100,
+            max_future_ms: 20,
+            diag_period_ms: 1000,
+        }
+    }
+}
+
+impl ArmNodeConfig {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, NodeError> {
+        let c: ArmNodeConfig = load_toml(path)?;
+        c.can_spec()?;
+        c.core_config()?;
+        Ok(c)
+    }
+
+    /// The CAN backend asked for.
+    pub fn can_spec(&self) -> Result<CanBackendSpec, NodeError> {
+        self.can
+            .parse()
+            .map_err(|e: crate::can_backend::BadCanSpec| NodeError::Config(format!("`can`: {e}")))
+    }
+
+    /// The core's configuration, validated.
+    pub fn core_config(&self) -> Result<ArmCoreConfig, NodeError> {
+        let bad = |m: String| Err(NodeError::Config(m));
+        let (c, x) = (self.control_rate_hz, self.exchange_rate_hz);
+        if !(c.is_finite() && (100.0..=2000.0).contains(&c)) {
+            return bad(format!("`control_rate_hz` = {c} must be in 100..=2000"));
+        }
+        if !(x.is_finite() && (10.0..=c).contains(&x)) {
+            return bad(format!(
+                "`exchange_rate_hz` = {x} must be in 10..=control_rate_hz"
+            ));
+        }
+        let ratio = c / x;
+        if (ratio - ratio.round()).abs() > 1e-9 {
+            return bad(format!(
+                "`control_rate_hz` {c} must be a multiple of `exchange_rate_hz` {x}"
+            ));
+        }
+        let period_ns = (1e9 / c).round() as u64;
+        let exchange_ns = period_ns * ratio.round() as u64;
+        let timeout_ns = self.feedback_timeout_ms.saturating_mul(MS);
+        if timeout_ns < 2 * exchange_ns || timeout_ns > 100 * MS {
+            return bad(format!(
+                "`feedback_timeout_ms` = {} must be in [2 exchange periods, 100]",
+                self.feedback_timeout_ms
+            ));
+        }
+        if self.arms.is_empty() {
+            return bad("`arms` is empty".into());
+        }
+        let mut arms = self.arms.clone();
+        arms.dedup();
+        Ok(ArmCoreConfig {
+            period_ns,
+            exchange_every: ratio.round() as u32,
+            feedback_timeout_ns: timeout_ns,
+            arms,
+        })
+    }
+}

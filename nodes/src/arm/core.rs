@@ -1,0 +1,642 @@
+//! The arm node's pure core: joint feedback from CAN → joint impedance with gravity
+//! compensation → torque setpoints on CAN, and each arm's joint state for the guide node.
+//!
+//! # Rates
+//!
+//! [`ArmCore::tick`] runs at the control rate (1 kHz) on the freshest feedback; every
+//! `exchange_every`-th tick (5: the protocol schedule's 200 Hz, `can::schedule`) it sends one
+//! [`JointCommand`] per joint with the torque computed on that tick. The modules answer on
+//! their own 200 Hz schedule. An arm's [`JointState`] is published once per complete new set
+//! of feedback (every joint of the arm heard since the last one): at the exchange rate, with
+//! the least latency, and never twice from the same measurements. Host heartbeat and the
+//! joints' [`JointGains`] (all zero: the host closes the impedance loop, the modules are
+//! torque actuators) go out at 10 Hz, as the schedule counts them.
+//!
+//! # When an arm is not controlled
+//!
+//! Each tick every arm gets one [`ArmHealth`]. Only `Following` and `Enabling` send the
+//! impedance torques; every other verdict sends `JointCommand { torque 0, enable: false }` to
+//! every joint of that arm (the module's safe state: power stage off, or its passive brake),
+//! and no joint state is published for it. `Following` alone publishes joint states: the
+//! deflections only measure a force while every joint follows the impedance law.
+//!
+//! | verdict | when |
+//! |---|---|
+//! | `EStopped` | the e-stop is latched |
+//! | `DeviceSilent` | a joint's heartbeat has been silent for 300 ms |
+//! | `Stale` | a joint's latest feedback is older than `feedback_timeout` (or never came) |
+//! | `DeviceFault` | a joint reports a fault (status bit or heartbeat) |
+//! | `ControlFault` | the impedance law refused the inputs (non-finite), or an encode failed |
+//! | `Enabling` | commands are going out, some joint is not yet enabled |
+//! | `Following` | every joint is enabled and following |
+//!
+//! A module that faulted because this host went quiet (`CommandTimeout`, `HostSilent`: a
+//! restart, a stall) is reset and started again once its feedback is fresh, at most once per
+//! second; any other fault needs a person (the node only reports it).
+
+use handguide_control::impedance::{ImpedanceController, JointGains as ImpedanceGains};
+use handguide_control::kinematics::ArmModel;
+use handguide_protocol::can::heartbeat::HEARTBEAT_RATE_HZ;
+use handguide_protocol::can::{
+    AnyFrame, CanFrame, DeviceFrame, FaultCode, Heartbeat, JointCommand, JointFeedback, JointGains,
+    NodeAction, NodeCommand, NodeId, NodeState, TORSO_HOST, decode_any,
+};
+use handguide_protocol::msg::diag::names;
+use handguide_protocol::msg::{ArmSide, EStop, EStopAction, JointState, ParamValue};
+use handguide_protocol::robot::RobotDescription;
+use handguide_protocol::{Header, NodeName};
+use handguide_sim::devices::{HostMonitor, MonitorEvent};
+
+use crate::io::Counters;
+use crate::params::{ParamError, Params, as_bool, as_f64, check_range};
+
+const MS: u64 = 1_000_000;
+/// Least time between two automatic resets of one module.
+const RESET_INTERVAL_NS: u64 = 1_000 * MS;
+
+/// What the core needs besides the robot description.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmCoreConfig {
+    /// Control period, ns (1 ms).
+    pub period_ns: u64,
+    /// Ticks per CAN exchange (5: 200 Hz at 1 kHz).
+    pub exchange_every: u32,
+    /// Feedback staleness limit, ns.
+    pub feedback_timeout_ns: u64,
+    /// The arms driven.
+    pub arms: Vec<ArmSide>,
+}
+
+impl Default for ArmCoreConfig {
+    fn default() -> Self {
+        ArmCoreConfig {
+            period_ns: MS,
+            exchange_every: 5,
+            feedback_timeout_ns: 20 * MS,
+            arms: ArmSide::BOTH.to_vec(),
+        }
+    }
+}
+
+/// What became of one arm this tick (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmHealth {
+    /// Impedance torques out, every joint following: joint states published.
+    Following,
+    /// Impedance torques out, some joint not enabled yet.
+    Enabling,
+    /// Some joint's feedback is missing or too old.
+    Stale,
+    /// Some joint's heartbeat is silent.
+    DeviceSilent,
+    /// Some joint reports a fault.
+    DeviceFault,
+    /// The law or the encoder refused.
+    ControlFault,
+    /// The e-stop is latched.
+    EStopped,
+}
+
+impl ArmHealth {
+    fn commands_torque(self) -> bool {
+        matches!(self, ArmHealth::Following | ArmHealth::Enabling)
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Joint {
+    node: NodeId,
+    feedback: Option<JointFeedback>,
+    rx_ns: u64,
+    /// Heard since the arm's last joint state.
+    new: bool,
+    last_reset_ns: Option<u64>,
+}
+
+#[derive(Debug, Clone)]
+struct Arm {
+    side: ArmSide,
+    ctl: ImpedanceController,
+    joints: Vec<Joint>,
+    tau_nm: Vec<f64>,
+    health: ArmHealth,
+}
+
+/// One tick's output.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ArmTick {
+    /// Frames to send now, in order.
+    pub frames: Vec<CanFrame>,
+    /// Joint states to publish (headers to be stamped).
+    pub joint_states: Vec<JointState>,
+    /// This tick was a CAN exchange.
+    pub exchanged: bool,
+}
+
+/// Feedback → torque logic of the arm node (both arms, one CAN host id).
+#[derive(Debug, Clone)]
+pub struct ArmCore {
+    config: ArmCoreConfig,
+    arms: Vec<Arm>,
+    monitor: Option<HostMonitor>,
+    ticks: u64,
+    next_slow_ns: u64,
+    heartbeat_counter: u8,
+    estop_latched: bool,
+    estop_frames_due: bool,
+    start_frames_due: bool,
+    counters: Counters,
+}
+
+fn placeholder() -> NodeName {
+    NodeName::new("arm").unwrap_or_else(|_| unreachable!("\"arm\" is a valid node name"))
+}
+
+fn refused(e: impl std::fmt::Display) -> ParamError {
+    ParamError::Refused(e.to_string())
+}
+
+impl ArmCore {
+    /// A core for the configured arms of `robot`.
+    pub fn new(robot: &RobotDescription, config: ArmCoreConfig) -> Result<Self, String> {
+        let mut arms = Vec::new();
+        for side in &config.arms {
+            let desc = robot.arms.get(*side);
+            let model =
+                ArmModel::new(desc, robot.gravity_mps2).map_err(|e| format!("{side} arm: {e}"))?;
+            let joints = desc
+                .joints
+                .iter()
+                .map(|j| {
+                    NodeId::new(j.can_node)
+                        .map(|node| Joint {
+                            node,
+                            feedback: None,
+                            rx_ns: 0,
+                            new: false,
+                            last_reset_ns: None,
+                        })
+                        .map_err(|e| format!("{side} arm joint {}: {e}", j.name))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            arms.push(Arm {
+                side: *side,
+                tau_nm: vec![0.0; joints.len()],
+                ctl: ImpedanceController::new(model),
+                joints,
+                health: ArmHealth::Stale,
+            });
+        }
+        if config.exchange_every == 0 {
+            return Err("exchange_every must be >= 1".into());
+        }
+        Ok(ArmCore {
+            config,
+            arms,
+            monitor: None,
+            ticks: 0,
+            next_slow_ns: 0,
+            heartbeat_counter: 0,
+            estop_latched: false,
+            estop_frames_due: false,
+            start_frames_due: false,
+            counters: Counters::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ArmCoreConfig {
+        &self.config
+    }
+
+    /// The core's counters (`can.*`, `arm.*`).
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The verdict of `side` at the last tick (`None`: not driven).
+    pub fn health(&self, side: ArmSide) -> Option<ArmHealth> {
+        self.arms.iter().find(|a| a.side == side).map(|a| a.health)
+    }
+
+    /// The last torques computed for `side` (zero while not commanding).
+    pub fn torques_nm(&self, side: ArmSide) -> Option<&[f64]> {
+        self.arms
+            .iter()
+            .find(|a| a.side == side)
+            .map(|a| a.tau_nm.as_slice())
+    }
+
+    /// Whether the e-stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
+    }
+
+    /// An e-stop message (engage: obeyed even if late; reset: the caller checks freshness).
+    pub fn on_estop(&mut self, e: &EStop) {
+        match e.action {
+            EStopAction::Engage => {
+                if !self.estop_latched {
+                    self.counters.incr("estop.engaged");
+                }
+                self.estop_latched = true;
+                self.estop_frames_due = true;
+            }
+            EStopAction::Reset => {
+                if self.estop_latched {
+                    self.counters.incr("estop.resets");
+                    self.start_frames_due = true;
+                }
+                self.estop_latched = false;
+            }
+        }
+    }
+
+    /// A frame from the bus, received at `now_ns`.
+    pub fn on_can_frame(&mut self, frame: &CanFrame, now_ns: u64) {
+        self.counters.incr(names::CAN_RX_FRAMES);
+        self.monitor(now_ns).observe(frame, now_ns);
+        match decode_any(frame) {
+            Ok(AnyFrame::JointFeedback(node, fb)) => {
+                for j in self.arms.iter_mut().flat_map(|a| a.joints.iter_mut()) {
+                    if j.node == node {
+                        j.feedback = Some(fb);
+                        j.rx_ns = now_ns;
+                        j.new = true;
+                    }
+                }
+            }
+            Ok(_) => {}
+            Err(_) => self.counters.incr(names::CAN_RX_INVALID),
+        }
+    }
+
+    /// Counts a CAN error frame.
+    pub fn on_can_error(&mut self, bus_off: bool) {
+        self.counters.incr(names::CAN_ERROR_FRAMES);
+        if bus_off {
+            self.counters.incr(names::CAN_BUS_OFF);
+        }
+    }
+
+    /// The heartbeat monitor, started at the first frame or tick.
+    fn monitor(&mut self, now_ns: u64) -> &mut HostMonitor {
+        let nodes: Vec<NodeId> = self.all_nodes().collect();
+        self.monitor
+            .get_or_insert_with(|| HostMonitor::new(nodes, now_ns))
+    }
+
+    fn all_nodes(&self) -> impl Iterator<Item = NodeId> + '_ {
+        self.arms
+            .iter()
+            .flat_map(|a| a.joints.iter().map(|j| j.node))
+    }
+
+    /// One control tick at `now_ns`.
+    pub fn tick(&mut self, now_ns: u64) -> ArmTick {
+        for ev in self.monitor(now_ns).poll(now_ns) {
+            match ev {
+                MonitorEvent::Lost { node, .. } => {
+                    self.counters.incr(names::CAN_DEVICE_SILENT);
+                    tracing::warn!(node = node.get(), "joint module silent");
+                }
+                MonitorEvent::Recovered { node, .. } => {
+                    tracing::info!(node = node.get(), "joint module heard again");
+                }
+                MonitorEvent::Hung { node, .. } => {
+                    self.counters.incr("can.device_hung");
+                    tracing::warn!(node = node.get(), "joint module heartbeat counter stuck");
+                }
+            }
+        }
+        let exchanged = self
+            .ticks
+            .is_multiple_of(u64::from(self.config.exchange_every));
+        self.ticks += 1;
+        let mut out = ArmTick {
+            exchanged,
+            ..ArmTick::default()
+        };
+
+        for i in 0..self.arms.len() {
+            let health = self.control(i, now_ns);
+            let arm = &mut self.arms[i];
+            if arm.health != health {
+                tracing::info!(side = %arm.side, from = ?arm.health, to = ?health, "arm state");
+            }
+            arm.health = health;
+            if exchanged {
+                self.exchange(i, &mut out.frames);
+            }
+            if self.arms[i].health == ArmHealth::Following {
+                let arm = &mut self.arms[i];
+                if arm.joints.iter().all(|j| j.new) {
+                    out.joint_states.push(joint_state(arm));
+                    for j in &mut arm.joints {
+                        j.new = false;
+                    }
+                }
+            }
+        }
+        self.node_commands(now_ns, &mut out.frames);
+        if now_ns >= self.next_slow_ns {
+            self.next_slow_ns = now_ns + (1e9 / HEARTBEAT_RATE_HZ) as u64;
+            self.slow_frames(&mut out.frames);
+        }
+        self.counters
+            .add(names::CAN_TX_FRAMES, out.frames.len() as u64);
+        out
+    }
+
+    /// Decides the arm's verdict and computes its torques.
+    fn control(&mut self, i: usize, now_ns: u64) -> ArmHealth {
+        let timeout = self.config.feedback_timeout_ns;
+        let monitor = self.monitor.as_ref();
+        let arm = &mut self.arms[i];
+        arm.tau_nm.fill(0.0);
+        if self.estop_latched {
+            return ArmHealth::EStopped;
+        }
+        if arm
+            .joints
+            .iter()
+            .any(|j| monitor.is_some_and(|m| m.is_silent(j.node, now_ns)))
+        {
+            return ArmHealth::DeviceSilent;
+        }
+        let mut q = [0.0; 8];
+        let mut qd = [0.0; 8];
+        let n = arm.joints.len().min(8);
+        for (k, j) in arm.joints.iter().enumerate().take(n) {
+            match j.feedback {
+                Some(fb) if now_ns.saturating_sub(j.rx_ns) <= timeout => {
+                    q[k] = fb.position_rad;
+                    qd[k] = fb.velocity_radps;
+                }
+                _ => return ArmHealth::Stale,
+            }
+        }
+        let heartbeat_fault = |node| {
+            monitor
+                .and_then(|m| m.health(node))
+                .and_then(|h| h.last)
+                .is_some_and(|hb| hb.state == NodeState::Fault)
+        };
+        if arm
+            .joints
+            .iter()
+            .any(|j| j.feedback.is_some_and(|f| f.status.fault) || heartbeat_fault(j.node))
+        {
+            return ArmHealth::DeviceFault;
+        }
+        if arm
+            .ctl
+            .torques_into(&q[..n], &qd[..n], &mut arm.tau_nm[..n])
+            .is_err()
+        {
+            self.counters.incr("arm.control_faults");
+            return ArmHealth::ControlFault;
+        }
+        let following = arm.joints.iter().all(|j| {
+            j.feedback
+                .is_some_and(|f| f.status.enabled && !f.status.command_timeout)
+        });
+        if following {
+            ArmHealth::Following
+        } else {
+            ArmHealth::Enabling
+        }
+    }
+
+    /// Appends the arm's command frames: the torques, or the safe state for the whole arm.
+    fn exchange(&mut self, i: usize, frames: &mut Vec<CanFrame>) {
+        let arm = &mut self.arms[i];
+        if arm.health.commands_torque() {
+            let encoded: Result<Vec<CanFrame>, _> = arm
+                .joints
+                .iter()
+                .zip(&arm.tau_nm)
+                .map(|(j, t)| {
+                    JointCommand {
+                        torque_nm: *t,
+                        enable: true,
+                    }
+                    .encode(j.node)
+                })
+                .collect();
+            match encoded {
+                Ok(f) => {
+                    frames.extend(f);
+                    return;
+                }
+                Err(e) => {
+                    self.counters.incr(names::CAN_TX_REFUSED);
+                    tracing::error!(side = %arm.side, error = %e, "torque refused by the encoder; arm to its safe state");
+                    arm.health = ArmHealth::ControlFault;
+                    arm.tau_nm.fill(0.0);
+                }
+            }
+        }
+        let off = JointCommand {
+            torque_nm: 0.0,
+            enable: false,
+        };
+        frames.extend(arm.joints.iter().filter_map(|j| off.encode(j.node).ok()));
+    }
+
+    /// E-stop stop/start frames and automatic resets after host-caused faults.
+    fn node_commands(&mut self, now_ns: u64, frames: &mut Vec<CanFrame>) {
+        let cmd = |action, node| {
+            NodeCommand {
+                action,
+                target: Some(node),
+            }
+            .encode()
+        };
+        if std::mem::take(&mut self.estop_frames_due) {
+            frames.extend(self.all_nodes().map(|n| cmd(NodeAction::Stop, n)));
+        }
+        if std::mem::take(&mut self.start_frames_due) {
+            frames.extend(self.all_nodes().map(|n| cmd(NodeAction::Start, n)));
+        }
+        if self.estop_latched {
+            return;
+        }
+        let timeout = self.config.feedback_timeout_ns;
+        let monitor = self.monitor.as_ref();
+        for j in self.arms.iter_mut().flat_map(|a| a.joints.iter_mut()) {
+            let host_caused = monitor
+                .and_then(|m| m.health(j.node))
+                .and_then(|h| h.last)
+                .is_some_and(|hb| {
+                    hb.state == NodeState::Fault
+                        && matches!(hb.fault, FaultCode::CommandTimeout | FaultCode::HostSilent)
+                });
+            let fresh = j.feedback.is_some() && now_ns.saturating_sub(j.rx_ns) <= timeout;
+            let due = j
+                .last_reset_ns
+                .is_none_or(|t| now_ns.saturating_sub(t) >= RESET_INTERVAL_NS);
+            if host_caused && fresh && due {
+                j.last_reset_ns = Some(now_ns);
+                self.counters.incr("arm.fault_resets");
+                tracing::warn!(
+                    node = j.node.get(),
+                    "joint module faulted by host silence: reset and start"
+                );
+                frames.push(cmd(NodeAction::ResetFault, j.node));
+                frames.push(cmd(NodeAction::Start, j.node));
+            }
+        }
+    }
+
+    /// Heartbeat and the joints' (zero) gains, at 10 Hz.
+    fn slow_frames(&mut self, frames: &mut Vec<CanFrame>) {
+        let hb = Heartbeat {
+            state: if self.estop_latched {
+                NodeState::Stopped
+            } else {
+                NodeState::Operational
+            },
+            fault: FaultCode::None,
+            counter: self.heartbeat_counter,
+        };
+        self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
+        if let Ok(f) = hb.encode(TORSO_HOST) {
+            frames.push(f);
+        }
+        let zero = JointGains::default();
+        frames.extend(self.all_nodes().filter_map(|n| zero.encode(n).ok()));
+        if self.estop_latched {
+            // The e-stop's CAN side repeats the stop while latched.
+            let stop = |node| {
+                NodeCommand {
+                    action: NodeAction::Stop,
+                    target: Some(node),
+                }
+                .encode()
+            };
+            frames.extend(self.all_nodes().map(stop));
+        }
+    }
+
+    /// The frames sent at shutdown: every joint to its safe state.
+    pub fn shutdown_frames(&self) -> Vec<CanFrame> {
+        let off = JointCommand {
+            torque_nm: 0.0,
+            enable: false,
+        };
+        self.all_nodes()
+            .filter_map(|n| off.encode(n).ok())
+            .collect()
+    }
+
+    fn joint_param(&self, name: &str) -> Option<(usize, usize, &'static str)> {
+        // impedance.<side>.<joint>.<field>
+        let rest = name.strip_prefix("impedance.")?;
+        let (side, rest) = rest.split_once('.')?;
+        let (joint, field) = rest.split_once('.')?;
+        let a = self.arms.iter().position(|a| a.side.as_str() == side)?;
+        let j = self.arms[a]
+            .ctl
+            .model()
+            .joints()
+            .iter()
+            .position(|d| d.name == joint)?;
+        let field = [
+            "stiffness_nm_per_rad",
+            "damping_nms_per_rad",
+            "reference_rad",
+        ]
+        .into_iter()
+        .find(|f| *f == field)?;
+        Some((a, j, field))
+    }
+}
+
+fn joint_state(arm: &Arm) -> JointState {
+    let fb: Vec<JointFeedback> = arm
+        .joints
+        .iter()
+        .map(|j| j.feedback.unwrap_or_default())
+        .collect();
+    JointState {
+        header: Header::new(placeholder(), 0, 0),
+        side: arm.side,
+        position_rad: fb.iter().map(|f| f.position_rad).collect(),
+        velocity_radps: fb.iter().map(|f| f.velocity_radps).collect(),
+        torque_nm: fb.iter().map(|f| f.torque_nm).collect(),
+    }
+}
+
+impl Params for ArmCore {
+    fn param_names(&self) -> Vec<String> {
+        let mut v = vec!["impedance.gravity_compensation".to_owned()];
+        for a in &self.arms {
+            for j in a.ctl.model().joints() {
+                for f in [
+                    "stiffness_nm_per_rad",
+                    "damping_nms_per_rad",
+                    "reference_rad",
+                ] {
+                    v.push(format!("impedance.{}.{}.{f}", a.side.as_str(), j.name));
+                }
+            }
+        }
+        v
+    }
+
+    fn get_param(&self, name: &str) -> Option<ParamValue> {
+        if name == "impedance.gravity_compensation" {
+            return Some(ParamValue::Bool(
+                self.arms.iter().all(|a| a.ctl.gravity_compensation()),
+            ));
+        }
+        let (a, j, field) = self.joint_param(name)?;
+        let ctl = &self.arms[a].ctl;
+        Some(ParamValue::F64(match field {
+            "stiffness_nm_per_rad" => ctl.gains()[j].stiffness_nm_per_rad,
+            "damping_nms_per_rad" => ctl.gains()[j].damping_nms_per_rad,
+            _ => ctl.reference_rad()[j],
+        }))
+    }
+
+    fn set_param(&mut self, name: &str, value: &ParamValue) -> Result<(), ParamError> {
+        if name == "impedance.gravity_compensation" {
+            let on = as_bool(name, value)?;
+            for a in &mut self.arms {
+                a.ctl.set_gravity_compensation(on);
+            }
+            return Ok(());
+        }
+        let Some((a, j, field)) = self.joint_param(name) else {
+            return Err(ParamError::Unknown(name.to_owned()));
+        };
+        let v = as_f64(name, value)?;
+        let ctl = &mut self.arms[a].ctl;
+        let g = ctl.gains()[j];
+        match field {
+            "stiffness_nm_per_rad" => ctl
+                .set_gains(
+                    j,
+                    ImpedanceGains {
+                        stiffness_nm_per_rad: check_range(name, v, 0.0, 100.0)?,
+                        ..g
+                    },
+                )
+                .map_err(refused),
+            "damping_nms_per_rad" => ctl
+                .set_gains(
+                    j,
+                    ImpedanceGains {
+                        damping_nms_per_rad: check_range(name, v, 0.0, 10.0)?,
+                        ..g
+                    },
+                )
+                .map_err(refused),
+            _ => ctl.set_reference_rad(j, v).map_err(refused),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

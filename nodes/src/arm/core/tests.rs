@@ -1,0 +1,249 @@
+use super::*;
+use handguide_protocol::can::DeviceStatus;
+
+const HOME: [f64; 4] = [0.0, -0.45, 0.0, 0.9];
+
+fn core() -> ArmCore {
+    ArmCore::new(&RobotDescription::irl1(), ArmCoreConfig::default()).unwrap()
+}
+
+fn node(n: u8) -> NodeId {
+    NodeId::new(n).unwrap()
+}
+
+/// Feedback of every joint of both arms at `q` (left nodes 1..=4, right 5..=8).
+fn feed(c: &mut ArmCore, q: [f64; 4], enabled: bool, now: u64) {
+    for base in [1u8, 5] {
+        for (k, qk) in q.iter().enumerate() {
+            let fb = JointFeedback {
+                position_rad: *qk,
+                velocity_radps: 0.0,
+                torque_nm: 0.1,
+                status: DeviceStatus {
+                    enabled,
+                    ..DeviceStatus::default()
+                },
+            };
+            c.on_can_frame(&fb.encode(node(base + k as u8)).unwrap(), now);
+        }
+    }
+}
+
+fn heartbeat(c: &mut ArmCore, state: NodeState, fault: FaultCode, counter: u8, now: u64) {
+    for n in 1..=8 {
+        let hb = Heartbeat {
+            state,
+            fault,
+            counter,
+        };
+        c.on_can_frame(&hb.encode(node(n)).unwrap(), now);
+    }
+}
+
+fn commands(t: &ArmTick) -> Vec<(u8, JointCommand)> {
+    t.frames
+        .iter()
+        .filter_map(|f| match decode_any(f) {
+            Ok(AnyFrame::JointCommand(n, c)) => Some((n.get(), c)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn node_commands(t: &ArmTick) -> Vec<NodeCommand> {
+    t.frames
+        .iter()
+        .filter_map(|f| match decode_any(f) {
+            Ok(AnyFrame::NodeCommand(c)) => Some(c),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn no_feedback_means_safe_state_and_no_joint_state() {
+    let mut c = core();
+    let t = c.tick(0);
+    assert!(t.exchanged);
+    let cmds = commands(&t);
+    assert_eq!(cmds.len(), 8);
+    assert!(cmds.iter().all(|(_, c)| !c.enable && c.torque_nm == 0.0));
+    assert!(t.joint_states.is_empty());
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Stale));
+    // The heartbeat and zero gains go out at 10 Hz.
+    let hb = t
+        .frames
+        .iter()
+        .filter(|f| matches!(decode_any(f), Ok(AnyFrame::Heartbeat(n, _)) if n == TORSO_HOST))
+        .count();
+    assert_eq!(hb, 1);
+}
+
+#[test]
+fn fresh_feedback_commands_impedance_at_the_exchange_rate_and_publishes_each_set_once() {
+    let mut c = core();
+    let mut now = 0;
+    let mut q = HOME;
+    q[0] = 0.1; // pan pushed 0.1 rad: the 10 N·m/rad spring answers −1 N·m (plus gravity 0)
+    let (mut exchanges, mut states, mut heartbeats) = (0, 0, 0);
+    for k in 0..1000u64 {
+        if k % 5 == 2 {
+            feed(&mut c, q, true, now);
+        }
+        if k.is_multiple_of(100) {
+            heartbeat(
+                &mut c,
+                NodeState::Operational,
+                FaultCode::None,
+                (k / 100) as u8,
+                now,
+            );
+        }
+        let t = c.tick(now);
+        let cmds = commands(&t);
+        if t.exchanged {
+            exchanges += 1;
+            assert_eq!(cmds.len(), 8);
+            if k > 5 {
+                assert!(cmds.iter().all(|(_, c)| c.enable), "tick {k}");
+                let pan = cmds.iter().find(|(n, _)| *n == 1).unwrap().1;
+                assert!((pan.torque_nm + 1.0).abs() < 2e-3, "{pan:?}");
+            }
+        } else {
+            assert!(cmds.is_empty());
+        }
+        heartbeats += t
+            .frames
+            .iter()
+            .filter(|f| matches!(decode_any(f), Ok(AnyFrame::Heartbeat(..))))
+            .count();
+        states += t.joint_states.len();
+        for js in &t.joint_states {
+            assert_eq!(js.position_rad.len(), 4);
+            assert!((js.position_rad[0] - 0.1).abs() < 1e-4);
+        }
+        now += MS;
+    }
+    // 1 s at 1 kHz: 200 exchanges, 200 feedback sets × 2 arms, 10 heartbeats.
+    assert_eq!(exchanges, 200);
+    assert_eq!(states, 400);
+    assert_eq!(heartbeats, 10);
+    assert_eq!(c.health(ArmSide::Right), Some(ArmHealth::Following));
+}
+
+#[test]
+fn stale_feedback_drops_the_arm_to_its_safe_state() {
+    let mut c = core();
+    feed(&mut c, HOME, true, 0);
+    assert_eq!(c.tick(0).joint_states.len(), 2);
+    // 20 ms later still fresh (no new set: no joint state), 21 ms stale.
+    let t = c.tick(20 * MS);
+    assert!(t.joint_states.is_empty());
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
+    let mut now = 21 * MS;
+    let t = loop {
+        let t = c.tick(now);
+        if t.exchanged {
+            break t;
+        }
+        now += MS;
+    };
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Stale));
+    assert!(
+        commands(&t)
+            .iter()
+            .all(|(_, c)| !c.enable && c.torque_nm == 0.0)
+    );
+    // Not enabled yet (module just started): torques go out, no joint state.
+    feed(&mut c, HOME, false, now);
+    let t = c.tick(now);
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Enabling));
+    assert!(t.joint_states.is_empty());
+}
+
+#[test]
+fn silent_or_faulted_devices_and_the_estop() {
+    let mut c = core();
+    c.tick(0);
+    heartbeat(&mut c, NodeState::Operational, FaultCode::None, 0, 0);
+    feed(&mut c, HOME, true, 299 * MS);
+    c.tick(299 * MS);
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
+    feed(&mut c, HOME, true, 301 * MS);
+    c.tick(301 * MS);
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::DeviceSilent));
+    assert_eq!(c.counters().get(names::CAN_DEVICE_SILENT), 8);
+
+    // A module faulted by host silence is reset and started, once per second.
+    let now = 400 * MS;
+    heartbeat(&mut c, NodeState::Fault, FaultCode::CommandTimeout, 1, now);
+    feed(&mut c, HOME, false, now);
+    let t = c.tick(now);
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::DeviceFault));
+    let nc = node_commands(&t);
+    assert_eq!(nc.len(), 16);
+    assert_eq!(nc[0].action, NodeAction::ResetFault);
+    assert_eq!(nc[1].action, NodeAction::Start);
+    feed(&mut c, HOME, false, now + MS);
+    assert!(node_commands(&c.tick(now + MS)).is_empty());
+    // Another fault is only reported.
+    let mut c2 = core();
+    heartbeat(&mut c2, NodeState::Fault, FaultCode::OverCurrent, 0, 0);
+    feed(&mut c2, HOME, true, 0);
+    assert!(node_commands(&c2.tick(0)).is_empty());
+    assert_eq!(c2.health(ArmSide::Right), Some(ArmHealth::DeviceFault));
+
+    // E-stop: safe state, stop frames, no joint state; reset starts the modules again.
+    let mut c = core();
+    feed(&mut c, HOME, true, 0);
+    let estop = |action| EStop {
+        header: Header::new(NodeName::new("op").unwrap(), 0, 0),
+        action,
+        reason: String::new(),
+    };
+    c.on_estop(&estop(EStopAction::Engage));
+    let t = c.tick(0);
+    assert!(t.joint_states.is_empty());
+    assert!(commands(&t).iter().all(|(_, c)| !c.enable));
+    assert!(
+        node_commands(&t)
+            .iter()
+            .all(|n| n.action == NodeAction::Stop)
+    );
+    assert!(node_commands(&t).len() >= 8);
+    c.on_estop(&estop(EStopAction::Reset));
+    feed(&mut c, HOME, true, MS);
+    let t = c.tick(MS);
+    assert_eq!(node_commands(&t).len(), 8);
+    assert!(
+        node_commands(&t)
+            .iter()
+            .all(|n| n.action == NodeAction::Start)
+    );
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
+}
+
+#[test]
+fn one_arm_node_and_parameters() {
+    let cfg = ArmCoreConfig {
+        arms: vec![ArmSide::Right],
+        ..ArmCoreConfig::default()
+    };
+    let mut c = ArmCore::new(&RobotDescription::irl1(), cfg).unwrap();
+    assert_eq!(commands(&c.tick(0)).len(), 4);
+    assert_eq!(c.health(ArmSide::Left), None);
+    let name = "impedance.right.elbow.stiffness_nm_per_rad";
+    assert_eq!(c.get_param(name), Some(ParamValue::F64(5.0)));
+    assert!(c.set_param(name, &ParamValue::F64(-1.0)).is_err());
+    assert!(c.set_param(name, &ParamValue::F64(7.0)).is_ok());
+    assert_eq!(c.get_param(name), Some(ParamValue::F64(7.0)));
+    assert!(
+        c.set_param("impedance.right.elbow.reference_rad", &ParamValue::F64(3.0))
+            .is_err()
+    );
+    assert!(c.get_param("impedance.left.elbow.reference_rad").is_none());
+    assert_eq!(c.param_names().len(), 1 + 4 * 3);
+    for n in c.param_names() {
+        assert!(c.get_param(&n).is_some(), "{n}");
+    }
+}

@@ -1,0 +1,88 @@
+//! The guide node's configuration file (`deploy/nodes/guide.toml`).
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::core::{GuideCoreConfig, parse_mode};
+use crate::base::ClockKind;
+use crate::params::load_toml;
+use crate::runtime::NodeError;
+
+const MS: u64 = 1_000_000;
+
+/// Everything in a guide node config file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuideNodeConfig {
+    /// Zenoh key namespace (the robot's name).
+    pub namespace: String,
+    /// Node name.
+    pub node: String,
+    /// Robot description file; absent: the built-in IRL-1.
+    pub robot: Option<PathBuf>,
+    /// Zenoh JSON5 config file (the `--zenoh-config` flag overrides it).
+    pub zenoh: Option<PathBuf>,
+    /// Wall or simulated clock.
+    pub clock: ClockKind,
+    /// Step rate: `CmdVel` and `ArmWrench` are published at this rate, Hz (10..=500).
+    pub rate_hz: f64,
+    /// An arm whose last joint state is older than this contributes nothing, ms (≤ 100).
+    pub stale_ms: u64,
+    /// Joint states stamped further ahead than this are refused, ms.
+    pub max_future_ms: u64,
+    /// Initial estimator mode: `paper`, `exact_axial` or `exact` (run-time parameter
+    /// `estimator.mode`).
+    pub estimator_mode: String,
+    /// Diagnostics period, ms.
+    pub diag_period_ms: u64,
+}
+
+impl Default for GuideNodeConfig {
+    fn default() -> Self {
+        GuideNodeConfig {
+            namespace: "irl1".into(),
+            node: "guide".into(),
+            robot: None,
+            zenoh: None,
+            clock: ClockKind::Wall,
+            rate_hz: 100.0,
+            stale_ms: 50,
+            max_future_ms: 20,
+            estimator_mode: "paper".into(),
+            diag_period_ms: 1000,
+        }
+    }
+}
+
+impl GuideNodeConfig {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, NodeError> {
+        let c: GuideNodeConfig = load_toml(path)?;
+        c.core_config()?;
+        Ok(c)
+    }
+
+    /// The core's configuration, validated.
+    pub fn core_config(&self) -> Result<GuideCoreConfig, NodeError> {
+        if !(self.rate_hz.is_finite() && (10.0..=500.0).contains(&self.rate_hz)) {
+            return Err(NodeError::Config(format!(
+                "`rate_hz` = {} must be in 10..=500",
+                self.rate_hz
+            )));
+        }
+        if !(1..=100).contains(&self.stale_ms) {
+            return Err(NodeError::Config(format!(
+                "`stale_ms` = {} must be in 1..=100",
+                self.stale_ms
+            )));
+        }
+        let mode = parse_mode(&self.estimator_mode)
+            .map_err(|e| NodeError::Config(format!("`estimator_mode`: {e}")))?;
+        Ok(GuideCoreConfig {
+            period_ns: (1e9 / self.rate_hz).round() as u64,
+            stale_ns: self.stale_ms * MS,
+            estimator_mode: mode,
+        })
+    }
+}

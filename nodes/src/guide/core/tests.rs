@@ -1,0 +1,233 @@
+use super::*;
+use crate::guide::statics::pose_under_pull;
+use crate::params::{ParamAnswer, ParamRequest, answer, set_request};
+use nalgebra::Vector3;
+
+const MS: u64 = 1_000_000;
+const LEVEL: f64 = -0.45;
+
+fn core() -> GuideCore {
+    GuideCore::new(&RobotDescription::irl1(), GuideCoreConfig::default()).unwrap()
+}
+
+fn js(side: ArmSide, q: Vec<f64>, stamp: u64) -> JointState {
+    let n = q.len();
+    JointState {
+        header: Header::new(NodeName::new("arm").unwrap(), 0, stamp),
+        side,
+        position_rad: q,
+        velocity_radps: vec![0.0; n],
+        torque_nm: vec![0.0; n],
+    }
+}
+
+fn pulled(side: ArmSide, tilt: f64, f: Vector3<f64>) -> Vec<f64> {
+    let robot = RobotDescription::irl1();
+    pose_under_pull(robot.arms.get(side), robot.gravity_mps2, tilt, f)
+        .unwrap()
+        .0
+}
+
+fn rest(side: ArmSide) -> Vec<f64> {
+    pulled(side, LEVEL, Vector3::zeros())
+}
+
+fn fwd(n: f64) -> Vector3<f64> {
+    Vector3::new(n, 0.0, 0.0)
+}
+
+#[test]
+fn both_pulled_forward_go_straight_one_arm_yaws_toward_it() {
+    let mut c = core();
+    let t = 1_000 * MS;
+    c.on_joint_state(
+        &js(ArmSide::Left, pulled(ArmSide::Left, LEVEL, fwd(15.0)), t),
+        t,
+    );
+    c.on_joint_state(
+        &js(ArmSide::Right, pulled(ArmSide::Right, LEVEL, fwd(15.0)), t),
+        t,
+    );
+    let both = c.step(t).cmd.unwrap();
+    assert!(both.x_mps > 0.1, "{both:?}");
+    assert!(both.yaw_radps.abs() < 1e-6, "{both:?}");
+    // Left alone: forward and clockwise (DESIGN §4.7).
+    c.on_joint_state(&js(ArmSide::Right, rest(ArmSide::Right), t), t);
+    let left = c.step(t + MS).cmd.unwrap();
+    assert!(left.x_mps > 0.03 && left.yaw_radps < -0.01, "{left:?}");
+    // Right alone: mirrored.
+    c.on_joint_state(&js(ArmSide::Left, rest(ArmSide::Left), t), t);
+    c.on_joint_state(
+        &js(ArmSide::Right, pulled(ArmSide::Right, LEVEL, fwd(15.0)), t),
+        t,
+    );
+    let right = c.step(t + 2 * MS).cmd.unwrap();
+    assert!(
+        (right.x_mps - left.x_mps).abs() < 1e-9,
+        "{left:?} {right:?}"
+    );
+    assert!((right.yaw_radps + left.yaw_radps).abs() < 1e-9);
+}
+
+#[test]
+fn stale_arms_contribute_nothing_and_both_stale_publish_nothing() {
+    let mut c = core();
+    let t = 1_000 * MS;
+    c.on_joint_state(
+        &js(ArmSide::Left, pulled(ArmSide::Left, LEVEL, fwd(15.0)), t),
+        t,
+    );
+    c.on_joint_state(
+        &js(ArmSide::Right, pulled(ArmSide::Right, LEVEL, fwd(15.0)), t),
+        t,
+    );
+    let both = c.step(t + 50 * MS).cmd.unwrap();
+    assert!(both.x_mps > 0.0);
+    // Refresh only the right arm, now at rest: the stale left pull is ignored.
+    let t2 = t + 40 * MS;
+    c.on_joint_state(&js(ArmSide::Right, rest(ArmSide::Right), t2), t2);
+    let out = c.step(t + 51 * MS);
+    assert_eq!(out.cmd, Some(Twist2::ZERO));
+    assert!(out.wrenches[0].is_none() && out.wrenches[1].is_some());
+    // Both stale: nothing.
+    let out = c.step(t2 + 51 * MS);
+    assert_eq!(out.cmd, None);
+    assert!(out.wrenches.iter().all(Option::is_none));
+    // A delayed message cannot extend its life: stamped long ago, received now.
+    let t3 = t2 + 500 * MS;
+    c.on_joint_state(
+        &js(
+            ArmSide::Left,
+            pulled(ArmSide::Left, LEVEL, fwd(15.0)),
+            t3 - 60 * MS,
+        ),
+        t3,
+    );
+    assert_eq!(c.step(t3).cmd, None);
+    // Positions the estimator refuses (wrong length): a fresh arm that gives zero.
+    c.on_joint_state(&js(ArmSide::Left, vec![0.0; 3], t3), t3);
+    assert_eq!(c.step(t3).cmd, Some(Twist2::ZERO));
+    assert_eq!(c.counters().get("guide.estimate_errors"), 1);
+}
+
+#[test]
+fn tilting_the_arm_up_fades_the_command() {
+    let mut c = core();
+    let t = 1_000 * MS;
+    let mut x = Vec::new();
+    for tilt in [LEVEL, 0.0, 0.5, 0.9] {
+        c.on_joint_state(
+            &js(ArmSide::Left, pulled(ArmSide::Left, tilt, fwd(15.0)), t),
+            t,
+        );
+        c.on_joint_state(
+            &js(ArmSide::Right, pulled(ArmSide::Right, tilt, fwd(15.0)), t),
+            t,
+        );
+        x.push(c.step(t).cmd.unwrap().x_mps);
+    }
+    assert!(x.windows(2).all(|w| w[1] <= w[0]), "{x:?}");
+    assert!(x[3] < 0.2 * x[0], "{x:?}");
+}
+
+#[test]
+fn parameters_go_through_the_setters() {
+    let mut c = core();
+    let get = |c: &mut GuideCore, n: &str| match answer(c, &ParamRequest::Get(Some(n.into()))) {
+        ParamAnswer::Replies(r) => r[0].clone(),
+        ParamAnswer::Error(e) => panic!("{e}"),
+    };
+    let set = |c: &mut GuideCore, n: &str, v: ParamValue| match answer(
+        c,
+        &ParamRequest::Set(set_request(NodeName::new("t").unwrap(), 0, 0, n, v)),
+    ) {
+        ParamAnswer::Replies(r) => r[0].clone(),
+        ParamAnswer::Error(e) => panic!("{e}"),
+    };
+    assert_eq!(
+        get(&mut c, "guidance.k_f_m_per_ns").1,
+        Some(ParamValue::F64(0.03))
+    );
+    // Every listed name reads back.
+    for n in c.param_names() {
+        assert!(get(&mut c, &n).1.is_some(), "{n}");
+    }
+    assert!(
+        c.param_names()
+            .contains(&"estimator.left.elbow.stiffness_nm_per_rad".into())
+    );
+    assert!(
+        get(&mut c, "estimator.left.shoulder_tilt.stiffness_nm_per_rad")
+            .1
+            .is_none()
+    );
+    let r = set(&mut c, "guidance.k_f_m_per_ns", ParamValue::F64(-1.0));
+    assert_eq!((r.1, r.2.is_some()), (Some(ParamValue::F64(0.03)), true));
+    let r = set(&mut c, "estimator.mode", ParamValue::Text("exact".into()));
+    assert_eq!(r.2, None);
+    assert_eq!(
+        c.estimator(ArmSide::Right).mode(),
+        EstimatorMode::ExactLeastSquares
+    );
+    assert!(
+        set(&mut c, "estimator.mode", ParamValue::Text("magic".into()))
+            .2
+            .is_some()
+    );
+    assert!(
+        set(&mut c, "guidance.max_linear_mps", ParamValue::F64(0.9))
+            .2
+            .is_some()
+    );
+    assert_eq!(
+        set(&mut c, "guidance.max_linear_mps", ParamValue::F64(0.3)).2,
+        None
+    );
+    assert_eq!(c.guidance_config().limits.max_linear_mps, 0.3);
+    assert_eq!(
+        set(&mut c, "guidance.spin", ParamValue::Bool(false)).2,
+        None
+    );
+    assert_eq!(c.guidance_config().spin_tilt_threshold_rad, None);
+    assert_eq!(
+        set(
+            &mut c,
+            "guidance.min_turning_radius_m",
+            ParamValue::F64(0.0)
+        )
+        .2,
+        None
+    );
+    assert_eq!(c.guidance_config().limits.min_turning_radius_m, None);
+    assert_eq!(
+        set(
+            &mut c,
+            "guidance.mapping",
+            ParamValue::Text("admittance".into())
+        )
+        .2,
+        None
+    );
+    assert!(matches!(
+        c.guidance_config().mapping,
+        VelocityMapping::Admittance(_)
+    ));
+    // k_f = 0 cannot have a matching admittance: refused, k_f unchanged.
+    assert!(
+        set(&mut c, "guidance.k_f_m_per_ns", ParamValue::F64(0.0))
+            .2
+            .is_some()
+    );
+    assert_eq!(c.guidance_config().k_f_m_per_ns, 0.03);
+    let r = set(
+        &mut c,
+        "estimator.right.elbow.stiffness_nm_per_rad",
+        ParamValue::F64(6.0),
+    );
+    assert_eq!(r.1, Some(ParamValue::F64(6.0)));
+    assert!(
+        set(&mut c, "guidance.nope", ParamValue::F64(1.0))
+            .2
+            .is_some()
+    );
+}

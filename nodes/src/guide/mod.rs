@@ -1,0 +1,16 @@
+//! The guide node: both arms' joint states → force estimates (paper section II) → the guide's
+//! base velocity command.
+//!
+//! - [`core`]: the pure logic ([`GuideCore`]): staleness, estimation, guidance, parameters.
+//! - [`config`]: the node's config file.
+//! - [`node`]: the thin async shell over Zenoh.
+//! - [`statics`]: the pose of an arm under a steady pull (ground truth for tests and tools).
+
+pub mod config;
+pub mod core;
+pub mod node;
+pub mod statics;
+
+pub use config::GuideNodeConfig;
+pub use core::{GuideCore, GuideCoreConfig, GuideStep};
+pub use node::{GuideExit, run_guide_node};

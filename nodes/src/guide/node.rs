@@ -1,0 +1,238 @@
+//! The guide node's async shell: both arms' joint states in, wrenches and the guide's
+//! velocity command out, parameters on the queryable. One loop: joint states, parameter
+//! queries and the step tick.
+
+use std::time::{Duration, Instant};
+
+use handguide_protocol::NodeName;
+use handguide_protocol::keys::KeySpace;
+use handguide_protocol::msg::diag::names;
+use handguide_protocol::msg::{ArmSide, ArmWrench, CmdSource, CmdVel, Diagnostics, JointState};
+use tokio::time::MissedTickBehavior;
+use zenoh::sample::Sample;
+
+use super::config::GuideNodeConfig;
+use super::core::GuideCore;
+use crate::io::{Counters, FreshnessWindow, Inbox, Publisher};
+use crate::params::ParamServer;
+use crate::params::load_robot;
+use crate::runtime::{NodeContext, NodeError};
+
+const MS: u64 = 1_000_000;
+
+/// How the node ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GuideExit {
+    /// Steps run.
+    pub steps: u64,
+    /// Commands published.
+    pub commands: u64,
+    /// Final counters.
+    pub counters: Vec<(String, u64)>,
+}
+
+struct Rx {
+    inbox: [Inbox<JointState>; 2],
+    counters: Counters,
+}
+
+impl Rx {
+    fn on_joint_state(&mut self, i: usize, sample: &Sample, core: &mut GuideCore, now_ns: u64) {
+        let bytes = sample.payload().to_bytes();
+        match self.inbox[i].accept(&bytes, now_ns, &mut self.counters) {
+            Ok(js) if js.side == ArmSide::BOTH[i] => core.on_joint_state(&js, now_ns),
+            Ok(_) => self.counters.incr("joint_state.side_mismatch"),
+            Err(e) => tracing::debug!(key = %sample.key_expr(), error = %e, "joint state refused"),
+        }
+    }
+}
+
+/// Runs the guide node until `ctx.shutdown`: subscribes to both arms'
+/// `<ns>/torso/arm/<side>/joint_state`, publishes `<ns>/torso/arm/<side>/wrench` for each
+/// fresh arm and `<ns>/cmd_vel/guide` every step while at least one arm is fresh (nothing
+/// while both are stale), `<ns>/diag/<node>` every diagnostics period, serves
+/// `<ns>/param/<node>` and holds `<ns>/alive/<node>`.
+pub async fn run_guide_node(
+    config: GuideNodeConfig,
+    session: zenoh::Session,
+    mut ctx: NodeContext,
+) -> Result<GuideExit, NodeError> {
+    let cfg_err = |e: &dyn std::fmt::Display| NodeError::Config(e.to_string());
+    let keys = KeySpace::new(&config.namespace).map_err(|e| cfg_err(&e))?;
+    let node = NodeName::new(&config.node).map_err(|e| cfg_err(&e))?;
+    let robot = load_robot(config.robot.as_deref())?;
+    let core_config = config.core_config()?;
+    let mut core = GuideCore::new(&robot, core_config).map_err(|e| cfg_err(&e))?;
+    let period = Duration::from_nanos(core_config.period_ns);
+    let clock = ctx.clock.clone();
+
+    let sub_left = session
+        .declare_subscriber(keys.joint_state(ArmSide::Left))
+        .await
+        .map_err(NodeError::zenoh)?;
+    let sub_right = session
+        .declare_subscriber(keys.joint_state(ArmSide::Right))
+        .await
+        .map_err(NodeError::zenoh)?;
+    let mut cmd_pub =
+        Publisher::<CmdVel>::declare(&session, keys.cmd_vel(CmdSource::Guide), node.clone())
+            .await
+            .map_err(NodeError::zenoh)?;
+    let mut wrench_pub = [
+        Publisher::<ArmWrench>::declare(&session, keys.wrench(ArmSide::Left), node.clone())
+            .await
+            .map_err(NodeError::zenoh)?,
+        Publisher::<ArmWrench>::declare(&session, keys.wrench(ArmSide::Right), node.clone())
+            .await
+            .map_err(NodeError::zenoh)?,
+    ];
+    let mut diag_pub = Publisher::<Diagnostics>::declare(&session, keys.diag(&node), node.clone())
+        .await
+        .map_err(NodeError::zenoh)?;
+    let mut params = ParamServer::declare(&session, &keys, &node)
+        .await
+        .map_err(NodeError::zenoh)?;
+    let token = session
+        .liveliness()
+        .declare_token(keys.alive(&node))
+        .await
+        .map_err(NodeError::zenoh)?;
+
+    // A joint state older than the staleness limit is useless: refuse it at the door.
+    let window = FreshnessWindow {
+        max_age_ns: core_config.stale_ns,
+        max_future_ns: config.max_future_ms.saturating_mul(MS),
+    };
+    let mut rx = Rx {
+        inbox: [Inbox::new(window), Inbox::new(window)],
+        counters: Counters::default(),
+    };
+    let mut loop_counters = Counters::default();
+    tracing::info!(
+        node = node.as_str(),
+        period_ms = period.as_secs_f64() * 1e3,
+        stale_ms = core_config.stale_ns / MS,
+        estimator = super::core::mode_name(core.estimator(ArmSide::Left).mode()),
+        "guide node running (silent until fresh joint states)"
+    );
+
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let start = Instant::now();
+    let diag_period = Duration::from_millis(config.diag_period_ms.max(10));
+    let mut next_diag = start + diag_period;
+    let mut last_tick: Option<Instant> = None;
+    let (mut steps, mut commands, mut window_steps, mut window_start) = (0u64, 0u64, 0u64, start);
+    let mut loop_rate_hz = 0.0;
+    let mut was_silent = true;
+
+    loop {
+        tokio::select! {
+            biased;
+            _ = ctx.shutdown.wait() => break,
+            s = sub_left.recv_async() => {
+                let Ok(s) = s else { break };
+                rx.on_joint_state(0, &s, &mut core, clock.now_ns());
+            }
+            s = sub_right.recv_async() => {
+                let Ok(s) = s else { break };
+                rx.on_joint_state(1, &s, &mut core, clock.now_ns());
+            }
+            q = params.recv() => {
+                let Some(q) = q else { break };
+                params.serve(q, &mut core, clock.now_ns()).await;
+            }
+            _ = tick.tick() => {
+                let now_i = Instant::now();
+                if let Some(prev) = last_tick {
+                    let missed = (now_i - prev).as_secs_f64() / period.as_secs_f64() - 1.0;
+                    if missed >= 0.5 {
+                        loop_counters.add(names::LOOP_MISSED_PERIODS, missed.round() as u64);
+                    }
+                }
+                last_tick = Some(now_i);
+                let now = clock.now_ns();
+                let out = core.step(now);
+                for (w, p) in out.wrenches.into_iter().zip(wrench_pub.iter_mut()) {
+                    if let Some(w) = w
+                        && p.put(w, now).await.is_err()
+                    {
+                        loop_counters.incr(names::TX_DROPPED);
+                    }
+                }
+                match out.cmd {
+                    Some(t) => {
+                        if was_silent {
+                            tracing::info!("fresh joint states: publishing guide commands");
+                        }
+                        was_silent = false;
+                        let cmd = CmdVel {
+                            header: handguide_protocol::Header::new(node.clone(), 0, now),
+                            source: CmdSource::Guide,
+                            x_mps: t.x_mps,
+                            y_mps: t.y_mps,
+                            yaw_radps: t.yaw_radps,
+                        };
+                        if cmd_pub.put(cmd, now).await.is_err() {
+                            loop_counters.incr(names::TX_DROPPED);
+                        } else {
+                            commands += 1;
+                        }
+                    }
+                    None => {
+                        if !was_silent {
+                            tracing::warn!("both arms' joint states stale: no guide commands");
+                        }
+                        was_silent = true;
+                    }
+                }
+                steps += 1;
+                window_steps += 1;
+                if now_i >= next_diag {
+                    loop_rate_hz = window_steps as f64 / (now_i - window_start).as_secs_f64().max(1e-9);
+                    window_steps = 0;
+                    window_start = now_i;
+                    next_diag = now_i + diag_period;
+                    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
+                    if diag_pub.put(d, now).await.is_err() {
+                        loop_counters.incr(names::TX_DROPPED);
+                    }
+                }
+            }
+        }
+    }
+
+    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
+    let all = d
+        .counters
+        .iter()
+        .map(|c| (c.name.clone(), c.value))
+        .collect();
+    let _ = diag_pub.put(d, clock.now_ns()).await;
+    drop(token);
+    tracing::info!(steps, commands, "guide node stopped");
+    Ok(GuideExit {
+        steps,
+        commands,
+        counters: all,
+    })
+}
+
+fn diagnostics(
+    core: &GuideCore,
+    rx: &Rx,
+    params: &ParamServer,
+    loop_counters: &Counters,
+    start: Instant,
+    loop_rate_hz: f64,
+) -> Diagnostics {
+    let mut all = rx.counters.clone();
+    for (n, v) in core.counters().iter().chain(loop_counters.iter()) {
+        all.add(n, v);
+    }
+    crate::params::merge_counters(&mut all, &params.counters);
+    all.to_diagnostics(
+        start.elapsed().as_secs_f64(),
+        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
+    )
+}
