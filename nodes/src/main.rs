@@ -29,6 +29,8 @@ use handguide::teleop::{TeleopNodeConfig, run_teleop_node};
 use handguide::zenoh_config::ZenohArgs;
 use handguide_protocol::NodeName;
 use handguide_protocol::keys::KeySpace;
+
+mod tool;
 use handguide_protocol::msg::SimClock;
 
 #[derive(Parser, Debug)]
@@ -53,6 +55,11 @@ enum Command {
     Sim,
     /// Stream Zenoh traffic to a rerun viewer (not yet implemented).
     Monitor,
+    /// Bring-up and test tools (a velocity-command publisher, a base watcher).
+    Tool {
+        #[command(subcommand)]
+        tool: tool::ToolCommand,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -134,6 +141,7 @@ async fn run(cli: Cli) -> Result<(), NodeError> {
         Command::Node {
             node: NodeCommand::Teleop { config, zenoh },
         } => teleop(config, zenoh).await,
+        Command::Tool { tool } => tool::run(tool).await,
         other => Err(NodeError::Config(format!(
             "{other:?} is not implemented yet (see docs/NODES.md)"
         ))),

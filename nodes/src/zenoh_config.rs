@@ -58,7 +58,7 @@ impl ZenohMode {
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohArgs {
     /// A Zenoh JSON5 configuration file (overrides the node config's `zenoh` entry).
-    #[arg(long = "zenoh-config", value_name = "FILE")]
+    #[arg(id = "zenoh_config", long = "zenoh-config", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// The Zenoh session mode.
     #[arg(long, value_enum)]
