@@ -11,6 +11,12 @@ use handguide_protocol::msg::SimClock;
 pub trait Clock: Send + Sync + std::fmt::Debug {
     /// Now, ns. Never decreases.
     fn now_ns(&self) -> u64;
+
+    /// The lockstep tick source of a simulator-driven clock (taken once, by the node's
+    /// [`Ticker`](crate::sim_node::lockstep::Ticker)); `None` for every other clock.
+    fn tick_source(&self) -> Option<crate::sim_node::lockstep::TickSource> {
+        None
+    }
 }
 
 /// Wall time that never jumps: the Unix time read once at start, plus the monotonic time

@@ -14,6 +14,8 @@
 //! - [`guide`]: the guide node (joint states → force estimates → guide command).
 //! - [`teleop`]: the teleop node (evdev gamepad → F710 mapping → teleop command).
 //! - [`params`]: run-time parameters (the `<ns>/param/<node>` queryable).
+//! - [`sim_node`]: the simulator as a node (CAN tunnel, clock, truth) and lockstep.
+//! - [`embedded`]: `handguide sim`, every node and the simulator in one process.
 //!
 //! Node list, keys and the watchdog proof: `docs/NODES.md`.
 
@@ -21,9 +23,11 @@ pub mod arm;
 pub mod base;
 pub mod can_backend;
 pub mod clock;
+pub mod embedded;
 pub mod guide;
 pub mod io;
 pub mod params;
 pub mod runtime;
+pub mod sim_node;
 pub mod teleop;
 pub mod zenoh_config;

@@ -21,9 +21,8 @@ use handguide::base::{BaseNodeConfig, ClockKind, run_base_node};
 use handguide::can_backend::{
     AnyCanBackend, CanBackendSpec, LoopbackBackend, SimZenohCanBackend, SocketCanBackend,
 };
-use handguide::clock::{Clock, SimClockFollower, WallClock};
+use handguide::clock::{Clock, WallClock};
 use handguide::guide::{GuideNodeConfig, run_guide_node};
-use handguide::io::{Counters, decode_counted};
 use handguide::runtime::{NodeContext, NodeError, shutdown_pair, trigger_on_signals};
 use handguide::teleop::{TeleopNodeConfig, run_teleop_node};
 use handguide::zenoh_config::ZenohArgs;
@@ -31,7 +30,6 @@ use handguide_protocol::NodeName;
 use handguide_protocol::keys::KeySpace;
 
 mod tool;
-use handguide_protocol::msg::SimClock;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -51,8 +49,9 @@ enum Command {
         #[command(subcommand)]
         node: NodeCommand,
     },
-    /// Run everything embedded in one process on loopback (not yet implemented).
-    Sim,
+    /// Run the simulator and the arm, guide and base nodes in one process (Zenoh on
+    /// loopback, lockstep unless --realtime), print the run's summary.
+    Sim(SimArgs),
     /// Stream Zenoh traffic to a rerun viewer (not yet implemented).
     Monitor,
     /// Bring-up and test tools (a velocity-command publisher, a base watcher).
@@ -96,8 +95,26 @@ enum NodeCommand {
         #[command(flatten)]
         zenoh: ZenohArgs,
     },
-    /// The simulator as a node (not yet implemented).
-    Sim,
+    /// The simulator as a node: plants, people, the CAN bus and its devices.
+    Sim {
+        /// Node config file.
+        #[arg(long, default_value = "deploy/nodes/sim.toml")]
+        config: PathBuf,
+        /// Scenario override: a built-in name or a TOML file.
+        #[arg(long, value_name = "NAME|FILE")]
+        scenario: Option<String>,
+        /// Seed override.
+        #[arg(long, value_name = "N")]
+        seed: Option<u64>,
+        /// Pace to wall time instead of lockstep.
+        #[arg(long)]
+        realtime: bool,
+        /// Write the summary JSON to FILE.
+        #[arg(long, value_name = "FILE")]
+        summary: Option<PathBuf>,
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    },
 }
 
 fn main() -> ExitCode {
@@ -141,7 +158,20 @@ async fn run(cli: Cli) -> Result<(), NodeError> {
         Command::Node {
             node: NodeCommand::Teleop { config, zenoh },
         } => teleop(config, zenoh).await,
+        Command::Sim(args) => embedded_sim(args).await,
         Command::Tool { tool } => tool::run(tool).await,
+        Command::Node {
+            node:
+                NodeCommand::Sim {
+                    config,
+                    scenario,
+                    seed,
+                    realtime,
+                    summary,
+                    zenoh,
+                },
+        } => sim_node(config, scenario, seed, realtime, summary, zenoh).await,
+        #[allow(unreachable_patterns)]
         other => Err(NodeError::Config(format!(
             "{other:?} is not implemented yet (see docs/NODES.md)"
         ))),
@@ -153,7 +183,7 @@ async fn base(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeErr
     let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
     let keys = KeySpace::new(&config.namespace).map_err(config_err)?;
     let node = NodeName::new(&config.node).map_err(config_err)?;
-    let ctx = node_context(config.clock, &session, &keys).await?;
+    let ctx = node_context(config.clock, &session, &keys, &config.node).await?;
     let spec = config.can_spec().map_err(config_err)?;
     let can = open_can(spec, &session, &keys, &node, ctx.clock.clone()).await?;
     let exit = run_base_node(config, session.clone(), can, ctx).await?;
@@ -178,10 +208,22 @@ async fn node_context(
     kind: ClockKind,
     session: &zenoh::Session,
     keys: &KeySpace,
+    node: &str,
 ) -> Result<NodeContext, NodeError> {
     let clock: Arc<dyn Clock> = match kind {
         ClockKind::Wall => Arc::new(WallClock::new()),
-        ClockKind::Sim => Arc::new(follow_sim_clock(session, keys).await?),
+        // The simulator's clock, taking part in lockstep (docs/NODES.md).
+        ClockKind::Sim => {
+            let node = NodeName::new(node).map_err(config_err)?;
+            handguide::sim_node::lockstep::LockstepClock::start(
+                session,
+                keys,
+                &node,
+                &handguide::sim_node::lockstep::DEFAULT_ORDER,
+            )
+            .await
+            .map_err(NodeError::zenoh)?
+        }
     };
     let (trigger, shutdown) = shutdown_pair();
     trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
@@ -219,7 +261,7 @@ async fn arm(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeErro
     let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
     let keys = KeySpace::new(&config.namespace).map_err(config_err)?;
     let node = NodeName::new(&config.node).map_err(config_err)?;
-    let ctx = node_context(config.clock, &session, &keys).await?;
+    let ctx = node_context(config.clock, &session, &keys, &config.node).await?;
     let can = open_can(
         config.can_spec()?,
         &session,
@@ -247,7 +289,7 @@ async fn guide(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeEr
     let config = GuideNodeConfig::load(&config_path)?;
     let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
     let keys = KeySpace::new(&config.namespace).map_err(config_err)?;
-    let ctx = node_context(config.clock, &session, &keys).await?;
+    let ctx = node_context(config.clock, &session, &keys, &config.node).await?;
     let exit = run_guide_node(config, session.clone(), ctx).await?;
     tracing::info!(
         steps = exit.steps,
@@ -262,7 +304,7 @@ async fn teleop(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeE
     let config = TeleopNodeConfig::load(&config_path)?;
     let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
     let keys = KeySpace::new(&config.namespace).map_err(config_err)?;
-    let ctx = node_context(config.clock, &session, &keys).await?;
+    let ctx = node_context(config.clock, &session, &keys, &config.node).await?;
     let source = config.evdev_source();
     let exit = run_teleop_node(config, session.clone(), source, ctx).await?;
     tracing::info!(commands = exit.commands, "teleop node exited");
@@ -270,26 +312,100 @@ async fn teleop(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeE
     Ok(())
 }
 
-/// A clock that follows `<ns>/sim/clock`, fed by a background task.
-async fn follow_sim_clock(
-    session: &zenoh::Session,
-    keys: &KeySpace,
-) -> Result<SimClockFollower, NodeError> {
-    let follower = SimClockFollower::new();
-    let sub = session
-        .declare_subscriber(keys.sim_clock())
-        .await
-        .map_err(NodeError::zenoh)?;
-    let f = follower.clone();
-    tokio::spawn(async move {
-        let mut counters = Counters::default();
-        while let Ok(sample) = sub.recv_async().await {
-            if let Some(msg) =
-                decode_counted::<SimClock>(&sample.payload().to_bytes(), &mut counters)
-            {
-                f.observe(&msg);
-            }
+/// `handguide sim` options.
+#[derive(clap::Args, Debug)]
+struct SimArgs {
+    /// Built-in scenario name or scenario TOML file.
+    #[arg(long, default_value = "doorway", value_name = "NAME|FILE")]
+    scenario: String,
+    /// Seed override.
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// `guide` (forces on the arms) or `gamepad` (teleop commands); default: the scenario's.
+    #[arg(long, value_name = "guide|gamepad")]
+    operator: Option<String>,
+    /// Write the summary as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    summary: Option<PathBuf>,
+    /// Record the run to FILE.rrd (needs the `viz` feature).
+    #[arg(long, value_name = "FILE.rrd")]
+    save: Option<PathBuf>,
+    /// Pace to wall time instead of running lockstep as fast as possible.
+    #[arg(long)]
+    realtime: bool,
+}
+
+async fn embedded_sim(args: SimArgs) -> Result<(), NodeError> {
+    if args.save.is_some() {
+        return Err(NodeError::Config(
+            "--save: recording an embedded run is not wired yet (use `handguide-sim --save` \
+             for the built-in runner)"
+                .into(),
+        ));
+    }
+    let scenario = match args.operator.as_deref() {
+        None => args.scenario.clone(),
+        Some("guide") if args.scenario == "doorway-gamepad" => "doorway".into(),
+        Some("guide") => args.scenario.clone(),
+        Some("gamepad") if args.scenario == "doorway" => "doorway-gamepad".into(),
+        Some("gamepad") if args.scenario == "doorway-gamepad" => args.scenario.clone(),
+        Some(op) => {
+            return Err(NodeError::Config(format!(
+                "--operator {op}: expected `guide` or `gamepad` (gamepad: with the doorway \
+                 scenario; other scenarios name their operator in the file)"
+            )));
         }
-    });
-    Ok(follower)
+    };
+    let run = handguide::embedded::run_embedded(handguide::embedded::EmbeddedOptions {
+        scenario,
+        seed: args.seed,
+        realtime: args.realtime,
+        ..Default::default()
+    })
+    .await?;
+    println!("{}", run.summary.to_text());
+    println!(
+        "wall time:            {:.2} s (real-time factor {:.2})",
+        run.wall_s,
+        run.real_time_factor()
+    );
+    if let Some(path) = args.summary {
+        let json = serde_json::to_string_pretty(&run.summary)
+            .map_err(|e| NodeError::Config(e.to_string()))?;
+        std::fs::write(&path, json)
+            .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
+async fn sim_node(
+    config_path: PathBuf,
+    scenario: Option<String>,
+    seed: Option<u64>,
+    realtime: bool,
+    summary: Option<PathBuf>,
+    zenoh_args: ZenohArgs,
+) -> Result<(), NodeError> {
+    use handguide::sim_node::{Pacing, SimNodeConfig, run_sim_node};
+    let mut config = SimNodeConfig::load(&config_path)?;
+    if let Some(s) = scenario {
+        config.scenario = s;
+    }
+    if seed.is_some() {
+        config.seed = seed;
+    }
+    if realtime {
+        config.pacing = Pacing::Realtime;
+    }
+    if summary.is_some() {
+        config.summary = summary;
+    }
+    let hw = config.hardware()?;
+    let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
+    let (trigger, shutdown) = shutdown_pair();
+    trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
+    let s = run_sim_node(config, session.clone(), hw, shutdown).await?;
+    println!("{}", s.to_text());
+    session.close().await.map_err(NodeError::zenoh)?;
+    Ok(())
 }

@@ -7,7 +7,6 @@ use handguide_protocol::NodeName;
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::diag::names;
 use handguide_protocol::msg::{ArmSide, Diagnostics, EStop, EStopAction, JointState};
-use tokio::time::MissedTickBehavior;
 
 use super::config::ArmNodeConfig;
 use super::core::ArmCore;
@@ -86,8 +85,8 @@ pub async fn run_arm_node<B: CanBackend>(
         "arm node running"
     );
 
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    // Wall-clock interval, or the simulator's steps in lockstep simulation.
+    let mut tick = crate::sim_node::lockstep::Ticker::new(&ctx.clock, period);
     let start = Instant::now();
     let diag_period = Duration::from_millis(config.diag_period_ms.max(10));
     let mut next_diag = start + diag_period;

@@ -7,7 +7,6 @@ use handguide_protocol::NodeName;
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::diag::names;
 use handguide_protocol::msg::{BaseState, CmdSource, CmdVel, Diagnostics, EStop, EStopAction};
-use tokio::time::MissedTickBehavior;
 use zenoh::sample::Sample;
 
 use super::config::BaseNodeConfig;
@@ -145,8 +144,8 @@ pub async fn run_base_node<B: CanBackend>(
         "base node running (stopped until fresh commands)"
     );
 
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    // Wall-clock interval, or the simulator's steps in lockstep simulation.
+    let mut tick = crate::sim_node::lockstep::Ticker::new(&ctx.clock, period);
     let start = Instant::now();
     let diag_period = Duration::from_millis(config.diag_period_ms.max(10));
     let mut next_diag = start + diag_period;

@@ -1,0 +1,420 @@
+//! The simulator as a node: [`SimHardware`] (plants, people, the one CAN bus with its
+//! device emulators) exposed to the real nodes over Zenoh.
+//!
+//! - CAN: each host name in [`SimNodeConfig::hosts`] (`torso`, `base`) is a controller of
+//!   its own on IRL-1's **one** physical bus, tunnelled on `<ns>/sim/can/<host>/{to,from}_devices`
+//!   (a node's `can = "sim:<host>"`). Each host sees every frame on the bus, as on the robot.
+//! - `<ns>/sim/clock` every physics step, `<ns>/sim/truth` every `truth_every` steps (walls in
+//!   the first one only), `<ns>/cmd_vel/teleop` from the gamepad operator, and the final
+//!   [`RunSummary`] as JSON on `<ns>/sim/summary` (and returned).
+//! - Lockstep (default): after publishing tick `k` the simulator waits until every live
+//!   participant has acknowledged it ([`lockstep`], `docs/NODES.md`). Realtime: paced to
+//!   wall time, acknowledgements ignored.
+
+pub mod lockstep;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use handguide_protocol::keys::{CanDirection, KeySpace};
+use handguide_protocol::msg::{
+    BaseState, CanFrames, CmdSource, CmdVel, Pose2, Sided, SimClock, SimTickDone, SimTruth,
+    StampedCanFrame, Twist2, WallSegment,
+};
+use handguide_protocol::{BusName, Header, NodeName};
+use handguide_sim::hardware::{ControlCounts, SimHardware};
+use handguide_sim::runner::RunSummary;
+use serde::Deserialize;
+use zenoh::sample::SampleKind;
+
+use crate::io::{Counters, Publisher, decode_counted};
+use crate::runtime::{NodeError, Shutdown};
+
+/// How the simulator paces itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pacing {
+    /// Wait for every participant's acknowledgement each tick: deterministic, as fast as
+    /// the nodes go.
+    #[default]
+    Lockstep,
+    /// Follow wall time; do not wait.
+    Realtime,
+}
+
+/// The sim node's configuration file (`deploy/nodes/sim.toml`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimNodeConfig {
+    /// Zenoh key namespace.
+    pub namespace: String,
+    /// Node name.
+    pub node: String,
+    /// Scenario: a built-in name or a TOML file.
+    pub scenario: String,
+    /// Seed override.
+    pub seed: Option<u64>,
+    /// Zenoh JSON5 config file.
+    pub zenoh: Option<std::path::PathBuf>,
+    /// Host controllers on the one simulated bus (tunnel names).
+    pub hosts: Vec<String>,
+    /// Lockstep participants the run waits for at start (and each tick while alive).
+    pub participants: Vec<String>,
+    /// Lockstep or realtime.
+    pub pacing: Pacing,
+    /// How long to wait for the participants to appear, s.
+    pub join_timeout_s: f64,
+    /// `<ns>/sim/truth` every this many physics steps.
+    pub truth_every: u64,
+    /// Write the summary JSON here at the end.
+    pub summary: Option<std::path::PathBuf>,
+}
+
+impl Default for SimNodeConfig {
+    fn default() -> Self {
+        SimNodeConfig {
+            namespace: "irl1".into(),
+            node: "sim".into(),
+            scenario: "doorway".into(),
+            seed: None,
+            zenoh: None,
+            hosts: vec!["torso".into(), "base".into()],
+            participants: vec!["arm".into(), "guide".into(), "base".into()],
+            pacing: Pacing::Lockstep,
+            join_timeout_s: 30.0,
+            truth_every: 10,
+            summary: None,
+        }
+    }
+}
+
+impl SimNodeConfig {
+    /// Reads a config file.
+    pub fn load(path: &Path) -> Result<Self, NodeError> {
+        crate::params::load_toml(path)
+    }
+
+    /// The scenario's hardware, with the seed override applied.
+    pub fn hardware(&self) -> Result<SimHardware, NodeError> {
+        let cfg = |e: &dyn std::fmt::Display| NodeError::Config(e.to_string());
+        let mut scenario = handguide_sim::scenario::Scenario::builtin_or_file(&self.scenario)
+            .map_err(|e| cfg(&e))?;
+        if let Some(seed) = self.seed {
+            scenario = scenario.with_seed(seed).map_err(|e| cfg(&e))?;
+        }
+        let hosts: Vec<&str> = self.hosts.iter().map(String::as_str).collect();
+        SimHardware::new(&scenario, &hosts).map_err(|e| cfg(&e))
+    }
+}
+
+fn to_proto_pose(p: handguide_sim::world::Pose2) -> Pose2 {
+    Pose2 {
+        x_m: p.x_m,
+        y_m: p.y_m,
+        yaw_rad: p.yaw_rad,
+    }
+}
+
+/// Runs `hw` to the end of its scenario (or `shutdown`) as the simulator node; returns the
+/// run's summary (also published on `<ns>/sim/summary`).
+pub async fn run_sim_node(
+    config: SimNodeConfig,
+    session: zenoh::Session,
+    mut hw: SimHardware,
+    mut shutdown: Shutdown,
+) -> Result<RunSummary, NodeError> {
+    let cfg_err = |e: &dyn std::fmt::Display| NodeError::Config(e.to_string());
+    let keys = KeySpace::new(&config.namespace).map_err(|e| cfg_err(&e))?;
+    let node = NodeName::new(&config.node).map_err(|e| cfg_err(&e))?;
+    let z = NodeError::zenoh;
+
+    let mut can_out = Vec::new();
+    let mut can_in = Vec::new();
+    for h in &config.hosts {
+        let bus = BusName::new(h).map_err(|e| cfg_err(&e))?;
+        can_out.push((
+            bus.clone(),
+            Publisher::<CanFrames>::declare(
+                &session,
+                keys.can_bus(&bus, CanDirection::FromDevices),
+                node.clone(),
+            )
+            .await
+            .map_err(z)?,
+        ));
+        can_in.push(
+            session
+                .declare_subscriber(keys.can_bus(&bus, CanDirection::ToDevices))
+                .await
+                .map_err(z)?,
+        );
+    }
+    let mut clock_pub = Publisher::<SimClock>::declare(&session, keys.sim_clock(), node.clone())
+        .await
+        .map_err(z)?;
+    let mut truth_pub = Publisher::<SimTruth>::declare(&session, keys.sim_truth(), node.clone())
+        .await
+        .map_err(z)?;
+    let mut teleop_pub =
+        Publisher::<CmdVel>::declare(&session, keys.cmd_vel(CmdSource::Teleop), node.clone())
+            .await
+            .map_err(z)?;
+    let ack_sub = session
+        .declare_subscriber(keys.sim_tick_done_any())
+        .await
+        .map_err(z)?;
+    let alive_sub = session
+        .liveliness()
+        .declare_subscriber(keys.alive_any())
+        .history(true)
+        .await
+        .map_err(z)?;
+    let state_sub = session
+        .declare_subscriber(keys.base_state())
+        .await
+        .map_err(z)?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive(&node))
+        .await
+        .map_err(z)?;
+
+    let participants: BTreeSet<String> = config.participants.iter().cloned().collect();
+    let mut alive: BTreeSet<String> = BTreeSet::new();
+    let mut acks: BTreeMap<String, u64> = BTreeMap::new();
+    let mut counters = Counters::default();
+    let walls: Vec<WallSegment> = hw
+        .world()
+        .walls
+        .iter()
+        .map(|w| WallSegment {
+            start_m: [w.segment.a.x, w.segment.a.y],
+            end_m: [w.segment.b.x, w.segment.b.y],
+        })
+        .collect();
+    let lockstep = config.pacing == Pacing::Lockstep;
+    let wall_start = Instant::now();
+    let join_deadline = wall_start + Duration::from_secs_f64(config.join_timeout_s.max(0.1));
+    let mut joined = false;
+    let mut walls_sent = false;
+    tracing::info!(
+        hosts = ?config.hosts,
+        participants = ?config.participants,
+        pacing = ?config.pacing,
+        "sim node running"
+    );
+
+    'run: loop {
+        let t = hw.now_ns();
+        // 1. What the devices sent, then the gamepad, then the clock (this order: a node that
+        //    hears the clock has everything the simulator published before it).
+        for (i, (bus, publisher)) in can_out.iter_mut().enumerate() {
+            let frames = hw.take_received(i);
+            if frames.is_empty() {
+                continue;
+            }
+            for chunk in frames.chunks(handguide_protocol::msg::bounds::MAX_CAN_FRAMES) {
+                let batch = CanFrames {
+                    header: Header::new(node.clone(), 0, t),
+                    bus: bus.clone(),
+                    frames: chunk
+                        .iter()
+                        .map(|f| StampedCanFrame {
+                            stamp_ns: f.end_ns,
+                            frame: f.frame,
+                        })
+                        .collect(),
+                };
+                if publisher.put(batch, t).await.is_err() {
+                    counters.incr("can.tx_dropped");
+                }
+            }
+        }
+        if let Some(tw) = hw.take_gamepad_command() {
+            let cmd = CmdVel {
+                header: Header::new(node.clone(), 0, t),
+                source: CmdSource::Teleop,
+                x_mps: tw.x_mps,
+                y_mps: tw.y_mps,
+                yaw_radps: tw.yaw_radps,
+            };
+            let _ = teleop_pub.put(cmd, t).await;
+        }
+        let steps = hw.clock().steps();
+        if config.truth_every > 0 && steps.is_multiple_of(config.truth_every) {
+            let truth = truth(
+                &hw,
+                &node,
+                t,
+                if walls_sent {
+                    Vec::new()
+                } else {
+                    walls.clone()
+                },
+            );
+            walls_sent = true;
+            let _ = truth_pub.put(truth, t).await;
+        }
+        let clock_msg = SimClock {
+            header: Header::new(node.clone(), 0, t),
+            sim_time_ns: t,
+        };
+        clock_pub
+            .put(clock_msg.clone(), t)
+            .await
+            .map_err(cfg_err_pub)?;
+
+        // 2. Wait (lockstep) or pace (realtime).
+        if lockstep {
+            let mut last_send = Instant::now();
+            loop {
+                // Everyone registered must be there before the first tick.
+                if !joined {
+                    if participants.iter().all(|p| alive.contains(p)) {
+                        joined = true;
+                    } else if Instant::now() > join_deadline {
+                        let missing: Vec<&String> = participants
+                            .iter()
+                            .filter(|p| !alive.contains(*p))
+                            .collect();
+                        return Err(NodeError::Config(format!(
+                            "lockstep: participants {missing:?} did not appear within {} s",
+                            config.join_timeout_s
+                        )));
+                    }
+                }
+                let done = joined
+                    && participants
+                        .iter()
+                        .filter(|p| alive.contains(*p))
+                        .all(|p| acks.get(p).is_some_and(|a| *a >= t));
+                if done {
+                    break;
+                }
+                tokio::select! {
+                    biased;
+                    _ = shutdown.wait() => break 'run,
+                    s = ack_sub.recv_async() => {
+                        let Ok(s) = s else { break 'run };
+                        if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), &mut counters) {
+                            let e = acks.entry(m.header.source.as_str().to_owned()).or_insert(0);
+                            *e = (*e).max(m.tick_ns);
+                        }
+                    }
+                    s = alive_sub.recv_async() => {
+                        let Ok(s) = s else { break 'run };
+                        if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
+                            match s.kind() {
+                                SampleKind::Put => {
+                                    if participants.contains(name) && !alive.contains(name) {
+                                        tracing::info!(node = name, "participant joined");
+                                    }
+                                    alive.insert(name.to_owned());
+                                }
+                                SampleKind::Delete => {
+                                    if participants.contains(name) {
+                                        tracing::warn!(node = name, "participant left; going on without it");
+                                    }
+                                    alive.remove(name);
+                                    acks.remove(name);
+                                }
+                            }
+                        }
+                    }
+                    _ = tokio::time::sleep(Duration::from_millis(20)) => {
+                        // Someone is joining or missed the clock: say it again.
+                        if last_send.elapsed() >= Duration::from_millis(20) {
+                            last_send = Instant::now();
+                            let _ = clock_pub.put(clock_msg.clone(), t).await;
+                        }
+                    }
+                }
+            }
+        } else {
+            if shutdown.is_triggered() {
+                break;
+            }
+            let due = wall_start + Duration::from_nanos(t);
+            tokio::select! {
+                _ = shutdown.wait() => break 'run,
+                _ = tokio::time::sleep_until(due.into()) => {}
+            }
+        }
+
+        // 3. What the hosts sent by t, then the base's counts, then physics to t + dt.
+        for (i, sub) in can_in.iter().enumerate() {
+            while let Ok(Some(s)) = sub.try_recv() {
+                if let Some(b) = decode_counted::<CanFrames>(&s.payload().to_bytes(), &mut counters)
+                {
+                    let frames: Vec<_> = b.frames.iter().map(|f| f.frame).collect();
+                    hw.transmit(i, &frames, t);
+                }
+            }
+        }
+        while let Ok(Some(s)) = state_sub.try_recv() {
+            if let Some(st) = decode_counted::<BaseState>(&s.payload().to_bytes(), &mut counters) {
+                hw.set_control_counts(ControlCounts {
+                    reorientation_stops: u64::from(st.reorientation_count),
+                    reorientations: u64::from(st.reorientation_count),
+                });
+            }
+        }
+        if !hw.step() {
+            break;
+        }
+    }
+    // A last clock so that followers see the end time.
+    let t = hw.now_ns();
+    let _ = clock_pub
+        .put(
+            SimClock {
+                header: Header::new(node.clone(), 0, t),
+                sim_time_ns: t,
+            },
+            t,
+        )
+        .await;
+    let summary = hw.summary();
+    if let Ok(json) = serde_json::to_string_pretty(&summary) {
+        let _ = session.put(keys.sim_summary(), json.clone()).await;
+        if let Some(path) = &config.summary {
+            std::fs::write(path, json)
+                .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?;
+        }
+    }
+    tracing::info!(
+        sim_s = summary.duration_s,
+        wall_s = wall_start.elapsed().as_secs_f64(),
+        completed = summary.completed,
+        "sim node finished"
+    );
+    Ok(summary)
+}
+
+fn cfg_err_pub(e: crate::io::PublishError) -> NodeError {
+    NodeError::Zenoh(e.to_string())
+}
+
+fn truth(hw: &SimHardware, node: &NodeName, t: u64, walls: Vec<WallSegment>) -> SimTruth {
+    let tw = hw.base().body_twist();
+    let f = hw.force_base_n().map(|f| f.map(|v| [v.x, v.y, v.z]));
+    let fc = hw.footprint_clearance();
+    SimTruth {
+        header: Header::new(node.clone(), 0, t),
+        pose: to_proto_pose(hw.base().pose()),
+        twist: Twist2 {
+            x_mps: tw.x_mps,
+            y_mps: tw.y_mps,
+            yaw_radps: tw.yaw_radps,
+        },
+        applied_force_base_n: Sided {
+            left: f[0],
+            right: f[1],
+        },
+        guide_xy_m: hw.guide_position().map(|p| [p.x, p.y]),
+        min_clearance_m: fc.distance_m.clamp(0.0, 1e3),
+        collision: fc.is_collision(),
+        walls,
+    }
+}
