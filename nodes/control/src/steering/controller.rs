@@ -1173,19 +1173,47 @@ mod tests {
             let mut c = SteeringController::with_headings(g, SteeringConfig::default(), start)
                 .unwrap();
             let bound = reorientation_bound_s(&c);
+            // A stop needs at most this long to ramp the speeds to zero.
+            let decel_bound = c
+                .geometry()
+                .wheels()
+                .iter()
+                .map(|w| w.max_drive_speed_mps / w.max_drive_accel_mps2)
+                .fold(0.0, f64::max)
+                + 5.0 * DT;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let mut streak = 0usize;
+            // Steps since the controller last was Driving.
+            let mut not_driving = 0usize;
             for (k, n) in segments.iter().enumerate() {
-                for _ in 0..500 {
+                // Driving on near a range limit is allowed, and the first jitter sample that
+                // pushes the line out of range costs one stop (see the module docs): that may
+                // come in the segment's last seconds, too late to finish within it. The stop
+                // must then still complete, with the same command, within one deceleration
+                // plus one reorientation of the moment the controller left Driving.
+                for i in 0usize.. {
+                    let settled = c.state() == SteeringState::Driving
+                        || not_driving as f64 * DT > decel_bound + bound;
+                    if i >= 500 && settled {
+                        break;
+                    }
                     let out = c.step(&jittered(*n, &mut rng), DT);
                     streak = if out.state == SteeringState::Reorienting { streak + 1 } else { 0 };
+                    not_driving = if out.state == SteeringState::Driving { 0 } else { not_driving + 1 };
                     prop_assert!(
                         streak as f64 * DT <= bound,
                         "segment {k} {n:?}: {streak} steps in Reorienting, headings {:?}",
                         c.steer_rad()
                     );
                 }
-                prop_assert_eq!(c.state(), SteeringState::Driving, "segment {} {:?}", k, n);
+                prop_assert_eq!(
+                    c.state(),
+                    SteeringState::Driving,
+                    "segment {} {:?}: not Driving for {} steps",
+                    k,
+                    n,
+                    not_driving
+                );
                 let most = k as u64 + 1;
                 prop_assert!(c.reorientation_stops() <= most && c.reorientations() <= most,
                     "segment {k}: {} stops, {} reorientations", c.reorientation_stops(), c.reorientations());
