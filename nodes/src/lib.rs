@@ -10,6 +10,8 @@
 //! - [`can_backend`]: SocketCAN, the simulated bus over Zenoh, loopback.
 //! - [`runtime`]: shutdown, node context, errors.
 //! - [`base`]: the base node (arbitration, limits, watchdog, e-stop, steering, odometry).
+//! - `viz` (feature `viz`, default): the rerun visualisation sink, `.rrd` recording of sim
+//!   runs (`docs/VISUALISATION.md`).
 //! - [`arm`]: the arm node (joint modules on CAN, impedance + gravity, joint states).
 //! - [`guide`]: the guide node (joint states → force estimates → guide command).
 //! - [`teleop`]: the teleop node (evdev gamepad → F710 mapping → teleop command).
@@ -30,4 +32,6 @@ pub mod params;
 pub mod runtime;
 pub mod sim_node;
 pub mod teleop;
+#[cfg(feature = "viz")]
+pub mod viz;
 pub mod zenoh_config;

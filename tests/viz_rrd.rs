@@ -1,0 +1,291 @@
+//! `.rrd` recording of sim runs, read back with rerun's own decoder: the entity paths of
+//! `docs/VISUALISATION.md` are there, with the right kind of data, static where static, and as
+//! many base poses on `sim_time` as the duration and the decimation call for.
+#![cfg(feature = "viz")]
+#![allow(clippy::unwrap_used)]
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use handguide::viz::{self, VizConfig, paths};
+use handguide_sim::runner::RunSummary;
+use handguide_sim::scenario::Scenario;
+use re_log_encoding::DecoderApp;
+use rerun::StoreKind;
+use rerun::log::{Chunk, LogMsg};
+
+/// What one entity path holds in a recording.
+#[derive(Debug, Default)]
+struct Entity {
+    static_rows: usize,
+    /// Distinct `sim_time` values (ns) of its temporal rows.
+    sim_times: BTreeSet<i64>,
+    temporal_rows: usize,
+    /// Component descriptors (`Transform3D:translation`, ...).
+    components: BTreeSet<String>,
+    /// Other timelines seen.
+    timelines: BTreeSet<String>,
+    /// Texts of `TextLog` rows.
+    texts: Vec<String>,
+}
+
+fn read_rrd(path: &Path) -> BTreeMap<String, Entity> {
+    let reader = BufReader::new(File::open(path).unwrap());
+    let mut entities: BTreeMap<String, Entity> = BTreeMap::new();
+    let mut arrow_msgs = 0;
+    let mut blueprint_msgs = 0;
+    for msg in DecoderApp::decode_lazy(reader) {
+        let LogMsg::ArrowMsg(store, arrow) = msg.unwrap() else {
+            continue;
+        };
+        // The default layout travels in the same file, as a blueprint store.
+        if store.kind() != StoreKind::Recording {
+            blueprint_msgs += 1;
+            continue;
+        }
+        arrow_msgs += 1;
+        let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+        let name = chunk.entity_path().to_string();
+        let e = entities
+            .entry(name.trim_start_matches('/').to_string())
+            .or_default();
+        for d in chunk.component_descriptors() {
+            e.components.insert(format!("{d:?}"));
+        }
+        if chunk.is_static() {
+            e.static_rows += chunk.num_rows();
+        } else {
+            e.temporal_rows += chunk.num_rows();
+            for (timeline, column) in chunk.timelines() {
+                if timeline.as_str() == paths::SIM_TIME {
+                    e.sim_times.extend(column.times_raw().iter().copied());
+                } else {
+                    e.timelines.insert(timeline.to_string());
+                }
+            }
+        }
+        e.texts.extend(text_lines(&chunk));
+    }
+    assert!(arrow_msgs > 0, "no data messages in {}", path.display());
+    assert!(
+        blueprint_msgs > 0,
+        "no default blueprint in {}",
+        path.display()
+    );
+    entities
+}
+
+/// The `TextLog` and `TextDocument` texts of a chunk, via its string component iterator.
+fn text_lines(chunk: &Chunk) -> Vec<String> {
+    [
+        rerun::archetypes::TextLog::descriptor_text(),
+        rerun::archetypes::TextDocument::descriptor_text(),
+    ]
+    .into_iter()
+    .flat_map(|d| {
+        chunk
+            .iter_slices::<String>(d.component)
+            .flat_map(|texts| texts.into_iter().map(|t| t.to_string()).collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    })
+    .collect()
+}
+
+fn temp_rrd(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{name}-{}.rrd", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    path
+}
+
+fn record(scenario: &Scenario, name: &str, config: &VizConfig) -> (RunSummary, PathBuf, u64) {
+    let path = temp_rrd(name);
+    let summary = viz::record_run(scenario, &path, config).unwrap();
+    let bytes = std::fs::metadata(&path).unwrap().len();
+    (summary, path, bytes)
+}
+
+fn has_component(e: &Entity, archetype: &str) -> bool {
+    e.components.iter().any(|c| c.contains(archetype))
+}
+
+/// The first seconds of the doorway run (the guide takes both grippers and starts walking).
+#[test]
+fn doorway_recording_reads_back_with_the_documented_layout() {
+    let mut scenario = Scenario::builtin("doorway").unwrap();
+    scenario.file.duration_s = 6.0;
+    let config = VizConfig::default();
+    let (summary, path, bytes) = record(&scenario, "doorway", &config);
+    let entities = read_rrd(&path);
+    eprintln!(
+        "doorway {:.1} s: {bytes} bytes, {} entities",
+        summary.duration_s,
+        entities.len()
+    );
+    for (name, e) in &entities {
+        eprintln!(
+            "  {name}: static {} temporal {} ({} sim_time values)",
+            e.static_rows,
+            e.temporal_rows,
+            e.sim_times.len()
+        );
+    }
+    let get = |p: &str| {
+        entities
+            .get(p)
+            .unwrap_or_else(|| panic!("entity `{p}` missing; have {:?}", entities.keys()))
+    };
+
+    // Static world and robot model, logged once.
+    for p in [
+        paths::WORLD,
+        paths::WALLS,
+        paths::DOOR,
+        "world/regions/goal",
+        "world/paths/guide",
+        paths::BASE,
+    ] {
+        let e = get(p);
+        assert!(e.static_rows >= 1 && e.temporal_rows == 0, "{p}: {e:?}");
+    }
+    assert!(has_component(get(paths::WALLS), "LineStrips3D"));
+    assert!(has_component(get(paths::BASE), "Boxes3D"));
+
+    // The base pose: one Transform3D per logged snapshot, at 50 Hz of sim time.
+    let expected = summary.duration_s * config.snapshot_rate_hz;
+    let robot = get(paths::ROBOT);
+    assert!(
+        has_component(robot, "Transform3D"),
+        "{:?}",
+        robot.components
+    );
+    let n = robot.sim_times.len() as f64;
+    assert!(
+        n >= 0.8 * expected && n <= 1.05 * expected + 1.0,
+        "{n} base poses for {expected} expected"
+    );
+    assert_eq!(robot.temporal_rows, robot.sim_times.len());
+    let span_s = (robot.sim_times.last().unwrap() - robot.sim_times.first().unwrap()) as f64 * 1e-9;
+    assert!(
+        span_s > summary.duration_s - 0.1,
+        "poses span {span_s} s of {} s",
+        summary.duration_s
+    );
+    // Only sim_time: no wall-clock timeline in a sim recording.
+    assert!(robot.timelines.is_empty(), "{:?}", robot.timelines);
+
+    // Wheels, arms, forces, twists, per snapshot.
+    let rr = 0.8 * expected;
+    for p in [
+        paths::wheel("front_left"),
+        paths::wheel_drive("front_left"),
+        paths::arm_links(handguide_protocol::robot::ArmSide::Left),
+        paths::gripper(handguide_protocol::robot::ArmSide::Right),
+        paths::force_estimated(handguide_protocol::robot::ArmSide::Left),
+        paths::TWIST_EXECUTED.to_string(),
+    ] {
+        let e = get(&p);
+        assert!(e.sim_times.len() as f64 >= rr, "{p}: {}", e.sim_times.len());
+    }
+    // The guide pulls from the first step: applied-force arrows on both sides.
+    for side in ["left", "right"] {
+        let e = get(&format!("world/forces/{side}/applied"));
+        assert!(has_component(e, "Arrows3D"));
+        assert!(e.sim_times.len() as f64 >= 0.5 * expected, "{side}: {e:?}");
+    }
+
+    // Time series.
+    for p in [
+        "plots/force/left/applied",
+        "plots/force/right/estimated",
+        "plots/velocity/x/requested",
+        "plots/velocity/x/executed",
+        "plots/velocity/x/actual",
+        "plots/velocity/yaw/executed",
+        paths::PLOT_STEERING_STATE,
+        paths::PLOT_REORIENTATION_STOPS,
+        paths::PLOT_CLEARANCE_FOOTPRINT,
+    ] {
+        let e = get(p);
+        assert!(has_component(e, "Scalars"), "{p}: {:?}", e.components);
+        assert!(e.static_rows >= 1, "{p}: series style is static");
+        assert!(e.sim_times.len() as f64 >= rr, "{p}: {}", e.sim_times.len());
+    }
+
+    // Events: run start and end.
+    let events = get(paths::EVENTS);
+    assert!(has_component(events, "TextLog"));
+    eprintln!("events: {:#?}", events.texts);
+    assert!(events.texts.iter().any(|t| t.starts_with("run start")));
+    assert!(events.texts.iter().any(|t| t.starts_with("run end")));
+    // Chunked by size, not wall time: a few hundred KB per simulated second at most.
+    assert!(
+        (bytes as f64) < 400e3 * summary.duration_s,
+        "{bytes} bytes for {} s",
+        summary.duration_s
+    );
+    let _ = std::fs::remove_file(&path);
+}
+
+/// Decimation is configurable: a scripted pull at 20 Hz gives 20 poses per simulated second.
+#[test]
+fn snapshot_rate_sets_the_number_of_poses() {
+    let scenario = Scenario::builtin("pull-sideways").unwrap();
+    let config = VizConfig {
+        snapshot_rate_hz: 20.0,
+        ..VizConfig::default()
+    };
+    let (summary, path, bytes) = record(&scenario, "pull-sideways", &config);
+    let entities = read_rrd(&path);
+    let n = entities[paths::ROBOT].sim_times.len() as f64;
+    let expected = summary.duration_s * 20.0;
+    eprintln!(
+        "pull-sideways {:.1} s at 20 Hz: {n} poses ({expected} expected), {bytes} bytes",
+        summary.duration_s
+    );
+    assert!(
+        n >= 0.8 * expected && n <= expected + 1.0,
+        "{n} vs {expected}"
+    );
+    // A sideways pull from standstill: the wheels turn 90° in place before the base moves.
+    let events = &entities[paths::EVENTS].texts;
+    eprintln!("events: {events:#?}");
+    let start = events
+        .iter()
+        .position(|t| t.starts_with("reorientation start"))
+        .unwrap_or_else(|| panic!("no reorientation start in {events:?}"));
+    assert!(
+        events[start..]
+            .iter()
+            .any(|t| t.starts_with("reorientation end")),
+        "{events:?}"
+    );
+    let _ = std::fs::remove_file(&path);
+}
+
+/// The whole doorway run (about 31 s simulated), kept for the viewer and for the screenshot
+/// in docs/VISUALISATION.md:
+/// `HANDGUIDE_RRD=doorway.rrd cargo test --release --test viz_rrd -- --ignored`.
+#[test]
+#[ignore = "a full doorway run; writes $HANDGUIDE_RRD (default: the target tmp dir)"]
+fn full_doorway_run() {
+    let scenario = Scenario::builtin("doorway").unwrap();
+    let path =
+        std::env::var_os("HANDGUIDE_RRD").map_or_else(|| temp_rrd("doorway-full"), PathBuf::from);
+    let summary = viz::record_run(&scenario, &path, &VizConfig::default()).unwrap();
+    let bytes = std::fs::metadata(&path).unwrap().len();
+    let entities = read_rrd(&path);
+    let n = entities[paths::ROBOT].sim_times.len() as f64;
+    eprintln!(
+        "{}: {:?} after {:.1} s, {n} poses, {bytes} bytes, events {:#?}",
+        path.display(),
+        summary.end_reason,
+        summary.duration_s,
+        entities[paths::EVENTS].texts
+    );
+    assert!(summary.completed, "{summary:?}");
+    assert!(n >= 0.8 * summary.duration_s * VizConfig::default().snapshot_rate_hz);
+}
