@@ -5,7 +5,8 @@
 #![allow(missing_docs, clippy::unwrap_used)]
 
 use handguide::embedded::{EmbeddedOptions, run_embedded};
-use handguide_sim::runner::RunSummary;
+use handguide_sim::runner::{RunSummary, Runner};
+use handguide_sim::scenario::Scenario;
 
 async fn run(scenario: &str, ns: &str, seed: Option<u64>) -> RunSummary {
     let run = run_embedded(EmbeddedOptions {
@@ -32,6 +33,50 @@ async fn equal_pulls_go_straight_through_the_nodes() {
     assert!(s.final_pose.x_m > 0.2, "{}", s.to_text());
     assert!(s.final_pose.y_m.abs() < 0.01, "{}", s.to_text());
     assert!(s.final_pose.yaw_rad.abs() < 0.01, "{}", s.to_text());
+
+    // The force metrics (RunSummary docs). The script: 8 N on each gripper during
+    // [0.5, 4.5) s of a 5 s run, so F(t) = max over the grippers = 8 N for 4000 of the 5000
+    // steps after the start: peak 8 N, mean 8 × 4000 / 5000 = 6.4 N (± one step).
+    let text = s.to_text();
+    assert!((s.peak_force_n - 8.0).abs() < 1e-9, "{text}");
+    let mean_n = 8.0 * 4000.0 / 5000.0;
+    assert!(
+        (s.mean_force_n - mean_n).abs() <= 8.0 / 5000.0 + 1e-9,
+        "{text}"
+    );
+    assert!(
+        s.mean_force_n > 0.0 && s.mean_force_n <= s.peak_force_n,
+        "{text}"
+    );
+
+    // The estimate comes from the guide node's arm_wrench messages. The paper estimator
+    // reads an axial pull at k_A m² / k3 of its size: 0.355 at the home elbow angle
+    // (handguide_control::estimator, "Scale of the paper's virtual spring"); a forward pull
+    // straightens the elbow a little (smaller ratio) and the arm rings when the force steps
+    // on (larger transient), so the peak must be well inside [0.2, 0.6] × 8 N: not zero,
+    // and nowhere near the applied force.
+    let ratio = s.peak_estimated_force_n / s.peak_force_n;
+    assert!(
+        (0.2..=0.6).contains(&ratio),
+        "estimated/applied = {ratio}\n{text}"
+    );
+    // The same plants and estimator without the nodes (the built-in runner) agree closely.
+    let scenario = Scenario::builtin("pull-both-forward").unwrap();
+    let builtin = Runner::new(&scenario).unwrap().run();
+    assert_eq!(builtin.peak_force_n, s.peak_force_n);
+    assert_eq!(builtin.mean_force_n, s.mean_force_n);
+    eprintln!(
+        "forces: peak {} N, mean {} N, estimated peak {} N (built-in runner {} N)",
+        s.peak_force_n, s.mean_force_n, s.peak_estimated_force_n, builtin.peak_estimated_force_n
+    );
+    let rel = (s.peak_estimated_force_n - builtin.peak_estimated_force_n).abs()
+        / builtin.peak_estimated_force_n;
+    assert!(
+        rel < 0.1,
+        "nodes {} N vs built-in {} N",
+        s.peak_estimated_force_n,
+        builtin.peak_estimated_force_n
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

@@ -87,6 +87,7 @@ pub(crate) struct Metrics {
     pub(crate) min_clearance_with_arms_m: f64,
     pub(crate) peak_force_n: f64,
     pub(crate) peak_estimated_force_n: f64,
+    /// Sum over the steps of the larger applied gripper force, N (for `mean_force_n`).
     pub(crate) force_sum_n: f64,
     pub(crate) peak_speed_mps: f64,
     pub(crate) estimator_invalid_count: u64,
@@ -345,15 +346,20 @@ impl Physics {
             m.footprint_collisions += 1;
         }
         m.footprint_in_collision = fhit;
-        let mut sum = 0.0;
-        for f in self.force_world.iter().flatten() {
-            let n = f.norm();
-            m.peak_force_n = m.peak_force_n.max(n);
-            sum += n;
-        }
-        m.force_sum_n += sum;
+        // Forces at one gripper: the larger of the two now (0 when nobody holds an arm);
+        // the peak and the mean are of that same quantity, so mean <= peak.
+        let applied_n = self
+            .force_world
+            .iter()
+            .flatten()
+            .map(|f| f.norm())
+            .fold(0.0, f64::max);
+        m.peak_force_n = m.peak_force_n.max(applied_n);
+        m.force_sum_n += applied_n;
         for n in estimated_force_n.into_iter().flatten() {
-            m.peak_estimated_force_n = m.peak_estimated_force_n.max(n);
+            if n.is_finite() {
+                m.peak_estimated_force_n = m.peak_estimated_force_n.max(n);
+            }
         }
         m.peak_speed_mps = m
             .peak_speed_mps
@@ -468,6 +474,7 @@ pub struct SimHardware {
     joint_scratch: Vec<JointSensors>,
     tau_scratch: Vec<f64>,
     tx_refused: u64,
+    estimated_force_n: [Option<f64>; 2],
 }
 
 impl SimHardware {
@@ -533,6 +540,7 @@ impl SimHardware {
             joint_scratch: Vec::new(),
             tau_scratch: Vec::new(),
             tx_refused: 0,
+            estimated_force_n: [None; 2],
         };
         hw.feed_sensors();
         hw.phys.update_metrics([None; 2]);
@@ -573,6 +581,14 @@ impl SimHardware {
     /// The gamepad operator's latest raw stick twist (once per guidance period), if any.
     pub fn take_gamepad_command(&mut self) -> Option<Twist2> {
         self.gamepad.take()
+    }
+
+    /// The force magnitudes the guide estimates at the grippers (`[left, right]`, N; `None`
+    /// for an arm without a valid estimate), held from now on for the metrics
+    /// (`peak_estimated_force_n`), as the built-in runner holds its estimates between
+    /// guidance steps. Non-finite values are ignored.
+    pub fn set_estimated_force_n(&mut self, force_n: [Option<f64>; 2]) {
+        self.estimated_force_n = force_n.map(|f| f.filter(|n| n.is_finite()));
     }
 
     /// The steering counts as the base node reports them (for the summary).
@@ -632,7 +648,7 @@ impl SimHardware {
         self.phys.plant_phase();
         self.feed_sensors();
         self.phys.clock.advance();
-        self.phys.update_metrics([None; 2]);
+        self.phys.update_metrics(self.estimated_force_n);
         self.phys.finished.is_none()
     }
 

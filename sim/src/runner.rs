@@ -155,11 +155,16 @@ pub struct RunSummary {
     pub min_clearance_m: f64,
     /// Smallest clearance counting the arms (elbows, forearms, grippers as discs).
     pub min_clearance_with_arms_m: f64,
-    /// Largest force the operator applied at one gripper.
+    /// Largest force the operator applied at one gripper, N: the maximum over the physics
+    /// steps of `F(t) = max(|f_left(t)|, |f_right(t)|)` (0 at a step where no gripper is
+    /// held).
     pub peak_force_n: f64,
-    /// Largest force the estimator reported at one gripper.
+    /// Largest force magnitude the estimator reported at one gripper, N (the controller's
+    /// estimates; in a node run, the guide node's valid `arm_wrench` messages, each held
+    /// until the next). In `paper` mode it reads an axial pull at about a third of its size.
     pub peak_estimated_force_n: f64,
-    /// Mean over the run of the summed applied force magnitudes.
+    /// Mean over the physics steps of the same `F(t)` as `peak_force_n` (so never above
+    /// it), N: steps without any applied force count as 0.
     pub mean_force_n: f64,
     /// Distance travelled by the base centre.
     pub path_length_m: f64,

@@ -19,9 +19,10 @@ use std::time::{Duration, Instant};
 
 use handguide_protocol::keys::{CanDirection, KeySpace};
 use handguide_protocol::msg::{
-    BaseState, CanFrames, CmdSource, CmdVel, Pose2, Sided, SimClock, SimTickDone, SimTruth,
-    StampedCanFrame, Twist2, WallSegment,
+    ArmWrench, BaseState, CanFrames, CmdSource, CmdVel, Pose2, Sided, SimClock, SimTickDone,
+    SimTruth, StampedCanFrame, Twist2, WallSegment,
 };
+use handguide_protocol::robot::ArmSide;
 use handguide_protocol::{BusName, Header, NodeName};
 use handguide_sim::hardware::{ControlCounts, SimHardware};
 use handguide_sim::runner::RunSummary;
@@ -63,8 +64,12 @@ pub struct SimNodeConfig {
     pub participants: Vec<String>,
     /// Lockstep or realtime.
     pub pacing: Pacing,
-    /// How long to wait for the participants to appear, s.
+    /// How long to wait for the participants to appear, s (both pacings).
     pub join_timeout_s: f64,
+    /// Once every participant is there, wait this long (s of wall time) before the first
+    /// tick, so that the participants' own links to each other (zenoh peers connect and
+    /// gossip in the background) are up before anything is simulated.
+    pub settle_s: f64,
     /// `<ns>/sim/truth` every this many physics steps.
     pub truth_every: u64,
     /// Write the summary JSON here at the end.
@@ -83,6 +88,7 @@ impl Default for SimNodeConfig {
             participants: vec!["arm".into(), "guide".into(), "base".into()],
             pacing: Pacing::Lockstep,
             join_timeout_s: 30.0,
+            settle_s: 0.5,
             truth_every: 10,
             summary: None,
         }
@@ -174,6 +180,17 @@ pub async fn run_sim_node(
         .declare_subscriber(keys.base_state())
         .await
         .map_err(z)?;
+    // The guide's estimates, for the summary's `peak_estimated_force_n`.
+    let mut wrench_subs = Vec::new();
+    for side in [ArmSide::Left, ArmSide::Right] {
+        wrench_subs.push(
+            session
+                .declare_subscriber(keys.wrench(side))
+                .await
+                .map_err(z)?,
+        );
+    }
+    let mut estimated_n: [Option<f64>; 2] = [None; 2];
     let _token = session
         .liveliness()
         .declare_token(keys.alive(&node))
@@ -194,16 +211,59 @@ pub async fn run_sim_node(
         })
         .collect();
     let lockstep = config.pacing == Pacing::Lockstep;
-    let wall_start = Instant::now();
-    let join_deadline = wall_start + Duration::from_secs_f64(config.join_timeout_s.max(0.1));
-    let mut joined = false;
+    let join_deadline = Instant::now() + Duration::from_secs_f64(config.join_timeout_s.max(0.1));
     let mut walls_sent = false;
     tracing::info!(
         hosts = ?config.hosts,
         participants = ?config.participants,
         pacing = ?config.pacing,
-        "sim node running"
+        join_timeout_s = config.join_timeout_s,
+        "sim node waiting for the participants"
     );
+
+    // 0. Everyone registered must be there before the first tick (both pacings), then the
+    //    settle time. No clock is published before: the nodes' clocks wait at 0.
+    while !participants.iter().all(|p| alive.contains(p)) {
+        tokio::select! {
+            biased;
+            _ = shutdown.wait() => return Err(NodeError::Config("shut down while waiting for the participants".into())),
+            s = alive_sub.recv_async() => {
+                let Ok(s) = s else { return Err(NodeError::Zenoh("liveliness subscriber closed".into())) };
+                on_alive(&s, &participants, &mut alive, &mut acks);
+            }
+            _ = tokio::time::sleep_until(join_deadline.into()) => {
+                let missing: Vec<&String> = participants
+                    .iter()
+                    .filter(|p| !alive.contains(*p))
+                    .collect();
+                return Err(NodeError::Config(format!(
+                    "participants {missing:?} did not appear within {} s (start them with \
+                     `handguide node <name> --config deploy/nodes/<name>-sim.toml` and the \
+                     same namespace, connected to this node)",
+                    config.join_timeout_s
+                )));
+            }
+        }
+    }
+    if config.settle_s > 0.0 {
+        let settle = Instant::now() + Duration::from_secs_f64(config.settle_s);
+        loop {
+            tokio::select! {
+                biased;
+                _ = shutdown.wait() => return Err(NodeError::Config("shut down while settling".into())),
+                s = alive_sub.recv_async() => {
+                    let Ok(s) = s else { return Err(NodeError::Zenoh("liveliness subscriber closed".into())) };
+                    on_alive(&s, &participants, &mut alive, &mut acks);
+                }
+                _ = tokio::time::sleep_until(settle.into()) => break,
+            }
+        }
+    }
+    // Acknowledgements from before the start (none are expected) do not count.
+    while let Ok(Some(_)) = ack_sub.try_recv() {}
+    acks.clear();
+    tracing::info!(participants = ?alive, "sim node running");
+    let wall_start = Instant::now();
 
     'run: loop {
         let t = hw.now_ns();
@@ -269,26 +329,10 @@ pub async fn run_sim_node(
         if lockstep {
             let mut last_send = Instant::now();
             loop {
-                // Everyone registered must be there before the first tick.
-                if !joined {
-                    if participants.iter().all(|p| alive.contains(p)) {
-                        joined = true;
-                    } else if Instant::now() > join_deadline {
-                        let missing: Vec<&String> = participants
-                            .iter()
-                            .filter(|p| !alive.contains(*p))
-                            .collect();
-                        return Err(NodeError::Config(format!(
-                            "lockstep: participants {missing:?} did not appear within {} s",
-                            config.join_timeout_s
-                        )));
-                    }
-                }
-                let done = joined
-                    && participants
-                        .iter()
-                        .filter(|p| alive.contains(*p))
-                        .all(|p| acks.get(p).is_some_and(|a| *a >= t));
+                let done = participants
+                    .iter()
+                    .filter(|p| alive.contains(*p))
+                    .all(|p| acks.get(p).is_some_and(|a| *a >= t));
                 if done {
                     break;
                 }
@@ -297,30 +341,11 @@ pub async fn run_sim_node(
                     _ = shutdown.wait() => break 'run,
                     s = ack_sub.recv_async() => {
                         let Ok(s) = s else { break 'run };
-                        if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), &mut counters) {
-                            let e = acks.entry(m.header.source.as_str().to_owned()).or_insert(0);
-                            *e = (*e).max(m.tick_ns);
-                        }
+                        on_ack(&s, &mut acks, &mut counters);
                     }
                     s = alive_sub.recv_async() => {
                         let Ok(s) = s else { break 'run };
-                        if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
-                            match s.kind() {
-                                SampleKind::Put => {
-                                    if participants.contains(name) && !alive.contains(name) {
-                                        tracing::info!(node = name, "participant joined");
-                                    }
-                                    alive.insert(name.to_owned());
-                                }
-                                SampleKind::Delete => {
-                                    if participants.contains(name) {
-                                        tracing::warn!(node = name, "participant left; going on without it");
-                                    }
-                                    alive.remove(name);
-                                    acks.remove(name);
-                                }
-                            }
-                        }
+                        on_alive(&s, &participants, &mut alive, &mut acks);
                     }
                     _ = tokio::time::sleep(Duration::from_millis(20)) => {
                         // Someone is joining or missed the clock: say it again.
@@ -334,6 +359,14 @@ pub async fn run_sim_node(
         } else {
             if shutdown.is_triggered() {
                 break;
+            }
+            // Not waited for, but drained: a full subscriber queue would stall this
+            // session's receive path (zenoh's FIFO handler blocks when full).
+            while let Ok(Some(s)) = ack_sub.try_recv() {
+                on_ack(&s, &mut acks, &mut counters);
+            }
+            while let Ok(Some(s)) = alive_sub.try_recv() {
+                on_alive(&s, &participants, &mut alive, &mut acks);
             }
             let due = wall_start + Duration::from_nanos(t);
             tokio::select! {
@@ -352,6 +385,17 @@ pub async fn run_sim_node(
                 }
             }
         }
+        for (i, sub) in wrench_subs.iter().enumerate() {
+            while let Ok(Some(s)) = sub.try_recv() {
+                if let Some(w) = decode_counted::<ArmWrench>(&s.payload().to_bytes(), &mut counters)
+                    && w.side as usize == i
+                {
+                    let [x, y, z] = w.force_base_n;
+                    estimated_n[i] = w.valid.then(|| (x * x + y * y + z * z).sqrt());
+                }
+            }
+        }
+        hw.set_estimated_force_n(estimated_n);
         while let Ok(Some(s)) = state_sub.try_recv() {
             if let Some(st) = decode_counted::<BaseState>(&s.payload().to_bytes(), &mut counters) {
                 hw.set_control_counts(ControlCounts {
@@ -390,6 +434,39 @@ pub async fn run_sim_node(
         "sim node finished"
     );
     Ok(summary)
+}
+
+fn on_ack(s: &zenoh::sample::Sample, acks: &mut BTreeMap<String, u64>, counters: &mut Counters) {
+    if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), counters) {
+        let e = acks.entry(m.header.source.as_str().to_owned()).or_insert(0);
+        *e = (*e).max(m.tick_ns);
+    }
+}
+
+fn on_alive(
+    s: &zenoh::sample::Sample,
+    participants: &BTreeSet<String>,
+    alive: &mut BTreeSet<String>,
+    acks: &mut BTreeMap<String, u64>,
+) {
+    let Some(name) = s.key_expr().as_str().rsplit('/').next() else {
+        return;
+    };
+    match s.kind() {
+        SampleKind::Put => {
+            if participants.contains(name) && !alive.contains(name) {
+                tracing::info!(node = name, "participant joined");
+            }
+            alive.insert(name.to_owned());
+        }
+        SampleKind::Delete => {
+            if participants.contains(name) {
+                tracing::warn!(node = name, "participant left; going on without it");
+            }
+            alive.remove(name);
+            acks.remove(name);
+        }
+    }
 }
 
 fn cfg_err_pub(e: crate::io::PublishError) -> NodeError {
