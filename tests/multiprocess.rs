@@ -260,8 +260,9 @@ async fn a_restarted_base_comes_back_stopped_and_rejoins() {
         "not the new node's first state: {first:?}"
     );
     assert_eq!(first.reorientation_count, 0, "{first:?}");
+    // Odometry from 0 (one 10 ms step of the still-rolling wheels at most: < 5 mm).
     assert!(
-        first.pose.x_m.abs() < 1e-9 && first.pose.y_m.abs() < 1e-9,
+        first.pose.x_m.abs() < 0.005 && first.pose.y_m.abs() < 0.005,
         "{first:?}"
     );
     assert!(speed_before > 0.05, "{speed_before}");
