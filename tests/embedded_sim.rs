@@ -53,11 +53,11 @@ async fn equal_pulls_go_straight_through_the_nodes() {
     // reads an axial pull at k_A m² / k3 of its size: 0.355 at the home elbow angle
     // (handguide_control::estimator, "Scale of the paper's virtual spring"); a forward pull
     // straightens the elbow a little (smaller ratio) and the arm rings when the force steps
-    // on (larger transient), so the peak must be well inside [0.2, 0.6] × 8 N: not zero,
+    // on (larger transient), so the peak must lie in [0.2, 0.45] × 8 N: not zero,
     // and nowhere near the applied force.
     let ratio = s.peak_estimated_force_n / s.peak_force_n;
     assert!(
-        (0.2..=0.6).contains(&ratio),
+        (0.2..=0.45).contains(&ratio),
         "estimated/applied = {ratio}\n{text}"
     );
     // The same plants and estimator without the nodes (the built-in runner) agree closely.
@@ -72,7 +72,7 @@ async fn equal_pulls_go_straight_through_the_nodes() {
     let rel = (s.peak_estimated_force_n - builtin.peak_estimated_force_n).abs()
         / builtin.peak_estimated_force_n;
     assert!(
-        rel < 0.1,
+        rel < 0.05,
         "nodes {} N vs built-in {} N",
         s.peak_estimated_force_n,
         builtin.peak_estimated_force_n

@@ -6,8 +6,10 @@
 //! handguide node arm    --config deploy/nodes/arm.toml    [zenoh flags]
 //! handguide node guide  --config deploy/nodes/guide.toml  [zenoh flags]
 //! handguide node teleop --config deploy/nodes/teleop.toml [zenoh flags]
-//! handguide node sim ...                    (later)
-//! handguide sim ...                         (later: everything embedded on loopback)
+//! handguide node sim    --config deploy/nodes/sim.toml [--scenario S] [--seed N]
+//!                       [--summary FILE] [--realtime] [zenoh flags]
+//! handguide sim [--scenario S] [--seed N] [--summary FILE] [--realtime]
+//!                                           (everything embedded on loopback)
 //! handguide monitor ...                     (later: zenoh → rerun)
 //! ```
 

@@ -495,3 +495,43 @@ fn truth(hw: &SimHardware, node: &NodeName, t: u64, walls: Vec<WallSegment>) -> 
         walls,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_deployed_sim_config_loads_and_names_the_lockstep_participants() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let c = SimNodeConfig::load(&root.join("deploy/nodes/sim.toml")).unwrap();
+        assert_eq!(c.pacing, Pacing::Lockstep);
+        assert_eq!(c.participants, ["arm", "guide", "base"]);
+        assert_eq!(c.hosts, ["torso", "base"]);
+        assert!(c.join_timeout_s > 0.0 && c.settle_s >= 0.0);
+        // The participants are the nodes whose *-sim.toml configs run on the simulator's
+        // clock, on the buses the simulator hosts.
+        for p in &c.participants {
+            let text =
+                std::fs::read_to_string(root.join(format!("deploy/nodes/{p}-sim.toml"))).unwrap();
+            assert!(text.contains("clock = \"sim\""), "{p}");
+            assert!(
+                text.contains(&format!("namespace = \"{}\"", c.namespace)),
+                "{p}"
+            );
+        }
+        for (p, bus) in [("arm", "torso"), ("base", "base")] {
+            let text =
+                std::fs::read_to_string(root.join(format!("deploy/nodes/{p}-sim.toml"))).unwrap();
+            assert!(text.contains(&format!("can = \"sim:{bus}\"")), "{p}");
+        }
+        assert!(c.hardware().is_ok());
+        assert!(
+            SimNodeConfig {
+                scenario: "no-such-scenario".into(),
+                ..c
+            }
+            .hardware()
+            .is_err()
+        );
+    }
+}
