@@ -11,9 +11,13 @@
 //!   instant until its next step (so whatever it receives between steps is judged against
 //!   the same time, whatever the arrival order).
 //! * When the step is over (the node loop asks for the next tick), it publishes
-//!   `SimTickDone(t_k)` on `<ns>/sim/tick_done/<node>`. A tick it does not step at is
-//!   acknowledged at once. The simulator advances when every live participant has
-//!   acknowledged.
+//!   `SimTickDone(t_next − 1 ns)` on `<ns>/sim/tick_done/<node>`, `t_next` being its next
+//!   step time: an acknowledgement of `x` says "I have published everything I will publish
+//!   stamped up to `x`", and a node publishes only at its steps, so the ticks between its
+//!   steps need no message of their own (a 100 Hz node sends one acknowledgement per
+//!   10 physics steps instead of ten). A tick heard between steps (joining) is
+//!   acknowledged the same way at once. The simulator advances when every live participant
+//!   has acknowledged the tick.
 //! * A node that joins late first acknowledges `t − 1 ns` for the first tick `t` it hears
 //!   (it has published nothing stamped before `t`), so nobody waits for its past.
 //!
@@ -96,6 +100,15 @@ impl Participant {
         self.order.iter().position(|n| n == name)
     }
 
+    /// The last instant before this node's next step after `t`: what it acknowledges when
+    /// it is done with `t`.
+    fn done_through(&self, t: u64) -> u64 {
+        match self.period_ns {
+            Some(p) => (t / p + 1).saturating_mul(p) - 1,
+            None => t,
+        }
+    }
+
     async fn ack(&mut self, t: u64) {
         let msg = SimTickDone {
             header: Header::new(self.me_name.clone(), 0, t),
@@ -143,8 +156,9 @@ impl Participant {
                 return;
             };
             if !t.is_multiple_of(p) {
-                self.ack(t).await;
-                self.acked = Some(t);
+                let through = self.done_through(t);
+                self.ack(through).await;
+                self.acked = Some(through);
                 continue;
             }
             if !self.ready(t) {
@@ -202,8 +216,9 @@ impl LockstepClock {
                         Some(Ctl::Done(t)) => {
                             if p.in_step == Some(t) {
                                 p.in_step = None;
-                                p.ack(t).await;
-                                p.acked = Some(t);
+                                let through = p.done_through(t);
+                                p.ack(through).await;
+                                p.acked = Some(through);
                             }
                         }
                         None => break,
@@ -212,9 +227,13 @@ impl LockstepClock {
                         let Ok(s) = s else { break };
                         if let Some(m) = decode_counted::<SimClock>(&s.payload().to_bytes(), &mut counters) {
                             let t = m.sim_time_ns;
-                            if p.acked == Some(t) && p.in_step.is_none() {
-                                // The simulator is waiting (retransmission): say it again.
-                                p.ack(t).await;
+                            if p.latest == Some(t)
+                                && let Some(a) = p.acked.filter(|a| *a >= t)
+                                && p.in_step.is_none()
+                            {
+                                // A tick heard again: the simulator is waiting
+                                // (retransmission); say it again.
+                                p.ack(a).await;
                             }
                             if p.latest.is_none_or(|l| t > l) {
                                 p.latest = Some(t);
