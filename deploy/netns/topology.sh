@@ -23,6 +23,11 @@
 # Each host namespace also has its own `lo` up. Nothing is created in the root namespace:
 # veth pairs are created inside the bridge namespace and one end moved into the host's.
 #
+# Name resolution: each host gets /etc/netns/<namespace>/hosts (which `ip netns exec`
+# bind-mounts over /etc/hosts) mapping `<host>` and `<host>.local` of every host to its
+# address, so the deployed Zenoh configs (`tls/base.local:7447`) work unedited and the TLS
+# names the peers verify are the real ones. `down` removes those directories.
+#
 # Environment:
 #   HG_NETNS_PREFIX   namespace name prefix (default `hg-`); tests use unique prefixes so
 #                     that several topologies coexist
@@ -89,6 +94,16 @@ up() {
         fi
         ip -n "$ns" link set eth0 up
     done
+    local hosts_file
+    hosts_file="$(printf '127.0.0.1 localhost\n::1 localhost ip6-localhost\n'
+        for entry in $HOSTS; do
+            printf '%s.%s %s %s.local\n' "$SUBNET" "${entry##*:}" "${entry%%:*}" "${entry%%:*}"
+        done)"
+    for entry in $HOSTS; do
+        ns="$(host_ns "${entry%%:*}")"
+        mkdir -p "/etc/netns/$ns"
+        printf '%s\n' "$hosts_file" >"/etc/netns/$ns/hosts"
+    done
 }
 
 down() {
@@ -101,6 +116,7 @@ down() {
             # goes regardless.
             ip netns del "$ns"
         fi
+        rm -rf "/etc/netns/$ns"
     done
     if ns_exists "$BR_NS"; then
         ip netns del "$BR_NS"

@@ -278,6 +278,7 @@ async fn watch(a: WatchArgs) -> Result<(), NodeError> {
                         "speed_cmd_max": b.wheels.iter().map(|w| w.speed_cmd_mps.abs()).fold(0.0, f64::max),
                         "mode": format!("{:?}", b.mode),
                         "active": b.active_source.map(|c| c.as_str()),
+                        "x_m": b.pose.x_m, "y_m": b.pose.y_m, "yaw_rad": b.pose.yaw_rad,
                     })),
                     Err(e) => line(&json!({"kind": "state_bad", "t_ns": t, "error": e.to_string()})),
                 }

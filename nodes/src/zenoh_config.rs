@@ -1,9 +1,26 @@
 //! The one place a `zenoh::Config` is built: a JSON5 file from `deploy/zenoh/` plus the
 //! command-line overrides every node shares (after zenoh's own examples' `CommonArgs`), and
 //! a loopback configuration for embedded runs and tests.
+//!
+//! # Certificate paths
+//!
+//! The secured files (`deploy/zenoh/secure/*.json5`) name their TLS files by absolute paths
+//! in the installed layout (`/etc/handguide/pki/<file>`). Each path in
+//! [`TLS_FILE_KEYS`] is resolved, in this order:
+//!
+//! 1. a PKI directory (`--pki-dir DIR`, else the `HANDGUIDE_PKI_DIR` environment variable,
+//!    when set and non-empty): the file's *name* is looked up in it, whatever directory
+//!    the JSON5 file says (`/etc/handguide/pki/torso.pem` → `DIR/torso.pem`);
+//! 2. otherwise a relative path is taken relative to the JSON5 file's directory;
+//! 3. an absolute path stands as written.
+//!
+//! The result must be an existing regular file; if not, the configuration is refused with
+//! [`ZenohConfigError::TlsFile`], naming the key, the path tried and where it came from
+//! (Zenoh's own error for a missing certificate only surfaces when a link opens, and says
+//! neither).
 
 use std::net::TcpListener;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
@@ -27,6 +44,19 @@ pub enum ZenohConfigError {
         value: String,
         /// Zenoh's message.
         reason: String,
+    },
+    /// A TLS certificate or key named by the configuration is not a readable file.
+    #[error(
+        "zenoh config `{key}`: {path} is not a file ({origin}); see docs/DEPLOYMENT.md, \
+         \"Certificates\""
+    )]
+    TlsFile {
+        /// The configuration key.
+        key: &'static str,
+        /// The path after resolution.
+        path: PathBuf,
+        /// How the path was resolved.
+        origin: String,
     },
     /// No free loopback port could be found.
     #[error("no free loopback TCP port: {0}")]
@@ -72,6 +102,84 @@ pub struct ZenohArgs {
     /// Disable multicast scouting.
     #[arg(long)]
     pub no_multicast_scouting: bool,
+    /// Directory holding the TLS files (`ca.pem`, `<id>.pem`, `<id>.key`): every TLS path
+    /// of the Zenoh config is looked up here by file name. Default: `$HANDGUIDE_PKI_DIR`,
+    /// else the paths as written (relative ones from the config file's directory).
+    #[arg(long, value_name = "DIR")]
+    pub pki_dir: Option<PathBuf>,
+}
+
+/// The TLS file keys of a Zenoh config that [`resolve_tls_paths`] resolves.
+pub const TLS_FILE_KEYS: [&str; 5] = [
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+];
+
+/// The environment variable naming the PKI directory when `--pki-dir` is not given.
+pub const PKI_DIR_ENV: &str = "HANDGUIDE_PKI_DIR";
+
+/// Where one TLS file named `written` in a config file in `config_dir` is (see the module
+/// docs), and a word on how that was decided.
+pub fn resolve_tls_path(
+    written: &Path,
+    config_dir: Option<&Path>,
+    pki_dir: Option<&Path>,
+) -> (PathBuf, String) {
+    if let Some(dir) = pki_dir {
+        let name = written
+            .file_name()
+            .map_or_else(|| written.as_os_str().to_owned(), std::ffi::OsStr::to_owned);
+        return (
+            dir.join(name),
+            format!(
+                "file name of {} looked up in the PKI directory {}",
+                written.display(),
+                dir.display()
+            ),
+        );
+    }
+    match config_dir {
+        Some(dir) if written.is_relative() => (
+            dir.join(written),
+            format!(
+                "relative path {} taken from the config file's directory {}",
+                written.display(),
+                dir.display()
+            ),
+        ),
+        _ => (written.to_owned(), "as written in the config file".into()),
+    }
+}
+
+/// Resolves every TLS file path of `config` (read from a file in `config_dir`, if any)
+/// against `pki_dir` (see the module docs), writes the results back and checks each is an
+/// existing file. Keys that are unset are left alone.
+pub fn resolve_tls_paths(
+    config: &mut zenoh::Config,
+    config_dir: Option<&Path>,
+    pki_dir: Option<&Path>,
+) -> Result<(), ZenohConfigError> {
+    for key in TLS_FILE_KEYS {
+        let Ok(raw) = config.get_json(key) else {
+            continue;
+        };
+        let Ok(serde_json::Value::String(written)) = serde_json::from_str(&raw) else {
+            continue;
+        };
+        if written.is_empty() {
+            continue;
+        }
+        let (path, origin) = resolve_tls_path(Path::new(&written), config_dir, pki_dir);
+        if !path.is_file() {
+            return Err(ZenohConfigError::TlsFile { key, path, origin });
+        }
+        let text = path.to_string_lossy().into_owned();
+        set(config, key, json!(text))?;
+    }
+    Ok(())
 }
 
 fn set(
@@ -116,6 +224,18 @@ impl ZenohArgs {
         if self.no_multicast_scouting {
             set(&mut config, "scouting/multicast/enabled", json!(false))?;
         }
+        let env_dir = std::env::var_os(PKI_DIR_ENV)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from);
+        let pki_dir = self.pki_dir.clone().or(env_dir);
+        let config_dir = file.and_then(Path::parent).map(|d| {
+            if d.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                d
+            }
+        });
+        resolve_tls_paths(&mut config, config_dir, pki_dir.as_deref())?;
         Ok(config)
     }
 }
@@ -171,6 +291,7 @@ mod tests {
             connect: vec!["tcp/127.0.0.1:1234".into()],
             listen: vec!["tcp/127.0.0.1:1235".into()],
             no_multicast_scouting: true,
+            pki_dir: None,
         };
         let c = args.to_config(Some(&file)).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");
@@ -185,6 +306,84 @@ mod tests {
                 .to_config(Some(&dir.join("missing.json5")))
                 .is_err()
         );
+    }
+
+    fn secure_file(dir: &Path, tls_dir: &str) -> PathBuf {
+        let file = dir.join("secure.json5");
+        std::fs::write(
+            &file,
+            format!(
+                r#"{{ transport: {{ link: {{ tls: {{
+                    root_ca_certificate: "{tls_dir}ca.pem",
+                    listen_certificate: "{tls_dir}torso.pem",
+                    listen_private_key: "{tls_dir}torso.key",
+                    connect_certificate: "{tls_dir}torso.pem",
+                    connect_private_key: "{tls_dir}torso.key" }} }} }} }}"#
+            ),
+        )
+        .unwrap();
+        file
+    }
+
+    fn tls(c: &zenoh::Config, key: &str) -> String {
+        serde_json::from_str::<String>(&c.get_json(key).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn tls_paths_resolve_from_the_pki_dir_then_the_config_dir() {
+        let dir = std::env::temp_dir().join(format!("hg-zcfg-pki-{}", std::process::id()));
+        let pki = dir.join("pki");
+        std::fs::create_dir_all(&pki).unwrap();
+        for f in ["ca.pem", "torso.pem", "torso.key"] {
+            std::fs::write(pki.join(f), "x").unwrap();
+        }
+        // 1. Absolute installed paths + a PKI directory: looked up by file name.
+        let file = secure_file(&dir, "/etc/handguide/pki/");
+        let args = ZenohArgs {
+            pki_dir: Some(pki.clone()),
+            ..ZenohArgs::default()
+        };
+        let c = args.to_config(Some(&file)).unwrap();
+        for key in TLS_FILE_KEYS {
+            let got = tls(&c, key);
+            assert!(got.starts_with(pki.to_str().unwrap()), "{key}: {got}");
+        }
+        assert_eq!(
+            tls(&c, "transport/link/tls/listen_private_key"),
+            pki.join("torso.key").to_str().unwrap()
+        );
+        // 2. Relative paths, no PKI directory: from the config file's directory.
+        let file = secure_file(&dir, "pki/");
+        let (p, origin) = resolve_tls_path(Path::new("pki/ca.pem"), Some(&dir), None);
+        assert_eq!(p, dir.join("pki/ca.pem"));
+        assert!(origin.contains("relative"));
+        let mut c = zenoh::Config::from_file(&file).unwrap();
+        resolve_tls_paths(&mut c, Some(&dir), None).unwrap();
+        assert_eq!(
+            tls(&c, "transport/link/tls/root_ca_certificate"),
+            dir.join("pki/ca.pem").to_str().unwrap()
+        );
+        // 3. Absolute, no PKI directory: as written, and a missing file is refused by name.
+        let (p, _) = resolve_tls_path(Path::new("/etc/handguide/pki/ca.pem"), Some(&dir), None);
+        assert_eq!(p, Path::new("/etc/handguide/pki/ca.pem"));
+        std::fs::remove_file(pki.join("torso.key")).unwrap();
+        let e = args
+            .to_config(Some(&secure_file(&dir, "/etc/handguide/pki/")))
+            .unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(&e, ZenohConfigError::TlsFile { key, path, .. }
+                if *key == "transport/link/tls/listen_private_key" && path == &pki.join("torso.key")),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("torso.key") && msg.contains("PKI directory"),
+            "{msg}"
+        );
+        // No TLS keys at all: nothing to resolve, nothing refused.
+        let mut plain = zenoh::Config::default();
+        resolve_tls_paths(&mut plain, None, Some(&pki)).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

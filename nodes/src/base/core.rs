@@ -27,6 +27,18 @@
 //!   after the reset (every source's slot is cleared).
 //! - **Start**: a new core is Stopped with no command; it adopts the measured headings from
 //!   the first full wheel feedback while still stopped.
+//! - **Wheel-module supervision**: each wheel module is watched from the first frame the
+//!   base hears from it (feedback or heartbeat: a module sends feedback at its feedback rate
+//!   and a heartbeat at 10 Hz). A watched module heard nothing from for longer than
+//!   `wheel_timeout` (300 ms, three heartbeat periods, as the protocol's heartbeat timeout),
+//!   or the base's own CAN controller going bus-off, **latches a wheel fault**: from that
+//!   step on every wheel is commanded zero speed at its last heading (power stages left on,
+//!   so the modules brake), every command source is ignored and cleared, and the state
+//!   reads `Stopped`. A base with one wheel gone cannot follow any body twist (the others
+//!   would drag it), so the stop is immediate, not ramped. Only an e-stop `Reset` clears
+//!   the latch, and only if every watched module has been heard within the timeout (else the
+//!   reset is refused and counted); motion then needs commands stamped after the reset.
+//!   A module never heard at all is not watched (a base on a loopback bus still runs).
 //! - **Output check**: every wheel command is checked finite and inside the wheel's limits
 //!   before encoding, and encoding refuses what does not fit the frame; on any refusal the
 //!   whole batch is replaced by a stop (zero speed, last sent headings).
@@ -55,6 +67,24 @@ pub const STOP_BOUND_NS: u64 = 200 * MS;
 pub const JITTER_ALLOWANCE_NS: u64 = 10 * MS;
 /// Largest watchdog accepted.
 pub const MAX_WATCHDOG_NS: u64 = 200 * MS;
+/// Counter: wheel faults latched (silent module or bus-off).
+pub const WHEEL_FAULTS: &str = "base.wheel_faults";
+/// Counter: e-stop resets refused because a wheel module is still silent.
+pub const WHEEL_FAULT_RESET_REFUSED: &str = "base.wheel_fault_reset_refused";
+
+/// Why the base latched a wheel-module stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WheelFault {
+    /// A wheel module was not heard from for longer than the wheel timeout.
+    Silent {
+        /// Its CAN node.
+        node: NodeId,
+        /// How long it had been silent when noticed.
+        silent_ns: u64,
+    },
+    /// The base's CAN controller went bus-off.
+    BusOff,
+}
 
 /// What the core needs to know, validated.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,6 +101,8 @@ pub struct BaseCoreConfig {
     pub limits: TwistLimits,
     /// Steering options.
     pub steering: SteeringConfig,
+    /// A watched wheel module silent for longer than this latches a wheel fault.
+    pub wheel_timeout_ns: u64,
 }
 
 /// A core configuration that would break a safety bound.
@@ -106,6 +138,7 @@ impl BaseCoreConfig {
             stop_ramp_ns: 50 * MS,
             limits,
             steering: SteeringConfig::default(),
+            wheel_timeout_ns: handguide_protocol::can::heartbeat::HEARTBEAT_TIMEOUT_NS,
         })
     }
 
@@ -155,6 +188,15 @@ impl BaseCoreConfig {
                 ),
             ));
         }
+        if self.wheel_timeout_ns < 2 * self.period_ns || self.wheel_timeout_ns > 1_000 * MS {
+            return Err(invalid(
+                "wheel_timeout",
+                format!(
+                    "{} ms must be in [2 control periods, 1000 ms]",
+                    self.wheel_timeout_ns / MS
+                ),
+            ));
+        }
         self.limits
             .validate()
             .map_err(|e| invalid("limits", e.to_string()))?;
@@ -201,6 +243,8 @@ pub struct BaseOutput {
     pub watchdog_stopping: bool,
     /// The checked commands were refused and a stop was sent instead.
     pub refused: bool,
+    /// A wheel fault latched in this very step (the node logs it).
+    pub new_wheel_fault: Option<WheelFault>,
 }
 
 /// The base's pure core.
@@ -218,6 +262,10 @@ pub struct BaseCore {
     last_step_ns: Option<u64>,
     last_sent: [WheelCommand; WHEEL_COUNT],
     feedback: [Option<WheelFeedback>; WHEEL_COUNT],
+    heard: [bool; WHEEL_COUNT],
+    last_heard_ns: [Option<u64>; WHEEL_COUNT],
+    wheel_fault: Option<WheelFault>,
+    pending_bus_off: bool,
     headings_synced: bool,
     ever_commanded: bool,
     odometry: Odometry,
@@ -259,6 +307,10 @@ impl BaseCore {
                 enable: true,
             }),
             feedback: [None; WHEEL_COUNT],
+            heard: [false; WHEEL_COUNT],
+            last_heard_ns: [None; WHEEL_COUNT],
+            wheel_fault: None,
+            pending_bus_off: false,
             headings_synced: false,
             ever_commanded: false,
             odometry: Odometry::new(Pose2::ORIGIN, f64::INFINITY),
@@ -286,11 +338,21 @@ impl BaseCore {
         self.estop_latched
     }
 
+    /// The latched wheel fault, if any.
+    pub fn wheel_fault(&self) -> Option<WheelFault> {
+        self.wheel_fault
+    }
+
     /// A command that passed the receive checks, received at `rx_ns` (node clock). Ignored
-    /// while the e-stop is latched, and if stamped no later than the last reset.
+    /// while the e-stop or a wheel fault is latched, and if stamped no later than the last
+    /// reset.
     pub fn on_cmd(&mut self, cmd: &CmdVel, rx_ns: u64) {
         if self.estop_latched {
             self.counters.incr("cmd_vel.ignored_estop");
+            return;
+        }
+        if self.wheel_fault.is_some() {
+            self.counters.incr("cmd_vel.ignored_wheel_fault");
             return;
         }
         if self
@@ -322,6 +384,14 @@ impl BaseCore {
                 if self.estop_latched {
                     self.counters.incr("estop.resets");
                 }
+                if self.wheel_fault.is_some() {
+                    let now = self.last_step_ns.unwrap_or(0);
+                    if self.silent_wheel(now).is_some() {
+                        self.counters.incr(WHEEL_FAULT_RESET_REFUSED);
+                    } else {
+                        self.wheel_fault = None;
+                    }
+                }
                 self.estop_latched = false;
                 self.controller.release_estop();
                 self.slots = [None; 4];
@@ -338,6 +408,12 @@ impl BaseCore {
             Ok(AnyFrame::WheelFeedback(node, fb)) => {
                 if let Some(i) = self.wheel_nodes.iter().position(|n| *n == node) {
                     self.feedback[i] = Some(fb);
+                    self.heard[i] = true;
+                }
+            }
+            Ok(AnyFrame::Heartbeat(node, _)) => {
+                if let Some(i) = self.wheel_nodes.iter().position(|n| *n == node) {
+                    self.heard[i] = true;
                 }
             }
             Ok(_) => {}
@@ -350,7 +426,44 @@ impl BaseCore {
         self.counters.incr(names::CAN_ERROR_FRAMES);
         if bus_off {
             self.counters.incr(names::CAN_BUS_OFF);
+            self.pending_bus_off = true;
         }
+    }
+
+    /// The first watched wheel silent for longer than the timeout at `now_ns`.
+    fn silent_wheel(&self, now_ns: u64) -> Option<(NodeId, u64)> {
+        self.last_heard_ns
+            .iter()
+            .zip(self.wheel_nodes)
+            .find_map(|(t, node)| {
+                let silent = now_ns.saturating_sub((*t)?);
+                (silent > self.config.wheel_timeout_ns).then_some((node, silent))
+            })
+    }
+
+    /// Updates the wheels' last-heard times and latches a wheel fault when one is due;
+    /// returns the newly latched fault.
+    fn supervise_wheels(&mut self, now_ns: u64) -> Option<WheelFault> {
+        for (t, heard) in self.last_heard_ns.iter_mut().zip(&mut self.heard) {
+            if std::mem::take(heard) {
+                *t = Some(now_ns);
+            }
+        }
+        let fault = if std::mem::take(&mut self.pending_bus_off) {
+            Some(WheelFault::BusOff)
+        } else {
+            self.silent_wheel(now_ns)
+                .map(|(node, silent_ns)| WheelFault::Silent { node, silent_ns })
+        };
+        let fault = fault.filter(|_| self.wheel_fault.is_none())?;
+        if let WheelFault::Silent { .. } = fault {
+            self.counters.incr(names::CAN_DEVICE_SILENT);
+        }
+        self.counters.incr(WHEEL_FAULTS);
+        self.wheel_fault = Some(fault);
+        self.slots = [None; 4];
+        self.ramp = None;
+        Some(fault)
     }
 
     fn live_source(&self, now_ns: u64) -> Option<(CmdSource, Twist2)> {
@@ -373,13 +486,14 @@ impl BaseCore {
         self.last_step_ns = Some(now_ns);
         self.update_odometry(dt_s);
         self.sync_headings();
+        let new_wheel_fault = self.supervise_wheels(now_ns);
 
-        let live = if self.estop_latched {
+        let live = if self.estop_latched || self.wheel_fault.is_some() {
             None
         } else {
             self.live_source(now_ns)
         };
-        if self.was_live && live.is_none() && !self.estop_latched {
+        if self.was_live && live.is_none() && !self.estop_latched && self.wheel_fault.is_none() {
             self.counters.incr(names::WATCHDOG_TRIPS);
             if self.controller.drive_mps().iter().any(|u| *u != 0.0) {
                 self.ramp = Some(StopRamp {
@@ -392,7 +506,21 @@ impl BaseCore {
         self.was_live = live.is_some();
 
         let mut watchdog_stopping = false;
-        let (steer, drive, mode, active) = if let Some(ramp) = self.ramp {
+        let (steer, drive, mode, active) = if self.wheel_fault.is_some() {
+            // Zero speed on every wheel now, headings held; the controller's speeds zeroed so
+            // that motion after a reset starts from rest.
+            let steer = *self.controller.steer_rad();
+            self.controller.estop();
+            if !self.estop_latched {
+                self.controller.release_estop();
+            }
+            let mode = if self.estop_latched {
+                SteeringMode::EStopped
+            } else {
+                SteeringMode::Stopped
+            };
+            (steer, [0.0; WHEEL_COUNT], mode, None)
+        } else if let Some(ramp) = self.ramp {
             // The stop completes before anything else is obeyed.
             watchdog_stopping = true;
             let elapsed = now_ns.saturating_sub(ramp.start_ns) + self.config.period_ns;
@@ -470,6 +598,7 @@ impl BaseCore {
             active_source: active,
             watchdog_stopping,
             refused,
+            new_wheel_fault,
         }
     }
 

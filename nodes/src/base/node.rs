@@ -10,7 +10,7 @@ use handguide_protocol::msg::{BaseState, CmdSource, CmdVel, Diagnostics, EStop, 
 use zenoh::sample::Sample;
 
 use super::config::BaseNodeConfig;
-use super::core::BaseCore;
+use super::core::{BaseCore, WheelFault};
 use crate::can_backend::{CanBackend, CanEvent};
 use crate::io::{Counters, FreshnessWindow, Inbox, Publisher, decode_counted};
 use crate::runtime::{NodeContext, NodeError};
@@ -200,6 +200,18 @@ pub async fn run_base_node<B: CanBackend>(
                 if out.refused {
                     tracing::error!("wheel command refused by the output check; stop sent");
                 }
+                match out.new_wheel_fault {
+                    Some(WheelFault::Silent { node, silent_ns }) => tracing::warn!(
+                        wheel_node = node.get(),
+                        silent_ms = silent_ns / MS,
+                        "wheel module silent: all wheels stopped, latched until an e-stop reset"
+                    ),
+                    Some(WheelFault::BusOff) => tracing::warn!(
+                        "base CAN controller bus-off: all wheels stopped, latched until an \
+                         e-stop reset"
+                    ),
+                    None => {}
+                }
                 if let Err(e) = can.send(&out.frames).await {
                     loop_counters.incr("can.tx_errors");
                     tracing::error!(error = %e, "CAN send failed");
@@ -264,7 +276,13 @@ fn diagnostics(
     let reorientations = core.reorientation_stops();
     let mut d = all.to_diagnostics(
         start.elapsed().as_secs_f64(),
-        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
+        &[
+            (names::LOOP_RATE_HZ, loop_rate_hz),
+            (
+                "base.wheel_fault_latched",
+                f64::from(u8::from(core.wheel_fault().is_some())),
+            ),
+        ],
     );
     if let Some(c) = d
         .counters

@@ -257,3 +257,137 @@ fn config_validation_keeps_the_bound() {
     fast.source_timeout_ns = [120 * MS; 4];
     assert!(fast.validate().is_ok());
 }
+
+/// Every wheel module's feedback (measured speed = last command) and, every 100 ms, its
+/// heartbeat, except the modules in `silent`.
+fn feed_wheels(c: &mut BaseCore, t: u64, silent: &[u8]) {
+    let robot = RobotDescription::irl1();
+    for w in &robot.base.wheels {
+        if silent.contains(&w.can_node) {
+            continue;
+        }
+        let node = NodeId::new(w.can_node).unwrap();
+        c.on_can_frame(&WheelFeedback::default().encode(node).unwrap());
+        if t.is_multiple_of(100 * MS) {
+            let hb = Heartbeat {
+                counter: (t / (100 * MS)) as u8,
+                ..Heartbeat::default()
+            };
+            c.on_can_frame(&hb.encode(node).unwrap());
+        }
+    }
+}
+
+/// Drives at 0.3 m/s with all modules talking from `t0` for `n` periods; returns the time.
+fn drive_with_wheels(c: &mut BaseCore, t0: u64, n: u64, silent: &[u8]) -> (u64, Vec<BaseOutput>) {
+    let mut t = t0;
+    let mut outs = Vec::new();
+    for _ in 0..n {
+        feed_wheels(c, t, silent);
+        c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
+        let out = c.step(t);
+        assert_safe(c, &out);
+        outs.push(out);
+        t += P;
+    }
+    (t, outs)
+}
+
+#[test]
+fn a_silent_wheel_module_stops_every_wheel_and_latches_until_a_reset() {
+    let robot = RobotDescription::irl1();
+    let timeout = BaseCoreConfig::for_robot(&robot).unwrap().wheel_timeout_ns;
+    assert_eq!(timeout, 300 * MS);
+    let mut c = core();
+    let (t, outs) = drive_with_wheels(&mut c, 0, 200, &[]);
+    assert!(max_speed(outs.last().unwrap()) > 0.25);
+    assert_eq!(c.wheel_fault(), None);
+    // Wheel module 3 (the base's third node in the description) falls silent at t; fresh
+    // commands keep coming.
+    let dead = robot.base.wheels[2].can_node;
+    let (t2, outs) = drive_with_wheels(&mut c, t, 60, &[dead]);
+    let first_zero = outs.iter().position(|o| max_speed(o) == 0.0).unwrap();
+    let fault_at = outs
+        .iter()
+        .position(|o| o.new_wheel_fault.is_some())
+        .unwrap();
+    assert_eq!(first_zero, fault_at, "zero speed in the step that latches");
+    // Last heard at step t − P; noticed at the first step more than 300 ms after that.
+    let noticed_ns = fault_at as u64 * P + P;
+    assert!(
+        noticed_ns > timeout && noticed_ns <= timeout + P,
+        "{noticed_ns}"
+    );
+    match outs[fault_at].new_wheel_fault {
+        Some(WheelFault::Silent { node, silent_ns }) => {
+            assert_eq!(node.get(), dead);
+            assert!(silent_ns > timeout);
+        }
+        f => panic!("{f:?}"),
+    }
+    assert!(outs[..fault_at].iter().all(|o| max_speed(o) > 0.25));
+    for o in &outs[fault_at..] {
+        assert_eq!(max_speed(o), 0.0);
+        assert_eq!(o.mode, SteeringMode::Stopped);
+        assert_eq!(o.active_source, None);
+        assert!(
+            o.commands.iter().all(|w| w.enable),
+            "power stages on: modules brake"
+        );
+    }
+    assert_eq!(c.counters().get(names::CAN_DEVICE_SILENT), 1);
+    assert_eq!(c.counters().get(WHEEL_FAULTS), 1);
+    assert!(c.counters().get("cmd_vel.ignored_wheel_fault") > 0);
+
+    // The module comes back: still latched (commands keep being ignored).
+    let (t3, outs) = drive_with_wheels(&mut c, t2, 30, &[]);
+    assert!(outs.iter().all(|o| max_speed(o) == 0.0));
+    assert!(c.wheel_fault().is_some());
+    // A reset while a module is silent is refused ...
+    let mut c2 = c.clone();
+    let (_, _) = drive_with_wheels(&mut c2, t3, 40, &[dead]);
+    c2.on_estop(&estop(EStopAction::Reset, t3 + 400 * MS));
+    assert!(c2.wheel_fault().is_some());
+    assert_eq!(c2.counters().get(WHEEL_FAULT_RESET_REFUSED), 1);
+    // ... with all modules heard, it clears the latch; commands stamped before it still do
+    // not move the base, fresh ones do.
+    c.on_estop(&estop(EStopAction::Reset, t3));
+    assert_eq!(c.wheel_fault(), None);
+    c.on_cmd(&cmd(CmdSource::Guide, 1, t3 - P, 0.3, 0.0), t3);
+    feed_wheels(&mut c, t3, &[]);
+    assert_eq!(max_speed(&c.step(t3)), 0.0);
+    let (_, outs) = drive_with_wheels(&mut c, t3 + P, 100, &[]);
+    assert!(max_speed(outs.last().unwrap()) > 0.25);
+    assert_eq!(c.counters().get(WHEEL_FAULTS), 1);
+}
+
+#[test]
+fn bus_off_latches_a_wheel_fault_and_unheard_modules_are_not_watched() {
+    // A core that never hears a wheel (loopback bus) is not stopped by the supervision.
+    let mut quiet = core();
+    let t = drive(&mut quiet, 0, 200, 0.3, 0.0);
+    assert!(max_speed(&quiet.step(t)) > 0.25);
+    assert_eq!(quiet.wheel_fault(), None);
+    // Bus-off of the base's own controller: zero speed at the next step, latched.
+    let mut c = core();
+    let (t, _) = drive_with_wheels(&mut c, 0, 200, &[]);
+    c.on_can_error(true);
+    c.on_cmd(&cmd(CmdSource::Guide, 9999, t, 0.3, 0.0), t);
+    let out = c.step(t);
+    assert_eq!(out.new_wheel_fault, Some(WheelFault::BusOff));
+    assert_eq!(max_speed(&out), 0.0);
+    assert_eq!(c.counters().get(names::CAN_BUS_OFF), 1);
+    let (_, outs) = drive_with_wheels(&mut c, t + P, 50, &[]);
+    assert!(outs.iter().all(|o| max_speed(o) == 0.0));
+    // An error frame that is not bus-off does not stop anything.
+    let mut c = core();
+    let (t, _) = drive_with_wheels(&mut c, 0, 200, &[]);
+    c.on_can_error(false);
+    let (_, outs) = drive_with_wheels(&mut c, t, 10, &[]);
+    assert!(outs.iter().all(|o| max_speed(o) > 0.25));
+    // The timeout is validated.
+    let robot = RobotDescription::irl1();
+    let mut cfg = BaseCoreConfig::for_robot(&robot).unwrap();
+    cfg.wheel_timeout_ns = 5 * MS;
+    assert!(cfg.validate().is_err());
+}
