@@ -9,7 +9,8 @@
 //!
 //! # One [`SimHardware::step`] (1 ms by default)
 //!
-//! 1. Faults: `device_silent` windows silence (or revive) a device's transmitter.
+//! 1. Faults: `device_silent` windows silence (or revive) a device's transmitter;
+//!    `device_bus_off` puts a device's controller bus-off (and back, with `until_s`).
 //! 2. Operator: forces at the grippers (guide, script), or the gamepad's stick twist at the
 //!    guidance rate (taken with [`SimHardware::take_gamepad_command`]).
 //! 3. Devices: the bus runs to now; every emulator gets the frames that reached it (the
@@ -445,6 +446,15 @@ impl Physics {
     }
 }
 
+/// A device's controller is bus-off in a window (`device_bus_off`).
+#[derive(Debug, Clone, Copy)]
+struct BusOffWindow {
+    node: CanNodeId,
+    at_s: f64,
+    until_s: Option<f64>,
+    applied: bool,
+}
+
 /// A device falls silent in a window (`device_silent`).
 #[derive(Debug, Clone, Copy)]
 struct SilentWindow {
@@ -463,6 +473,7 @@ pub struct SimHardware {
     hosts: Vec<(String, BusNode)>,
     received: Vec<Vec<StampedFrame>>,
     silent: Vec<SilentWindow>,
+    bus_off: Vec<BusOffWindow>,
     counts: ControlCounts,
     gamepad: Option<Twist2>,
     joint_scratch: Vec<JointSensors>,
@@ -478,6 +489,7 @@ impl SimHardware {
     pub fn new(scenario: &Scenario, hosts: &[&str]) -> Result<SimHardware, RunError> {
         let mut drop = 0.0f64;
         let mut silent = Vec::new();
+        let mut bus_off = Vec::new();
         for (i, f) in scenario.file.faults.iter().enumerate() {
             match *f {
                 Fault::CanDrop { fraction } => drop = 1.0 - (1.0 - drop) * (1.0 - fraction),
@@ -486,6 +498,17 @@ impl SimHardware {
                     at_s,
                     until_s,
                 } => silent.push(SilentWindow {
+                    node: CanNodeId::new(can_node)
+                        .map_err(|e| setup(format!("faults[{i}]"))(e.to_string()))?,
+                    at_s,
+                    until_s,
+                    applied: false,
+                }),
+                Fault::DeviceBusOff {
+                    can_node,
+                    at_s,
+                    until_s,
+                } => bus_off.push(BusOffWindow {
                     node: CanNodeId::new(can_node)
                         .map_err(|e| setup(format!("faults[{i}]"))(e.to_string()))?,
                     at_s,
@@ -528,6 +551,7 @@ impl SimHardware {
             bus,
             devices,
             silent,
+            bus_off,
             counts: ControlCounts::default(),
             gamepad: None,
             joint_scratch: Vec::new(),
@@ -592,6 +616,17 @@ impl SimHardware {
             if on != w.applied {
                 w.applied = on;
                 let _ = self.devices.set_silent(&mut self.bus, w.node, on);
+            }
+        }
+        for w in &mut self.bus_off {
+            let on = t_s >= w.at_s && w.until_s.is_none_or(|u| t_s < u);
+            if on != w.applied {
+                w.applied = on;
+                let _ = if on {
+                    self.devices.force_bus_off(&mut self.bus, w.node)
+                } else {
+                    self.devices.reset_bus_node(&mut self.bus, w.node)
+                };
             }
         }
         if let Some(tw) = self.phys.operator_phase() {

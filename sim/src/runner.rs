@@ -418,7 +418,7 @@ impl Runner {
                     start_s,
                     end_s,
                 } => faults.sensor_fault[arm as usize].push((start_s, end_s)),
-                Fault::CanDrop { .. } | Fault::DeviceSilent { .. } => {}
+                Fault::CanDrop { .. } | Fault::DeviceSilent { .. } | Fault::DeviceBusOff { .. } => {}
             }
         }
 

@@ -439,7 +439,8 @@ fn default_path() -> String {
 }
 
 /// A fault to inject. The built-in runner simulates no CAN bus and no device emulators, so
-/// it refuses `can_drop` and `device_silent` (see [`Fault::builtin_support`]).
+/// it refuses `can_drop`, `device_silent` and `device_bus_off` (see
+/// [`Fault::builtin_support`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Fault {
@@ -456,6 +457,18 @@ pub enum Fault {
         /// When it falls silent.
         at_s: f64,
         /// When it comes back (never if absent).
+        #[serde(default)]
+        until_s: Option<f64>,
+    },
+    /// A device's CAN controller goes bus-off at `at_s`: it neither sends nor receives, and
+    /// the module faults (`BusError`). With `until_s`, its controller is brought back then
+    /// (the module stays in fault until its host resets it). Needs the device emulators.
+    DeviceBusOff {
+        /// CAN node id of the device, as in the robot description.
+        can_node: u8,
+        /// When it goes bus-off.
+        at_s: f64,
+        /// When its controller recovers (never if absent).
         #[serde(default)]
         until_s: Option<f64>,
     },
@@ -490,6 +503,7 @@ impl Fault {
         match self {
             Fault::CanDrop { .. } => "can_drop",
             Fault::DeviceSilent { .. } => "device_silent",
+            Fault::DeviceBusOff { .. } => "device_bus_off",
             Fault::CommandLoss { .. } => "command_loss",
             Fault::JointNoise { .. } => "joint_noise",
             Fault::ArmSensorFault { .. } => "arm_sensor_fault",
@@ -499,7 +513,7 @@ impl Fault {
     /// `Err(reason)` when the built-in runner cannot simulate this fault.
     pub fn builtin_support(&self) -> Result<(), &'static str> {
         match self {
-            Fault::CanDrop { .. } | Fault::DeviceSilent { .. } => Err(
+            Fault::CanDrop { .. } | Fault::DeviceSilent { .. } | Fault::DeviceBusOff { .. } => Err(
                 "needs the simulated CAN bus and device emulators, which the built-in runner \
                  (control core called directly) does not run",
             ),
@@ -520,6 +534,11 @@ impl Fault {
                 Ok(())
             }
             Fault::DeviceSilent {
+                can_node,
+                at_s,
+                until_s,
+            }
+            | Fault::DeviceBusOff {
                 can_node,
                 at_s,
                 until_s,

@@ -109,6 +109,14 @@ fn invalid_values_name_their_field() {
             "faults[0].can_node",
         ),
         (
+            format!("{MINIMAL}[[faults]]\nkind = \"device_bus_off\"\ncan_node = 60\nat_s = 1.0\n"),
+            "faults[0].can_node",
+        ),
+        (
+            format!("{MINIMAL}[[faults]]\nkind = \"device_bus_off\"\ncan_node = 9\nat_s = -1.0\n"),
+            "faults[0].at_s",
+        ),
+        (
             MINIMAL.replace(
                 "segments = []",
                 "[[operator.segments]]\narm = \"left\"\nstart_s = 1.0\nend_s = 0.5\nforce_n = [1.0, 0.0, 0.0]\nframe = \"base\"",
@@ -186,4 +194,37 @@ fn with_seed_changes_the_seed() {
     let s = Scenario::builtin("doorway").unwrap().with_seed(42).unwrap();
     assert_eq!(s.seed, 42);
     assert_eq!(s.file.seed, 1);
+}
+
+#[test]
+fn device_bus_off_is_refused_by_the_builtin_runner_and_cuts_the_device_off_the_bus() {
+    let text = format!(
+        "{MINIMAL}[[faults]]\nkind = \"device_bus_off\"\ncan_node = 10\nat_s = 0.5\nuntil_s = 0.8\n"
+    );
+    let s = Scenario::from_toml_str(&text, None).unwrap();
+    let (field, kind, _) = s.unsupported_fault().unwrap();
+    assert_eq!((field.as_str(), kind), ("faults[0]", "device_bus_off"));
+    // On the simulated bus: frames from node 10 stop at 0.5 s, come back after 0.8 s.
+    let mut hw = crate::hardware::SimHardware::new(&s, &["base"]).unwrap();
+    let mut from_10 = [0u32; 3];
+    while hw.step() {
+        for f in hw.take_received(0) {
+            let (_, node) = handguide_protocol::can::id::split_id(f.frame.id());
+            if node == 10 {
+                let t = f.end_ns as f64 * 1e-9;
+                let i = if t < 0.5 {
+                    0
+                } else if t < 0.8 {
+                    1
+                } else {
+                    2
+                };
+                from_10[i] += 1;
+            }
+        }
+    }
+    println!("frames from wheel module 10 before / during / after bus-off: {from_10:?}");
+    assert!(from_10[0] >= 4, "{from_10:?}");
+    assert!(from_10[1] <= 1, "{from_10:?}"); // a frame on the wire completes
+    assert!(from_10[2] >= 1, "{from_10:?}");
 }
