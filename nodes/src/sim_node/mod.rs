@@ -31,6 +31,10 @@ use zenoh::sample::SampleKind;
 use crate::io::{Counters, Publisher, decode_counted};
 use crate::runtime::{NodeError, Shutdown};
 
+/// Realtime pacing: how far the simulator may fall behind wall time before it slips its
+/// origin rather than catch up (see the realtime branch of [`run_sim_node`]).
+const MAX_REALTIME_LAG: Duration = Duration::from_millis(2);
+
 /// How the simulator paces itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -195,6 +199,7 @@ pub async fn run_sim_node(
         .collect();
     let lockstep = config.pacing == Pacing::Lockstep;
     let wall_start = Instant::now();
+    let mut pace_origin = wall_start;
     let join_deadline = wall_start + Duration::from_secs_f64(config.join_timeout_s.max(0.1));
     let mut joined = false;
     let mut walls_sent = false;
@@ -335,7 +340,18 @@ pub async fn run_sim_node(
             if shutdown.is_triggered() {
                 break;
             }
-            let due = wall_start + Duration::from_nanos(t);
+            // Never catch up: a simulator that fell behind (descheduled on a loaded host)
+            // slips its wall origin instead of running a burst of steps. A burst would
+            // advance simulated time with no host frames in it and time out the simulated
+            // devices (50 ms command timeout) although every host sent on time.
+            let mut due = pace_origin + Duration::from_nanos(t);
+            let now = Instant::now();
+            if now > due + MAX_REALTIME_LAG {
+                let slip = now - due;
+                pace_origin += slip;
+                counters.add("realtime.slipped_ms", slip.as_millis() as u64);
+                due = now;
+            }
             tokio::select! {
                 _ = shutdown.wait() => break 'run,
                 _ = tokio::time::sleep_until(due.into()) => {}
