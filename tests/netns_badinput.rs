@@ -1,4 +1,5 @@
-//! Hostile input across the network: from the torso host, `handguide tool pub-cmd-vel`
+//! Hostile input across the network, sent by an authorised identity (the torso's secured
+//! config and CN=torso certificate, over TLS): from the torso host, `handguide tool pub-cmd-vel`
 //! publishes oversize payloads, random bytes, a wrong schema version, stale (replayed old)
 //! and future stamps, duplicates and sequence jumps at the base node on the base host. Each
 //! is dropped (or, for gaps, accepted and counted) and counted in `<ns>/diag/base`, read by
@@ -65,9 +66,8 @@ fn hostile_input_from_the_torso_is_counted_and_never_moves_the_base() {
         let mut args = vec![
             "tool",
             "pub-cmd-vel",
-            "--connect",
-            BASE_EP,
-            "--no-multicast-scouting",
+            "--zenoh-config",
+            SECURE_TORSO,
             "--rate-hz",
             "100",
             "--count",

@@ -1,5 +1,6 @@
 //! The base node and a commander on separate hosts (network namespaces joined by veths
-//! through a bridge, `deploy/netns/topology.sh`), Zenoh over real TCP between them: the
+//! through a bridge, `deploy/netns/topology.sh`), Zenoh over TLS between them (the deployed
+//! secured configs, a throwaway PKI, CN=torso commander, CN=monitor watcher): the
 //! robot moves, and every fault — link cut, commander SIGKILLed, commander frozen — stops
 //! the wheels within 200 ms of the last command the base host heard; nothing but fresh
 //! commands moves it again.
@@ -65,7 +66,7 @@ fn a_commander_on_the_torso_moves_the_base() {
     let max_age = ages.iter().copied().fold(0.0, f64::max);
     let top = states(&watch).last().unwrap().speed;
     println!(
-        "torso → base over TCP: first wheel command {:.0} ms after the commander started, \
+        "torso → base over TLS: first wheel command {:.0} ms after the commander started, \
          {} commands heard, max transit {max_age:.2} ms, wheel speed command {top:.3} m/s",
         (first.t_ns - t0) as f64 / 1e6,
         c.len()

@@ -4,7 +4,12 @@
 //!
 //! Each test owns its namespaces (`hgt-<tag>-<pid>-{torso,base,sim,rogue,br}`), so tests run
 //! in parallel; the addresses (10.77.0.x) exist only inside them. Everything is torn down by
-//! `Drop`, also when the test fails. When not root or `ip netns` does not work, a test is
+//! `Drop`, also when the test fails.
+//!
+//! TLS is on everywhere: each topology gets a throwaway PKI (`deploy/pki/gen-certs.sh` into
+//! its scratch directory), every process runs with `HANDGUIDE_PKI_DIR` pointing at it and the
+//! deployed secured Zenoh configs (`deploy/zenoh/secure/*.json5`) unedited; the hosts resolve
+//! `base.local` etc. through the per-namespace hosts files `topology.sh` writes. When not root or `ip netns` does not work, a test is
 //! skipped with a message, or fails if the `CI` environment variable is set.
 
 #![allow(dead_code, clippy::unwrap_used)]
@@ -20,6 +25,12 @@ use serde_json::Value;
 pub const MS: u64 = 1_000_000;
 pub const BASE_ADDR: &str = "10.77.0.1";
 pub const BASE_EP: &str = "tcp/10.77.0.1:7447";
+/// The secured configs of the roles (relative to the repository root).
+pub const SECURE_BASE: &str = "deploy/zenoh/secure/base.json5";
+pub const SECURE_TORSO: &str = "deploy/zenoh/secure/torso.json5";
+pub const SECURE_MONITOR: &str = "deploy/zenoh/secure/monitor.json5";
+pub const SECURE_TELEOP: &str = "deploy/zenoh/secure/teleop.json5";
+pub const SECURE_SIM: &str = "deploy/zenoh/secure/sim.json5";
 
 /// Unix time, ns (the clock the nodes' stamps and the watcher's `t_ns` share).
 pub fn now_ns() -> u64 {
@@ -99,6 +110,15 @@ impl Net {
             "topology.sh up: {}",
             String::from_utf8_lossy(&out.stderr)
         );
+        let out = Command::new(manifest_dir().join("deploy/pki/gen-certs.sh"))
+            .arg(net.pki())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "gen-certs.sh: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         Some(net)
     }
 
@@ -118,6 +138,11 @@ impl Net {
         &self.dir
     }
 
+    /// This topology's throwaway PKI (`ca.pem`, `<id>.pem/.key`, `rogue/`).
+    pub fn pki(&self) -> PathBuf {
+        self.dir.join("pki")
+    }
+
     /// Takes `host`'s link down (inside its namespace).
     pub fn cut(&self, host: &str) {
         assert!(self.script_cmd(&["cut", host]).status().unwrap().success());
@@ -133,8 +158,14 @@ impl Net {
         );
     }
 
-    /// Runs `handguide ARGS...` in `host`'s namespace; JSON stdout lines are collected.
+    /// Runs `handguide ARGS...` in `host`'s namespace (with `HANDGUIDE_PKI_DIR` = this
+    /// topology's PKI); JSON stdout lines are collected, stderr goes to `<name>.stderr`.
     pub fn spawn(&self, host: &str, name: &str, args: &[&str]) -> Proc {
+        self.spawn_with_pki(host, name, args, &self.pki())
+    }
+
+    /// [`spawn`](Self::spawn) with another PKI directory (a rogue's).
+    pub fn spawn_with_pki(&self, host: &str, name: &str, args: &[&str], pki: &Path) -> Proc {
         let log = std::fs::File::create(self.dir.join(format!("{name}.stderr"))).unwrap();
         let mut child = Command::new("ip")
             .args(["netns", "exec", &self.ns(host)])
@@ -142,6 +173,7 @@ impl Net {
             .args(args)
             .current_dir(manifest_dir())
             .env("RUST_LOG", "warn")
+            .env("HANDGUIDE_PKI_DIR", pki)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(log)
@@ -174,7 +206,8 @@ impl Net {
         std::fs::write(
             &path,
             "namespace = \"irl1\"\nnode = \"base\"\nrobot = \"deploy/robots/irl1.toml\"\n\
-             can = \"loopback\"\nclock = \"wall\"\nrate_hz = 100.0\nwatchdog_ms = 100\n\
+             can = \"loopback\"\nzenoh = \"deploy/zenoh/secure/base.json5\"\n\
+             clock = \"wall\"\nrate_hz = 100.0\nwatchdog_ms = 100\n\
              stop_ramp_ms = 50\nmax_age_ms = 100\nmax_future_ms = 20\ndiag_period_ms = 100\n",
         )
         .unwrap();
@@ -190,55 +223,53 @@ impl Net {
             .is_ok_and(|o| !o.stdout.is_empty())
     }
 
-    /// The base node on hg-base listening on its veth address (plain TCP), and a watcher
-    /// on hg-base (a Zenoh client of the base) once the base listens and publishes.
+    /// The base node on the base host (wheels on a loopback bus, the secured base config:
+    /// TLS on 7447, deny-by-default ACL), and the watcher on the monitor host (a TLS client
+    /// of the base with the CN=monitor certificate) once the base listens and publishes.
     pub fn base_and_watcher(&self) -> (Proc, Proc) {
         let cfg = self.base_config();
-        let listen = BASE_EP;
         let base = self.spawn(
             "base",
             "base",
-            &[
-                "node",
-                "base",
-                "--config",
-                cfg.to_str().unwrap(),
-                "--listen",
-                listen,
-                "--no-multicast-scouting",
-            ],
+            &["node", "base", "--config", cfg.to_str().unwrap()],
         );
-        wait_until("the base listening", Duration::from_secs(10), || {
+        wait_until("the base listening", Duration::from_secs(20), || {
             self.listening("base", 7447)
         });
-        let watch = self.spawn(
-            "base",
-            "watch",
-            &[
-                "tool",
-                "watch",
-                "--mode",
-                "client",
-                "--connect",
-                BASE_EP,
-                "--no-multicast-scouting",
-            ],
-        );
-        wait_until("base state at the watcher", Duration::from_secs(10), || {
-            !states(&watch).is_empty() && latest_diag(&watch).is_some()
-        });
+        let watch = self.watcher("monitor", "watch", "base");
         (base, watch)
     }
 
-    /// A commander on hg-torso (a Zenoh peer connecting to the base) at 50 Hz.
+    /// `handguide tool watch` of node `node`'s diagnostics on `host` with the monitor's
+    /// secured config; waits for base states and diagnostics.
+    pub fn watcher(&self, host: &str, name: &str, node: &str) -> Proc {
+        let watch = self.spawn(
+            host,
+            name,
+            &[
+                "tool",
+                "watch",
+                "--zenoh-config",
+                SECURE_MONITOR,
+                "--node",
+                node,
+            ],
+        );
+        wait_until("base state at the watcher", Duration::from_secs(20), || {
+            !states(&watch).is_empty() && latest_diag(&watch).is_some()
+        });
+        watch
+    }
+
+    /// A commander on the torso host (the torso's secured config: a TLS peer of the base
+    /// with the CN=torso certificate) at 50 Hz.
     pub fn commander(&self, name: &str, x_mps: f64, extra: &[&str]) -> Proc {
         let x = format!("{x_mps}");
         let mut args = vec![
             "tool",
             "pub-cmd-vel",
-            "--connect",
-            BASE_EP,
-            "--no-multicast-scouting",
+            "--zenoh-config",
+            SECURE_TORSO,
             "--rate-hz",
             "50",
             "--x-mps",
@@ -320,6 +351,9 @@ pub struct State {
     pub t_ns: u64,
     pub speed: f64,
     pub mode: String,
+    /// Odometry pose (base state).
+    pub x_m: f64,
+    pub yaw_rad: f64,
 }
 
 /// A velocity command as the watcher (on the base host) heard it.
@@ -349,6 +383,8 @@ pub fn states(p: &Proc) -> Vec<State> {
             t_ns: v["t_ns"].as_u64().unwrap(),
             speed: v["speed_cmd_max"].as_f64().unwrap(),
             mode: v["mode"].as_str().unwrap_or("").to_owned(),
+            x_m: v["x_m"].as_f64().unwrap_or(0.0),
+            yaw_rad: v["yaw_rad"].as_f64().unwrap_or(0.0),
         })
         .collect()
 }
