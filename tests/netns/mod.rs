@@ -167,8 +167,10 @@ impl Net {
     /// [`spawn`](Self::spawn) with another PKI directory (a rogue's).
     pub fn spawn_with_pki(&self, host: &str, name: &str, args: &[&str], pki: &Path) -> Proc {
         let log = std::fs::File::create(self.dir.join(format!("{name}.stderr"))).unwrap();
+        // `nice -n -10`: the nodes stand for real-time processes; on a loaded test machine
+        // they go ahead of the compiler (nice execs, so the child's pid is the node's).
         let mut child = Command::new("ip")
-            .args(["netns", "exec", &self.ns(host)])
+            .args(["netns", "exec", &self.ns(host), "nice", "-n", "-10"])
             .arg(env!("CARGO_BIN_EXE_handguide"))
             .args(args)
             .current_dir(manifest_dir())
@@ -278,6 +280,78 @@ impl Net {
         ];
         args.extend_from_slice(extra);
         self.spawn("torso", name, &args)
+    }
+}
+
+/// The real stack on its hosts: `node base` on base, `node arm` + `node guide` on torso,
+/// `node sim --realtime` on sim (the netns node configs `deploy/netns/nodes/*.toml`, which
+/// name the secured Zenoh configs), and the CN=monitor watcher on monitor.
+pub struct Robot {
+    pub base: Proc,
+    pub arm: Proc,
+    pub guide: Proc,
+    pub sim: Proc,
+    pub watch: Proc,
+}
+
+impl Net {
+    /// Starts [`Robot`] with `scenario` (a scenario file path or built-in name); returns once
+    /// the watcher hears the base. The sim starts last, so that the scenario's time 0 finds
+    /// every node up.
+    pub fn robot(&self, scenario: &str) -> Robot {
+        let base = self.spawn(
+            "base",
+            "base",
+            &["node", "base", "--config", "deploy/netns/nodes/base.toml"],
+        );
+        wait_until("the base listening", Duration::from_secs(20), || {
+            self.listening("base", 7447)
+        });
+        let arm = self.spawn(
+            "torso",
+            "arm",
+            &["node", "arm", "--config", "deploy/netns/nodes/arm.toml"],
+        );
+        let guide = self.spawn(
+            "torso",
+            "guide",
+            &["node", "guide", "--config", "deploy/netns/nodes/guide.toml"],
+        );
+        let watch = self.watcher("monitor", "watch", "base");
+        let summary = self.dir.join("summary.json");
+        let sim = self.spawn(
+            "sim",
+            "sim",
+            &[
+                "node",
+                "sim",
+                "--config",
+                "deploy/netns/nodes/sim.toml",
+                "--realtime",
+                "--scenario",
+                scenario,
+                "--summary",
+                summary.to_str().unwrap(),
+            ],
+        );
+        Robot {
+            base,
+            arm,
+            guide,
+            sim,
+            watch,
+        }
+    }
+
+    /// The text `name` wrote on stderr so far.
+    pub fn stderr(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.stderr"))).unwrap_or_default()
+    }
+
+    /// The sim's summary JSON (after it exited).
+    pub fn summary(&self) -> Option<Value> {
+        let text = std::fs::read_to_string(self.dir.join("summary.json")).ok()?;
+        serde_json::from_str(&text).ok()
     }
 }
 

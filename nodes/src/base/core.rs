@@ -39,6 +39,11 @@
 //!   the latch, and only if every watched module has been heard within the timeout (else the
 //!   reset is refused and counted); motion then needs commands stamped after the reset.
 //!   A module never heard at all is not watched (a base on a loopback bus still runs).
+//!   A module that is heard but reports a fault *caused by the host* (`CommandTimeout`,
+//!   `HostSilent`: this host's frames were late, e.g. a stalled process) is sent
+//!   reset-fault + start, at most once a second per module, while no e-stop or wheel fault
+//!   is latched; it then follows the current commands (zero while stopped). Other faults
+//!   are left to the operator.
 //! - **Output check**: every wheel command is checked finite and inside the wheel's limits
 //!   before encoding, and encoding refuses what does not fit the frame; on any refusal the
 //!   whole batch is replaced by a stop (zero speed, last sent headings).
@@ -50,8 +55,8 @@ use handguide_control::steering::{
 };
 use handguide_protocol::can::heartbeat::HEARTBEAT_RATE_HZ;
 use handguide_protocol::can::{
-    AnyFrame, BASE_HOST, CanFrame, DeviceFrame, FaultCode, Heartbeat, NodeId, NodeState,
-    WheelCommand, WheelFeedback, decode_any,
+    AnyFrame, BASE_HOST, CanFrame, DeviceFrame, FaultCode, Heartbeat, NodeAction, NodeCommand,
+    NodeId, NodeState, WheelCommand, WheelFeedback, decode_any,
 };
 use handguide_protocol::msg::diag::names;
 use handguide_protocol::msg::{self, CmdSource, CmdVel, EStop, EStopAction, SteeringMode};
@@ -67,6 +72,10 @@ pub const STOP_BOUND_NS: u64 = 200 * MS;
 pub const JITTER_ALLOWANCE_NS: u64 = 10 * MS;
 /// Largest watchdog accepted.
 pub const MAX_WATCHDOG_NS: u64 = 200 * MS;
+/// Counter: reset-fault + start sent to a wheel module faulted by host silence.
+pub const WHEEL_FAULT_RESETS: &str = "base.wheel_fault_resets";
+/// Least time between two resets of one module.
+const RESET_INTERVAL_NS: u64 = 1_000 * MS;
 /// Counter: wheel faults latched (silent module or bus-off).
 pub const WHEEL_FAULTS: &str = "base.wheel_faults";
 /// Counter: e-stop resets refused because a wheel module is still silent.
@@ -263,6 +272,8 @@ pub struct BaseCore {
     last_sent: [WheelCommand; WHEEL_COUNT],
     feedback: [Option<WheelFeedback>; WHEEL_COUNT],
     heard: [bool; WHEEL_COUNT],
+    host_fault: [bool; WHEEL_COUNT],
+    last_reset_ns: [Option<u64>; WHEEL_COUNT],
     last_heard_ns: [Option<u64>; WHEEL_COUNT],
     wheel_fault: Option<WheelFault>,
     pending_bus_off: bool,
@@ -308,6 +319,8 @@ impl BaseCore {
             }),
             feedback: [None; WHEEL_COUNT],
             heard: [false; WHEEL_COUNT],
+            host_fault: [false; WHEEL_COUNT],
+            last_reset_ns: [None; WHEEL_COUNT],
             last_heard_ns: [None; WHEEL_COUNT],
             wheel_fault: None,
             pending_bus_off: false,
@@ -411,9 +424,11 @@ impl BaseCore {
                     self.heard[i] = true;
                 }
             }
-            Ok(AnyFrame::Heartbeat(node, _)) => {
+            Ok(AnyFrame::Heartbeat(node, hb)) => {
                 if let Some(i) = self.wheel_nodes.iter().position(|n| *n == node) {
                     self.heard[i] = true;
+                    self.host_fault[i] = hb.state == NodeState::Fault
+                        && matches!(hb.fault, FaultCode::CommandTimeout | FaultCode::HostSilent);
                 }
             }
             Ok(_) => {}
@@ -574,6 +589,27 @@ impl BaseCore {
             enable: !self.estop_latched,
         });
         let (commands, mut frames, refused) = self.checked_frames(commands);
+        if !self.estop_latched && self.wheel_fault.is_none() {
+            for i in 0..WHEEL_COUNT {
+                let due = self.last_reset_ns[i]
+                    .is_none_or(|t| now_ns.saturating_sub(t) >= RESET_INTERVAL_NS);
+                if self.host_fault[i] && due {
+                    self.host_fault[i] = false;
+                    self.last_reset_ns[i] = Some(now_ns);
+                    self.counters.incr(WHEEL_FAULT_RESETS);
+                    let node = self.wheel_nodes[i];
+                    for action in [NodeAction::ResetFault, NodeAction::Start] {
+                        frames.push(
+                            NodeCommand {
+                                action,
+                                target: Some(node),
+                            }
+                            .encode(),
+                        );
+                    }
+                }
+            }
+        }
         if now_ns >= self.next_heartbeat_ns {
             self.next_heartbeat_ns = now_ns + (1e9 / HEARTBEAT_RATE_HZ) as u64;
             let hb = Heartbeat {

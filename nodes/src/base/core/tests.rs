@@ -391,3 +391,48 @@ fn bus_off_latches_a_wheel_fault_and_unheard_modules_are_not_watched() {
     cfg.wheel_timeout_ns = 5 * MS;
     assert!(cfg.validate().is_err());
 }
+
+#[test]
+fn a_wheel_module_faulted_by_host_silence_is_reset_and_started_once_a_second() {
+    let robot = RobotDescription::irl1();
+    let node = NodeId::new(robot.base.wheels[1].can_node).unwrap();
+    let mut c = core();
+    let (t, _) = drive_with_wheels(&mut c, 0, 50, &[]);
+    let fault_hb = |code| Heartbeat {
+        state: NodeState::Fault,
+        fault: code,
+        counter: 7,
+    };
+    let resets = |out: &BaseOutput| {
+        out.frames
+            .iter()
+            .filter_map(|f| NodeCommand::decode(f).ok())
+            .collect::<Vec<_>>()
+    };
+    // CommandTimeout: reset + start to that module only, then not again within a second.
+    c.on_can_frame(&fault_hb(FaultCode::CommandTimeout).encode(node).unwrap());
+    let out = c.step(t);
+    let sent = resets(&out);
+    assert_eq!(
+        sent,
+        [NodeAction::ResetFault, NodeAction::Start].map(|action| NodeCommand {
+            action,
+            target: Some(node)
+        })
+    );
+    let mut at = |c: &mut BaseCore, dt: u64, code| {
+        feed_wheels(c, t + dt, &[]);
+        c.on_can_frame(&fault_hb(code).encode(node).unwrap());
+        resets(&c.step(t + dt))
+    };
+    assert!(at(&mut c, 100 * MS, FaultCode::HostSilent).is_empty());
+    assert!(at(&mut c, 500 * MS, FaultCode::HostSilent).is_empty());
+    assert_eq!(at(&mut c, 1000 * MS, FaultCode::HostSilent).len(), 2);
+    // A fault the host did not cause is not reset.
+    assert!(at(&mut c, 2100 * MS, FaultCode::OverCurrent).is_empty());
+    assert_eq!(c.wheel_fault(), None);
+    assert_eq!(c.counters().get(WHEEL_FAULT_RESETS), 2);
+    // Nor while the e-stop is latched.
+    c.on_estop(&estop(EStopAction::Engage, t));
+    assert!(at(&mut c, 2200 * MS, FaultCode::CommandTimeout).is_empty());
+}

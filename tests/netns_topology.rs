@@ -1,0 +1,275 @@
+//! The real topology with TLS on: `node sim --realtime` on the sim host (scripted forces on
+//! both grippers, IRL-1's CAN bus tunnelled over Zenoh), `node arm` + `node guide` on the
+//! torso host, `node base` on the base host, a CN=monitor watcher on the monitor host — every
+//! process with the deployed secured Zenoh config and a throwaway PKI. The robot walks
+//! straight; then each fault stops the wheels:
+//!
+//! - SIGSTOP / SIGKILL of the guide, SIGKILL of the arm, the torso's link cut: zero wheel
+//!   speed within 200 ms of the last command the base host heard (the base's watchdog
+//!   guarantee; the time from the signal is printed too: the guide goes silent `stale_ms`
+//!   after its inputs stop, and silence — not an explicit zero command, which the base would
+//!   obey through its 0.8 m/s² acceleration limit — is what engages the watchdog's ramp);
+//! - a wheel module falling silent or going bus-off (scenario faults): the base reports it
+//!   (`can.device_silent`, `base.wheel_faults`, a warning) and stops every wheel although
+//!   the guide keeps commanding.
+//!
+//! The tests take the topology one at a time (each runs five processes; together they would
+//! starve each other on a two-core machine). Needs root and iproute2; skipped otherwise (a
+//! failure if `CI` is set).
+
+#![allow(clippy::unwrap_used)]
+
+mod netns;
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use netns::*;
+
+const BOUND_MS: f64 = 200.0;
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn walk() -> String {
+    "deploy/netns/scenarios/walk.toml".into()
+}
+
+/// The walk with `fault` (a `[[faults]]` table body) appended, written to the test's dir.
+fn walk_with(net: &Net, fault: &str) -> String {
+    let base =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(walk()))
+            .unwrap();
+    let path = net.dir().join("scenario.toml");
+    std::fs::write(&path, format!("{base}\n[[faults]]\n{fault}\n")).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+fn guide_cmds_after(watch: &Proc, t: u64) -> usize {
+    cmds(watch)
+        .iter()
+        .filter(|c| c.t_ns > t && c.x_mps > 0.02)
+        .count()
+}
+
+/// Waits until the base moves (guide commands obeyed) and has for a while.
+fn walking(net: &Net, r: &Robot) {
+    wait_until(
+        "the robot walking (guide commands obeyed)",
+        Duration::from_secs(60),
+        || moving(&r.watch),
+    );
+    let _ = net;
+    std::thread::sleep(Duration::from_millis(1500));
+    wait_until("the robot walking again", Duration::from_secs(20), || {
+        moving(&r.watch)
+    });
+}
+
+fn check_stop(what: &str, watch: &Proc, t_fault: u64) -> Stop {
+    let s = measure_stop(watch, t_fault).unwrap_or_else(|| panic!("{what}: the base did not stop"));
+    println!(
+        "{what}: last command heard {:+.1} ms, first zero-speed state {:+.1} ms after the fault \
+         → stop {:.1} ms after the last command (bound {BOUND_MS} ms)",
+        (s.last_cmd_ns as f64 - t_fault as f64) / 1e6,
+        (s.first_zero_ns as f64 - t_fault as f64) / 1e6,
+        s.latency_ms()
+    );
+    assert!(
+        s.latency_ms() <= BOUND_MS,
+        "{what}: {:.1} ms",
+        s.latency_ms()
+    );
+    s
+}
+
+#[test]
+fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
+    let _one = serial();
+    let Some(net) = Net::up("walk") else { return };
+    let mut r = net.robot(&walk());
+    walking(&net, &r);
+    let st = states(&r.watch);
+    let first = st.iter().find(|s| s.speed > 0.02).unwrap().clone();
+    std::thread::sleep(Duration::from_millis(2000));
+    let last = states(&r.watch).last().unwrap().clone();
+    let dx = last.x_m - first.x_m;
+    let secs = (last.t_ns - first.t_ns) as f64 / 1e9;
+    println!(
+        "walk: base odometry x {:.3} → {:.3} m in {secs:.1} s ({:.3} m/s), yaw {:+.4} rad, \
+         wheel speed command {:.3} m/s, {} guide commands heard",
+        first.x_m,
+        last.x_m,
+        dx / secs,
+        last.yaw_rad,
+        last.speed,
+        cmds(&r.watch).len()
+    );
+    assert!(dx > 0.1, "x advanced {dx:.3} m");
+    assert!(last.yaw_rad.abs() < 0.1, "yaw {}", last.yaw_rad);
+
+    // 1. Freeze the guide.
+    let t = now_ns();
+    r.guide.signal("STOP");
+    std::thread::sleep(Duration::from_millis(700));
+    let s = check_stop("guide SIGSTOPped", &r.watch, t);
+    let t_cont = now_ns();
+    assert_stopped_between(&r.watch, s.first_zero_ns, t_cont, "guide frozen");
+    r.guide.signal("CONT");
+    wait_until("walking after SIGCONT", Duration::from_secs(20), || {
+        states(&r.watch)
+            .iter()
+            .any(|s| s.t_ns > t_cont && s.speed > 0.02)
+    });
+    std::thread::sleep(Duration::from_millis(1000));
+
+    // 2. Kill the arm: the guide's joint states go stale, the guide goes silent.
+    let t = now_ns();
+    r.arm.signal("KILL");
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(r.arm.wait_exit(Duration::from_secs(2)));
+    let s = check_stop("arm SIGKILLed", &r.watch, t);
+    assert_stopped_between(&r.watch, s.first_zero_ns, now_ns(), "arm dead");
+
+    // The simulator's truth agrees with the odometry: forward, straight.
+    r.sim.signal("INT");
+    assert!(r.sim.wait_exit(Duration::from_secs(10)), "sim did not exit");
+    let summary = net.summary().expect("sim summary");
+    let pose = &summary["final_pose"];
+    println!(
+        "sim truth at the end: {pose}, path {} m",
+        summary["path_length_m"]
+    );
+    assert!(pose["x_m"].as_f64().unwrap() > 0.1);
+    assert!(pose["yaw_rad"].as_f64().unwrap().abs() < 0.1);
+    assert!(pose["y_m"].as_f64().unwrap().abs() < 0.1);
+}
+
+#[test]
+fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
+    let _one = serial();
+    let Some(net) = Net::up("tcut") else { return };
+    let mut r = net.robot(&walk());
+    walking(&net, &r);
+
+    // 1. Cut the torso's link (it carries the torso's CAN tunnel too).
+    let t_cut = now_ns();
+    net.cut("torso");
+    std::thread::sleep(Duration::from_millis(1500));
+    let s = check_stop("torso link cut", &r.watch, t_cut);
+    let t_restore = now_ns();
+    assert_stopped_between(&r.watch, s.first_zero_ns, t_restore, "torso link down");
+    net.restore("torso");
+    wait_until("walking after the restore", Duration::from_secs(30), || {
+        states(&r.watch)
+            .iter()
+            .any(|s| s.t_ns > t_restore && s.speed > 0.02)
+    });
+    let motion = states(&r.watch)
+        .into_iter()
+        .find(|s| s.t_ns > t_restore && s.speed > 0.0)
+        .unwrap();
+    let first_fresh = cmds(&r.watch)
+        .into_iter()
+        .find(|c| c.t_ns > t_restore && c.age_ms() <= 100.0)
+        .unwrap();
+    println!(
+        "torso link restored: first fresh guide command +{:.0} ms, motion +{:.0} ms",
+        (first_fresh.t_ns - t_restore) as f64 / 1e6,
+        (motion.t_ns - t_restore) as f64 / 1e6
+    );
+    assert!(motion.t_ns + 5 * MS >= first_fresh.t_ns);
+    std::thread::sleep(Duration::from_millis(1500));
+
+    // 2. Kill the guide.
+    let t = now_ns();
+    r.guide.signal("KILL");
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(r.guide.wait_exit(Duration::from_secs(2)));
+    let s = check_stop("guide SIGKILLed", &r.watch, t);
+    assert_stopped_between(&r.watch, s.first_zero_ns, now_ns(), "guide dead");
+}
+
+/// A wheel fault in the scenario at 8 s: the base reports it and stops while the guide
+/// keeps commanding.
+fn wheel_fault_stops_the_base(tag: &str, fault: &str, what: &str, log: &str) {
+    let _one = serial();
+    let Some(net) = Net::up(tag) else { return };
+    let scenario = walk_with(&net, fault);
+    let r = net.robot(&scenario);
+    wait_until("the robot walking", Duration::from_secs(60), || {
+        moving(&r.watch)
+    });
+    wait_until("the wheel fault reported", Duration::from_secs(60), || {
+        latest_diag(&r.watch).is_some_and(|d| counter(&d, "base.wheel_faults") >= 1)
+    });
+    let t_report = r
+        .watch
+        .lines()
+        .iter()
+        .find(|v| {
+            v["kind"] == "diag" && v["counters"]["base.wheel_faults"].as_u64().unwrap_or(0) >= 1
+        })
+        .map(|v| v["t_ns"].as_u64().unwrap())
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let t_end = now_ns();
+    let st = states(&r.watch);
+    let last_move = st
+        .iter()
+        .filter(|s| s.speed > 0.0)
+        .map(|s| s.t_ns)
+        .max()
+        .unwrap();
+    let first_zero = st
+        .iter()
+        .find(|s| s.t_ns > last_move && s.speed == 0.0)
+        .unwrap()
+        .t_ns;
+    let d = latest_diag(&r.watch).unwrap();
+    let commanded = guide_cmds_after(&r.watch, first_zero);
+    println!(
+        "{what}: zero speed on every wheel {:+.0} ms from the fault report (diagnostics every \
+         100 ms), stopped for the {:.0} ms after it while {commanded} guide commands arrived; \
+         can.device_silent {}, can.bus_off {}, base.wheel_faults {}, ignored commands {}",
+        (first_zero as f64 - t_report as f64) / 1e6,
+        (t_end - first_zero) as f64 / 1e6,
+        counter(&d, "can.device_silent"),
+        counter(&d, "can.bus_off"),
+        counter(&d, "base.wheel_faults"),
+        counter(&d, "cmd_vel.ignored_wheel_fault"),
+    );
+    assert!(
+        first_zero <= t_report + 100 * MS,
+        "stopped only after the report"
+    );
+    assert_stopped_between(&r.watch, first_zero, t_end, what);
+    assert_eq!(counter(&d, "base.wheel_faults"), 1);
+    assert_eq!(counter(&d, "can.device_silent"), 1);
+    assert!(counter(&d, "cmd_vel.ignored_wheel_fault") > 0);
+    assert!(commanded > 10, "the guide kept commanding: {commanded}");
+    let err = net.stderr("base");
+    assert!(err.contains(log), "no warning `{log}` in the base's log");
+}
+
+#[test]
+fn a_silent_wheel_module_is_reported_and_stops_the_base() {
+    wheel_fault_stops_the_base(
+        "wsil",
+        "kind = \"device_silent\"\ncan_node = 10\nat_s = 9.0",
+        "wheel module 10 silent",
+        "wheel module silent",
+    );
+}
+
+#[test]
+fn a_wheel_module_gone_bus_off_is_reported_and_stops_the_base() {
+    wheel_fault_stops_the_base(
+        "wbof",
+        "kind = \"device_bus_off\"\ncan_node = 11\nat_s = 9.0",
+        "wheel module 11 bus-off",
+        "wheel module silent",
+    );
+}
