@@ -358,7 +358,13 @@ impl Net {
 impl Drop for Net {
     fn drop(&mut self) {
         let _ = self.script_cmd(&["down"]).status();
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if std::thread::panicking() {
+            // Keep the processes' logs for the post-mortem (the PKI goes).
+            let _ = std::fs::remove_dir_all(self.pki());
+            eprintln!("netns test failed: logs kept in {}", self.dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 
