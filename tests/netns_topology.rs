@@ -10,8 +10,8 @@
 //!   after its inputs stop, and silence — not an explicit zero command, which the base would
 //!   obey through its 0.8 m/s² acceleration limit — is what engages the watchdog's ramp);
 //! - a wheel module falling silent or going bus-off (scenario faults): the base reports it
-//!   (`can.device_silent`, `base.wheel_faults`, a warning) and stops every wheel although
-//!   the guide keeps commanding.
+//!   (`can.device_silent`, `base.wheel_faults`, a warning) and stops every wheel, latched:
+//!   an authorised teleop operator's 0.3 m/s commands are ignored (counted).
 //!
 //! The tests take the topology one at a time (each runs five processes; together they would
 //! starve each other on a two-core machine). Needs root and iproute2; skipped otherwise (a
@@ -54,17 +54,21 @@ fn guide_cmds_after(watch: &Proc, t: u64) -> usize {
         .count()
 }
 
-/// Waits until the base moves (guide commands obeyed) and has for a while.
-fn walking(net: &Net, r: &Robot) {
+/// Whether the latest base state commands the wheels (guide commands obeyed).
+fn walking_now(watch: &Proc) -> bool {
+    states(watch).last().is_some_and(|s| s.speed > 0.05)
+}
+
+/// Waits until the base moves and, after a while, still does.
+fn walking(r: &Robot) {
     wait_until(
         "the robot walking (guide commands obeyed)",
-        Duration::from_secs(60),
-        || moving(&r.watch),
+        Duration::from_secs(90),
+        || walking_now(&r.watch),
     );
-    let _ = net;
     std::thread::sleep(Duration::from_millis(1500));
-    wait_until("the robot walking again", Duration::from_secs(20), || {
-        moving(&r.watch)
+    wait_until("the robot walking again", Duration::from_secs(30), || {
+        walking_now(&r.watch)
     });
 }
 
@@ -90,7 +94,7 @@ fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
     let _one = serial();
     let Some(net) = Net::up("walk") else { return };
     let mut r = net.robot(&walk());
-    walking(&net, &r);
+    walking(&r);
     let st = states(&r.watch);
     let first = st.iter().find(|s| s.speed > 0.02).unwrap().clone();
     std::thread::sleep(Duration::from_millis(2000));
@@ -154,7 +158,7 @@ fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
     let _one = serial();
     let Some(net) = Net::up("tcut") else { return };
     let mut r = net.robot(&walk());
-    walking(&net, &r);
+    walking(&r);
 
     // 1. Cut the torso's link (it carries the torso's CAN tunnel too).
     let t_cut = now_ns();
@@ -194,15 +198,15 @@ fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
     assert_stopped_between(&r.watch, s.first_zero_ns, now_ns(), "guide dead");
 }
 
-/// A wheel fault in the scenario at 8 s: the base reports it and stops while the guide
-/// keeps commanding.
+/// A wheel fault in the scenario at 9 s: the base reports it and stops, and stays stopped
+/// while an authorised teleop operator commands 0.3 m/s.
 fn wheel_fault_stops_the_base(tag: &str, fault: &str, what: &str, log: &str) {
     let _one = serial();
     let Some(net) = Net::up(tag) else { return };
     let scenario = walk_with(&net, fault);
     let r = net.robot(&scenario);
-    wait_until("the robot walking", Duration::from_secs(60), || {
-        moving(&r.watch)
+    wait_until("the robot walking", Duration::from_secs(90), || {
+        walking_now(&r.watch)
     });
     wait_until("the wheel fault reported", Duration::from_secs(60), || {
         latest_diag(&r.watch).is_some_and(|d| counter(&d, "base.wheel_faults") >= 1)
@@ -216,7 +220,32 @@ fn wheel_fault_stops_the_base(tag: &str, fault: &str, what: &str, log: &str) {
         })
         .map(|v| v["t_ns"].as_u64().unwrap())
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // An authorised operator now commands from the teleop host (CN=teleop, the highest
+    // priority source): the latch holds against it too.
+    let mut teleop = net.spawn(
+        "teleop",
+        "teleop",
+        &[
+            "tool",
+            "pub-cmd-vel",
+            "--zenoh-config",
+            SECURE_TELEOP,
+            "--source",
+            "teleop",
+            "--rate-hz",
+            "50",
+            "--x-mps",
+            "0.3",
+            "--duration-s",
+            "1.5",
+            "--log-sends",
+        ],
+    );
+    assert!(
+        teleop.wait_exit(Duration::from_secs(20)),
+        "teleop did not finish"
+    );
+    std::thread::sleep(Duration::from_millis(300));
     let t_end = now_ns();
     let st = states(&r.watch);
     let last_move = st
@@ -232,9 +261,14 @@ fn wheel_fault_stops_the_base(tag: &str, fault: &str, what: &str, log: &str) {
         .t_ns;
     let d = latest_diag(&r.watch).unwrap();
     let commanded = guide_cmds_after(&r.watch, first_zero);
+    let teleop_heard = cmds(&r.watch)
+        .iter()
+        .filter(|c| c.t_ns > first_zero && c.x_mps > 0.2)
+        .count();
     println!(
         "{what}: zero speed on every wheel {:+.0} ms from the fault report (diagnostics every \
-         100 ms), stopped for the {:.0} ms after it while {commanded} guide commands arrived; \
+         100 ms), stopped for the {:.0} ms after it while {commanded} commands (guide, then teleop: \
+         {teleop_heard} heard at 0.3 m/s) arrived; \
          can.device_silent {}, can.bus_off {}, base.wheel_faults {}, ignored commands {}",
         (first_zero as f64 - t_report as f64) / 1e6,
         (t_end - first_zero) as f64 / 1e6,
@@ -251,8 +285,9 @@ fn wheel_fault_stops_the_base(tag: &str, fault: &str, what: &str, log: &str) {
     assert_eq!(counter(&d, "base.wheel_faults"), 1);
     assert_eq!(counter(&d, "can.device_silent"), 1);
     assert!(counter(&d, "cmd_vel.ignored_wheel_fault") > 0);
-    assert!(commanded > 10, "the guide kept commanding: {commanded}");
-    let err = net.stderr("base");
+    assert!(teleop_heard >= 20, "teleop commands heard: {teleop_heard}");
+    assert!(counter(&d, "cmd_vel.ignored_wheel_fault") >= 20);
+    let err = net.log("base");
     assert!(err.contains(log), "no warning `{log}` in the base's log");
 }
 

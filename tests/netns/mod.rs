@@ -184,13 +184,19 @@ impl Net {
         let lines = Arc::new(Mutex::new(Vec::new()));
         let out = child.stdout.take().unwrap();
         let l = lines.clone();
+        // The nodes log (tracing) on stdout: everything that is not a JSON line goes to
+        // `<name>.log`.
+        let mut log_file = std::fs::File::create(self.dir.join(format!("{name}.log"))).unwrap();
         std::thread::spawn(move || {
+            use std::io::Write;
             for line in std::io::BufReader::new(out).lines() {
                 let Ok(line) = line else { break };
                 if line.starts_with('{')
                     && let Ok(v) = serde_json::from_str::<Value>(&line)
                 {
                     l.lock().unwrap().push(v);
+                } else {
+                    let _ = writeln!(log_file, "{line}");
                 }
             }
         });
@@ -343,9 +349,12 @@ impl Net {
         }
     }
 
-    /// The text `name` wrote on stderr so far.
-    pub fn stderr(&self, name: &str) -> String {
-        std::fs::read_to_string(self.dir.join(format!("{name}.stderr"))).unwrap_or_default()
+    /// The log lines (stdout, not JSON) and stderr of `name` so far.
+    pub fn log(&self, name: &str) -> String {
+        let read = |ext: &str| {
+            std::fs::read_to_string(self.dir.join(format!("{name}.{ext}"))).unwrap_or_default()
+        };
+        read("log") + &read("stderr")
     }
 
     /// The sim's summary JSON (after it exited).
