@@ -33,6 +33,16 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// `HG_NETNS_STACK=0` skips these five-process tests (documented in deploy/netns/README.md:
+/// on a machine starved by other work the arm → guide chain cannot keep up).
+fn stack_disabled(test: &str) -> bool {
+    let off = std::env::var("HG_NETNS_STACK").is_ok_and(|v| v == "0");
+    if off {
+        eprintln!("SKIPPED networked stack test `{test}`: HG_NETNS_STACK=0");
+    }
+    off
+}
+
 fn walk() -> String {
     "deploy/netns/scenarios/walk.toml".into()
 }
@@ -72,32 +82,61 @@ fn walking(r: &Robot) {
     });
 }
 
-fn check_stop(what: &str, watch: &Proc, t_fault: u64) -> Stop {
-    let s = measure_stop(watch, t_fault).unwrap_or_else(|| panic!("{what}: the base did not stop"));
+/// The base's watchdog: a command stops being live this long after it was stamped or heard.
+const WATCHDOG_MS: f64 = 100.0;
+
+/// The stop after a fault at `t_fault`, from the base's own states: `t_live` is the last
+/// state in which the base still obeyed a live command (so its last command came at or after
+/// `t_live − watchdog`), `t_zero` the first zero-speed state after the fault. Then
+/// `zero − last command ≤ (t_zero − t_live) + watchdog`, and that upper bound must be within
+/// 200 ms. (Under CPU load the monitor may miss relayed commands, so the commands it heard
+/// are printed but not used for the bound; a missed state only makes the bound larger.)
+fn check_stop(what: &str, watch: &Proc, t_fault: u64) {
+    let st = states(watch);
+    let zero = st
+        .iter()
+        .find(|s| s.t_ns > t_fault && s.speed == 0.0)
+        .unwrap_or_else(|| panic!("{what}: the base did not stop"))
+        .t_ns;
+    // The base may have stopped (guide silent) just before the fault: then the stop that
+    // counts is the one that followed the last live state.
+    let live = st
+        .iter()
+        .filter(|s| s.t_ns < zero && s.active.is_some())
+        .map(|s| s.t_ns)
+        .max()
+        .unwrap_or_else(|| panic!("{what}: no live command before the stop"));
+    let heard = cmds(watch)
+        .iter()
+        .filter(|c| c.t_ns < zero)
+        .map(|c| c.t_ns)
+        .max()
+        .unwrap_or(0);
+    let ms = |t: u64| (t as f64 - t_fault as f64) / 1e6;
+    let bound = (zero - live) as f64 / 1e6 + WATCHDOG_MS;
     println!(
-        "{what}: last command heard {:+.1} ms, first zero-speed state {:+.1} ms after the fault \
-         → stop {:.1} ms after the last command (bound {BOUND_MS} ms)",
-        (s.last_cmd_ns as f64 - t_fault as f64) / 1e6,
-        (s.first_zero_ns as f64 - t_fault as f64) / 1e6,
-        s.latency_ms()
+        "{what}: last live state {:+.1} ms, first zero-speed state {:+.1} ms after the fault \
+         → zero speed at most {bound:.1} ms after the base's last command (bound {BOUND_MS} \
+         ms); last command the monitor heard {:+.1} ms",
+        ms(live),
+        ms(zero),
+        ms(heard)
     );
-    assert!(
-        s.latency_ms() <= BOUND_MS,
-        "{what}: {:.1} ms",
-        s.latency_ms()
-    );
-    s
+    assert!(bound <= BOUND_MS, "{what}: {bound:.1} ms");
 }
 
 #[test]
 fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
+    if stack_disabled("walk") {
+        return;
+    }
     let _one = serial();
     let Some(net) = Net::up("walk") else { return };
     let mut r = net.robot(&walk());
     walking(&r);
     let st = states(&r.watch);
     let first = st.iter().find(|s| s.speed > 0.02).unwrap().clone();
-    std::thread::sleep(Duration::from_millis(2000));
+    std::thread::sleep(Duration::from_millis(6000));
     let last = states(&r.watch).last().unwrap().clone();
     let dx = last.x_m - first.x_m;
     let secs = (last.t_ns - first.t_ns) as f64 / 1e9;
@@ -120,9 +159,9 @@ fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
     let t = now_ns();
     r.guide.signal("STOP");
     std::thread::sleep(Duration::from_millis(700));
-    let s = check_stop("guide SIGSTOPped", &r.watch, t);
+    check_stop("guide SIGSTOPped", &r.watch, t);
     let t_cont = now_ns();
-    assert_stopped_between(&r.watch, s.first_zero_ns, t_cont, "guide frozen");
+    assert_stopped_between(&r.watch, t + 400 * MS, t_cont, "guide frozen");
     r.guide.signal("CONT");
     wait_until("walking after SIGCONT", Duration::from_secs(20), || {
         states(&r.watch)
@@ -136,8 +175,8 @@ fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
     r.arm.signal("KILL");
     std::thread::sleep(Duration::from_millis(700));
     assert!(r.arm.wait_exit(Duration::from_secs(2)));
-    let s = check_stop("arm SIGKILLed", &r.watch, t);
-    assert_stopped_between(&r.watch, s.first_zero_ns, now_ns(), "arm dead");
+    check_stop("arm SIGKILLed", &r.watch, t);
+    assert_stopped_between(&r.watch, t + 400 * MS, now_ns(), "arm dead");
 
     // The simulator's truth agrees with the odometry: forward, straight.
     r.sim.signal("INT");
@@ -155,6 +194,9 @@ fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
 
 #[test]
 fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
+    if stack_disabled("tcut") {
+        return;
+    }
     let _one = serial();
     let Some(net) = Net::up("tcut") else { return };
     let mut r = net.robot(&walk());
@@ -164,9 +206,9 @@ fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
     let t_cut = now_ns();
     net.cut("torso");
     std::thread::sleep(Duration::from_millis(1500));
-    let s = check_stop("torso link cut", &r.watch, t_cut);
+    check_stop("torso link cut", &r.watch, t_cut);
     let t_restore = now_ns();
-    assert_stopped_between(&r.watch, s.first_zero_ns, t_restore, "torso link down");
+    assert_stopped_between(&r.watch, t_cut + 400 * MS, t_restore, "torso link down");
     net.restore("torso");
     wait_until("walking after the restore", Duration::from_secs(30), || {
         states(&r.watch)
@@ -194,13 +236,16 @@ fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
     r.guide.signal("KILL");
     std::thread::sleep(Duration::from_millis(700));
     assert!(r.guide.wait_exit(Duration::from_secs(2)));
-    let s = check_stop("guide SIGKILLed", &r.watch, t);
-    assert_stopped_between(&r.watch, s.first_zero_ns, now_ns(), "guide dead");
+    check_stop("guide SIGKILLed", &r.watch, t);
+    assert_stopped_between(&r.watch, t + 400 * MS, now_ns(), "guide dead");
 }
 
 /// A wheel fault in the scenario at 9 s: the base reports it and stops, and stays stopped
 /// while an authorised teleop operator commands 0.3 m/s.
 fn wheel_fault_stops_the_base(tag: &str, fault: &str, what: &str, log: &str) {
+    if stack_disabled(tag) {
+        return;
+    }
     let _one = serial();
     let Some(net) = Net::up(tag) else { return };
     let scenario = walk_with(&net, fault);

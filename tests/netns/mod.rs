@@ -443,6 +443,8 @@ pub struct State {
     /// Odometry pose (base state).
     pub x_m: f64,
     pub yaw_rad: f64,
+    /// The command source the base obeyed in that step (a live, fresh command).
+    pub active: Option<String>,
 }
 
 /// A velocity command as the watcher (on the base host) heard it.
@@ -474,6 +476,7 @@ pub fn states(p: &Proc) -> Vec<State> {
             mode: v["mode"].as_str().unwrap_or("").to_owned(),
             x_m: v["x_m"].as_f64().unwrap_or(0.0),
             yaw_rad: v["yaw_rad"].as_f64().unwrap_or(0.0),
+            active: v["active"].as_str().map(str::to_owned),
         })
         .collect()
 }

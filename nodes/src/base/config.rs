@@ -54,6 +54,9 @@ pub struct BaseNodeConfig {
     pub max_future_ms: u64,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
+    /// A wheel module silent for longer than this latches a wheel fault, ms (default 300,
+    /// the protocol's heartbeat timeout; 20..=1000).
+    pub wheel_timeout_ms: u64,
 }
 
 impl Default for BaseNodeConfig {
@@ -72,6 +75,7 @@ impl Default for BaseNodeConfig {
             max_age_ms: 100,
             max_future_ms: 20,
             diag_period_ms: 1000,
+            wheel_timeout_ms: 300,
         }
     }
 }
@@ -164,6 +168,7 @@ impl BaseNodeConfig {
         c.watchdog_ns = self.watchdog_ms.saturating_mul(MS);
         c.stop_ramp_ns = self.stop_ramp_ms.saturating_mul(MS);
         c.source_timeout_ns = [c.watchdog_ns; 4];
+        c.wheel_timeout_ns = self.wheel_timeout_ms.saturating_mul(MS);
         for (name, ms) in &self.source_timeout_ms {
             let s: CmdSource =
                 name.parse()

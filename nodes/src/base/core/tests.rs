@@ -420,7 +420,7 @@ fn a_wheel_module_faulted_by_host_silence_is_reset_and_started_once_a_second() {
             target: Some(node)
         })
     );
-    let mut at = |c: &mut BaseCore, dt: u64, code| {
+    let at = |c: &mut BaseCore, dt: u64, code| {
         feed_wheels(c, t + dt, &[]);
         c.on_can_frame(&fault_hb(code).encode(node).unwrap());
         resets(&c.step(t + dt))
