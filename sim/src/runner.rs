@@ -418,7 +418,8 @@ impl Runner {
                     start_s,
                     end_s,
                 } => faults.sensor_fault[arm as usize].push((start_s, end_s)),
-                Fault::CanDrop { .. } | Fault::DeviceSilent { .. } | Fault::DeviceBusOff { .. } => {}
+                Fault::CanDrop { .. } | Fault::DeviceSilent { .. } | Fault::DeviceBusOff { .. } => {
+                }
             }
         }
 
