@@ -123,8 +123,23 @@ fn check_stop(what: &str, watch: &Proc, t_fault: u64) -> u64 {
         ms(zero),
         ms(heard)
     );
+    assert!(
+        live + 200 * MS > t_fault,
+        "{what}: the base was not obeying commands when the fault came (last live state \
+         {:+.1} ms)",
+        ms(live)
+    );
     assert!(bound <= BOUND_MS, "{what}: {bound:.1} ms");
     zero
+}
+
+/// Waits until the base obeys the guide right now (the instant to inject a fault).
+fn moving_now(r: &Robot, what: &str) {
+    wait_until(what, Duration::from_secs(60), || {
+        states(&r.watch)
+            .last()
+            .is_some_and(|s| s.speed > 0.02 && s.active.is_some())
+    });
 }
 
 #[test]
@@ -158,6 +173,7 @@ fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
     assert!(last.yaw_rad.abs() < 0.1, "yaw {}", last.yaw_rad);
 
     // 1. Freeze the guide.
+    moving_now(&r, "moving before SIGSTOP");
     let t = now_ns();
     r.guide.signal("STOP");
     std::thread::sleep(Duration::from_millis(700));
@@ -173,6 +189,7 @@ fn the_real_stack_walks_straight_and_stops_when_the_guide_or_arm_fails() {
     std::thread::sleep(Duration::from_millis(1000));
 
     // 2. Kill the arm: the guide's joint states go stale, the guide goes silent.
+    moving_now(&r, "moving before the arm's SIGKILL");
     let t = now_ns();
     r.arm.signal("KILL");
     std::thread::sleep(Duration::from_millis(700));
@@ -205,6 +222,7 @@ fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
     walking(&r);
 
     // 1. Cut the torso's link (it carries the torso's CAN tunnel too).
+    moving_now(&r, "moving before the cut");
     let t_cut = now_ns();
     net.cut("torso");
     std::thread::sleep(Duration::from_millis(1500));
@@ -234,6 +252,7 @@ fn a_cut_torso_link_or_a_killed_guide_stops_the_real_stack() {
     std::thread::sleep(Duration::from_millis(1500));
 
     // 2. Kill the guide.
+    moving_now(&r, "moving before the guide's SIGKILL");
     let t = now_ns();
     r.guide.signal("KILL");
     std::thread::sleep(Duration::from_millis(700));

@@ -56,8 +56,11 @@ for _ in $(seq 100); do
     ip netns exec "${HG_NETNS_PREFIX}base" ss -Htln "sport = :7447" | grep -q . && break
     sleep 0.1
 done
-start torso arm node arm --config deploy/netns/nodes/arm.toml
-start torso guide node guide --config deploy/netns/nodes/guide.toml
+# The torso dials the simulator too: its CAN bus is a network link here (on the robot it is
+# local), and a link learnt only by gossip does not come back after a cut.
+TORSO_CONNECT=(--connect tls/base.local:7447 --connect tls/sim.local:7448)
+start torso arm node arm --config deploy/netns/nodes/arm.toml "${TORSO_CONNECT[@]}"
+start torso guide node guide --config deploy/netns/nodes/guide.toml "${TORSO_CONNECT[@]}"
 start monitor watch tool watch --zenoh-config deploy/zenoh/secure/monitor.json5
 sleep 2
 start sim sim node sim --config deploy/netns/nodes/sim.toml --realtime \

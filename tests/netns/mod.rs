@@ -302,7 +302,9 @@ pub struct Robot {
 
 impl Net {
     /// Starts [`Robot`] with `scenario` (a scenario file path or built-in name); returns once
-    /// the watcher hears the base. The sim starts last, so that the scenario's time 0 finds
+    /// the watcher hears the base. The torso nodes dial the simulator as well as the base
+    /// (`--connect` twice): on the robot their CAN bus is local, here it is a network link,
+    /// and a link learnt only by gossip did not come back after the torso's link was cut. The sim starts last, so that the scenario's time 0 finds
     /// every node up.
     pub fn robot(&self, scenario: &str) -> Robot {
         let base = self.spawn(
@@ -316,12 +318,30 @@ impl Net {
         let arm = self.spawn(
             "torso",
             "arm",
-            &["node", "arm", "--config", "deploy/netns/nodes/arm.toml"],
+            &[
+                "node",
+                "arm",
+                "--config",
+                "deploy/netns/nodes/arm.toml",
+                "--connect",
+                "tls/base.local:7447",
+                "--connect",
+                "tls/sim.local:7448",
+            ],
         );
         let guide = self.spawn(
             "torso",
             "guide",
-            &["node", "guide", "--config", "deploy/netns/nodes/guide.toml"],
+            &[
+                "node",
+                "guide",
+                "--config",
+                "deploy/netns/nodes/guide.toml",
+                "--connect",
+                "tls/base.local:7447",
+                "--connect",
+                "tls/sim.local:7448",
+            ],
         );
         let watch = self.watcher("monitor", "watch", "base");
         let summary = self.dir.join("summary.json");
