@@ -2,10 +2,10 @@
 //! through a bridge, `deploy/netns/topology.sh`), Zenoh over TLS between them (the deployed
 //! secured configs, a throwaway PKI, CN=torso commander, CN=monitor watcher): the
 //! robot moves, and every fault — link cut, commander SIGKILLed, commander frozen — stops
-//! the wheels within 200 ms of the last command the base host heard; nothing but fresh
+//! the wheels within 200 ms of the last command heard (relayed by the base); nothing but fresh
 //! commands moves it again.
 //!
-//! Times are measured by `handguide tool watch` on the base host (a Zenoh client of the base
+//! Times are measured by `handguide tool watch` on the monitor host (a TLS client of the base
 //! node): receive times of the commands and of the base states, on one clock.
 //! Needs root and iproute2; skipped otherwise (a failure if `CI` is set).
 

@@ -467,7 +467,7 @@ pub struct State {
     pub active: Option<String>,
 }
 
-/// A velocity command as the watcher (on the base host) heard it.
+/// A velocity command as the watcher (on the monitor host, relayed by the base) heard it.
 #[derive(Debug, Clone, Copy)]
 pub struct Cmd {
     pub t_ns: u64,
