@@ -4,7 +4,12 @@
 //!
 //! Each test owns its namespaces (`hgt-<tag>-<pid>-{torso,base,sim,rogue,br}`), so tests run
 //! in parallel; the addresses (10.77.0.x) exist only inside them. Everything is torn down by
-//! `Drop`, also when the test fails. When not root or `ip netns` does not work, a test is
+//! `Drop`, also when the test fails.
+//!
+//! TLS is on everywhere: each topology gets a throwaway PKI (`deploy/pki/gen-certs.sh` into
+//! its scratch directory), every process runs with `HANDGUIDE_PKI_DIR` pointing at it and the
+//! deployed secured Zenoh configs (`deploy/zenoh/secure/*.json5`) unedited; the hosts resolve
+//! `base.local` etc. through the per-namespace hosts files `topology.sh` writes. When not root or `ip netns` does not work, a test is
 //! skipped with a message, or fails if the `CI` environment variable is set.
 
 #![allow(dead_code, clippy::unwrap_used)]
@@ -20,6 +25,12 @@ use serde_json::Value;
 pub const MS: u64 = 1_000_000;
 pub const BASE_ADDR: &str = "10.77.0.1";
 pub const BASE_EP: &str = "tcp/10.77.0.1:7447";
+/// The secured configs of the roles (relative to the repository root).
+pub const SECURE_BASE: &str = "deploy/zenoh/secure/base.json5";
+pub const SECURE_TORSO: &str = "deploy/zenoh/secure/torso.json5";
+pub const SECURE_MONITOR: &str = "deploy/zenoh/secure/monitor.json5";
+pub const SECURE_TELEOP: &str = "deploy/zenoh/secure/teleop.json5";
+pub const SECURE_SIM: &str = "deploy/zenoh/secure/sim.json5";
 
 /// Unix time, ns (the clock the nodes' stamps and the watcher's `t_ns` share).
 pub fn now_ns() -> u64 {
@@ -99,6 +110,15 @@ impl Net {
             "topology.sh up: {}",
             String::from_utf8_lossy(&out.stderr)
         );
+        let out = Command::new(manifest_dir().join("deploy/pki/gen-certs.sh"))
+            .arg(net.pki())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "gen-certs.sh: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         Some(net)
     }
 
@@ -118,6 +138,11 @@ impl Net {
         &self.dir
     }
 
+    /// This topology's throwaway PKI (`ca.pem`, `<id>.pem/.key`, `rogue/`).
+    pub fn pki(&self) -> PathBuf {
+        self.dir.join("pki")
+    }
+
     /// Takes `host`'s link down (inside its namespace).
     pub fn cut(&self, host: &str) {
         assert!(self.script_cmd(&["cut", host]).status().unwrap().success());
@@ -133,15 +158,24 @@ impl Net {
         );
     }
 
-    /// Runs `handguide ARGS...` in `host`'s namespace; JSON stdout lines are collected.
+    /// Runs `handguide ARGS...` in `host`'s namespace (with `HANDGUIDE_PKI_DIR` = this
+    /// topology's PKI); JSON stdout lines are collected, stderr goes to `<name>.stderr`.
     pub fn spawn(&self, host: &str, name: &str, args: &[&str]) -> Proc {
+        self.spawn_with_pki(host, name, args, &self.pki())
+    }
+
+    /// [`spawn`](Self::spawn) with another PKI directory (a rogue's).
+    pub fn spawn_with_pki(&self, host: &str, name: &str, args: &[&str], pki: &Path) -> Proc {
         let log = std::fs::File::create(self.dir.join(format!("{name}.stderr"))).unwrap();
+        // `nice -n -10`: the nodes stand for real-time processes; on a loaded test machine
+        // they go ahead of the compiler (nice execs, so the child's pid is the node's).
         let mut child = Command::new("ip")
-            .args(["netns", "exec", &self.ns(host)])
+            .args(["netns", "exec", &self.ns(host), "nice", "-n", "-10"])
             .arg(env!("CARGO_BIN_EXE_handguide"))
             .args(args)
             .current_dir(manifest_dir())
             .env("RUST_LOG", "warn")
+            .env("HANDGUIDE_PKI_DIR", pki)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(log)
@@ -150,13 +184,19 @@ impl Net {
         let lines = Arc::new(Mutex::new(Vec::new()));
         let out = child.stdout.take().unwrap();
         let l = lines.clone();
+        // The nodes log (tracing) on stdout: everything that is not a JSON line goes to
+        // `<name>.log`.
+        let mut log_file = std::fs::File::create(self.dir.join(format!("{name}.log"))).unwrap();
         std::thread::spawn(move || {
+            use std::io::Write;
             for line in std::io::BufReader::new(out).lines() {
                 let Ok(line) = line else { break };
                 if line.starts_with('{')
                     && let Ok(v) = serde_json::from_str::<Value>(&line)
                 {
                     l.lock().unwrap().push(v);
+                } else {
+                    let _ = writeln!(log_file, "{line}");
                 }
             }
         });
@@ -174,7 +214,8 @@ impl Net {
         std::fs::write(
             &path,
             "namespace = \"irl1\"\nnode = \"base\"\nrobot = \"deploy/robots/irl1.toml\"\n\
-             can = \"loopback\"\nclock = \"wall\"\nrate_hz = 100.0\nwatchdog_ms = 100\n\
+             can = \"loopback\"\nzenoh = \"deploy/zenoh/secure/base.json5\"\n\
+             clock = \"wall\"\nrate_hz = 100.0\nwatchdog_ms = 100\n\
              stop_ramp_ms = 50\nmax_age_ms = 100\nmax_future_ms = 20\ndiag_period_ms = 100\n",
         )
         .unwrap();
@@ -190,55 +231,53 @@ impl Net {
             .is_ok_and(|o| !o.stdout.is_empty())
     }
 
-    /// The base node on hg-base listening on its veth address (plain TCP), and a watcher
-    /// on hg-base (a Zenoh client of the base) once the base listens and publishes.
+    /// The base node on the base host (wheels on a loopback bus, the secured base config:
+    /// TLS on 7447, deny-by-default ACL), and the watcher on the monitor host (a TLS client
+    /// of the base with the CN=monitor certificate) once the base listens and publishes.
     pub fn base_and_watcher(&self) -> (Proc, Proc) {
         let cfg = self.base_config();
-        let listen = BASE_EP;
         let base = self.spawn(
             "base",
             "base",
-            &[
-                "node",
-                "base",
-                "--config",
-                cfg.to_str().unwrap(),
-                "--listen",
-                listen,
-                "--no-multicast-scouting",
-            ],
+            &["node", "base", "--config", cfg.to_str().unwrap()],
         );
-        wait_until("the base listening", Duration::from_secs(10), || {
+        wait_until("the base listening", Duration::from_secs(20), || {
             self.listening("base", 7447)
         });
-        let watch = self.spawn(
-            "base",
-            "watch",
-            &[
-                "tool",
-                "watch",
-                "--mode",
-                "client",
-                "--connect",
-                BASE_EP,
-                "--no-multicast-scouting",
-            ],
-        );
-        wait_until("base state at the watcher", Duration::from_secs(10), || {
-            !states(&watch).is_empty() && latest_diag(&watch).is_some()
-        });
+        let watch = self.watcher("monitor", "watch", "base");
         (base, watch)
     }
 
-    /// A commander on hg-torso (a Zenoh peer connecting to the base) at 50 Hz.
+    /// `handguide tool watch` of node `node`'s diagnostics on `host` with the monitor's
+    /// secured config; waits for base states and diagnostics.
+    pub fn watcher(&self, host: &str, name: &str, node: &str) -> Proc {
+        let watch = self.spawn(
+            host,
+            name,
+            &[
+                "tool",
+                "watch",
+                "--zenoh-config",
+                SECURE_MONITOR,
+                "--node",
+                node,
+            ],
+        );
+        wait_until("base state at the watcher", Duration::from_secs(20), || {
+            !states(&watch).is_empty() && latest_diag(&watch).is_some()
+        });
+        watch
+    }
+
+    /// A commander on the torso host (the torso's secured config: a TLS peer of the base
+    /// with the CN=torso certificate) at 50 Hz.
     pub fn commander(&self, name: &str, x_mps: f64, extra: &[&str]) -> Proc {
         let x = format!("{x_mps}");
         let mut args = vec![
             "tool",
             "pub-cmd-vel",
-            "--connect",
-            BASE_EP,
-            "--no-multicast-scouting",
+            "--zenoh-config",
+            SECURE_TORSO,
             "--rate-hz",
             "50",
             "--x-mps",
@@ -250,10 +289,111 @@ impl Net {
     }
 }
 
+/// The real stack on its hosts: `node base` on base, `node arm` + `node guide` on torso,
+/// `node sim --realtime` on sim (the netns node configs `deploy/netns/nodes/*.toml`, which
+/// name the secured Zenoh configs), and the CN=monitor watcher on monitor.
+pub struct Robot {
+    pub base: Proc,
+    pub arm: Proc,
+    pub guide: Proc,
+    pub sim: Proc,
+    pub watch: Proc,
+}
+
+impl Net {
+    /// Starts [`Robot`] with `scenario` (a scenario file path or built-in name); returns once
+    /// the watcher hears the base. The torso nodes dial the simulator as well as the base
+    /// (`--connect` twice): on the robot their CAN bus is local, here it is a network link,
+    /// and a link learnt only by gossip did not come back after the torso's link was cut. The sim starts last, so that the scenario's time 0 finds
+    /// every node up.
+    pub fn robot(&self, scenario: &str) -> Robot {
+        let base = self.spawn(
+            "base",
+            "base",
+            &["node", "base", "--config", "deploy/netns/nodes/base.toml"],
+        );
+        wait_until("the base listening", Duration::from_secs(20), || {
+            self.listening("base", 7447)
+        });
+        let arm = self.spawn(
+            "torso",
+            "arm",
+            &[
+                "node",
+                "arm",
+                "--config",
+                "deploy/netns/nodes/arm.toml",
+                "--connect",
+                "tls/base.local:7447",
+                "--connect",
+                "tls/sim.local:7448",
+            ],
+        );
+        let guide = self.spawn(
+            "torso",
+            "guide",
+            &[
+                "node",
+                "guide",
+                "--config",
+                "deploy/netns/nodes/guide.toml",
+                "--connect",
+                "tls/base.local:7447",
+                "--connect",
+                "tls/sim.local:7448",
+            ],
+        );
+        let watch = self.watcher("monitor", "watch", "base");
+        let summary = self.dir.join("summary.json");
+        let sim = self.spawn(
+            "sim",
+            "sim",
+            &[
+                "node",
+                "sim",
+                "--config",
+                "deploy/netns/nodes/sim.toml",
+                "--realtime",
+                "--scenario",
+                scenario,
+                "--summary",
+                summary.to_str().unwrap(),
+            ],
+        );
+        Robot {
+            base,
+            arm,
+            guide,
+            sim,
+            watch,
+        }
+    }
+
+    /// The log lines (stdout, not JSON) and stderr of `name` so far.
+    pub fn log(&self, name: &str) -> String {
+        let read = |ext: &str| {
+            std::fs::read_to_string(self.dir.join(format!("{name}.{ext}"))).unwrap_or_default()
+        };
+        read("log") + &read("stderr")
+    }
+
+    /// The sim's summary JSON (after it exited).
+    pub fn summary(&self) -> Option<Value> {
+        let text = std::fs::read_to_string(self.dir.join("summary.json")).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+}
+
 impl Drop for Net {
     fn drop(&mut self) {
         let _ = self.script_cmd(&["down"]).status();
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if std::thread::panicking() {
+            // Keep the processes' logs for the post-mortem (the PKI goes).
+            let _ = std::fs::remove_dir_all(self.pki());
+            eprintln!("netns test failed: logs kept in {}", self.dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 
@@ -320,9 +460,14 @@ pub struct State {
     pub t_ns: u64,
     pub speed: f64,
     pub mode: String,
+    /// Odometry pose (base state).
+    pub x_m: f64,
+    pub yaw_rad: f64,
+    /// The command source the base obeyed in that step (a live, fresh command).
+    pub active: Option<String>,
 }
 
-/// A velocity command as the watcher (on the base host) heard it.
+/// A velocity command as the watcher (on the monitor host, relayed by the base) heard it.
 #[derive(Debug, Clone, Copy)]
 pub struct Cmd {
     pub t_ns: u64,
@@ -349,6 +494,9 @@ pub fn states(p: &Proc) -> Vec<State> {
             t_ns: v["t_ns"].as_u64().unwrap(),
             speed: v["speed_cmd_max"].as_f64().unwrap(),
             mode: v["mode"].as_str().unwrap_or("").to_owned(),
+            x_m: v["x_m"].as_f64().unwrap_or(0.0),
+            yaw_rad: v["yaw_rad"].as_f64().unwrap_or(0.0),
+            active: v["active"].as_str().map(str::to_owned),
         })
         .collect()
 }

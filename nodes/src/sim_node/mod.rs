@@ -32,6 +32,10 @@ use zenoh::sample::SampleKind;
 use crate::io::{Counters, Publisher, decode_counted};
 use crate::runtime::{NodeError, Shutdown};
 
+/// Realtime pacing: how far the simulator may fall behind wall time before it slips its
+/// origin rather than catch up (see the realtime branch of [`run_sim_node`]).
+const MAX_REALTIME_LAG: Duration = Duration::from_millis(2);
+
 /// How the simulator paces itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -264,6 +268,7 @@ pub async fn run_sim_node(
     acks.clear();
     tracing::info!(participants = ?alive, "sim node running");
     let wall_start = Instant::now();
+    let mut pace_origin = wall_start;
 
     'run: loop {
         let t = hw.now_ns();
@@ -368,7 +373,18 @@ pub async fn run_sim_node(
             while let Ok(Some(s)) = alive_sub.try_recv() {
                 on_alive(&s, &participants, &mut alive, &mut acks);
             }
-            let due = wall_start + Duration::from_nanos(t);
+            // Never catch up: a simulator that fell behind (descheduled on a loaded host)
+            // slips its wall origin instead of running a burst of steps. A burst would
+            // advance simulated time with no host frames in it and time out the simulated
+            // devices (50 ms command timeout) although every host sent on time.
+            let mut due = pace_origin + Duration::from_nanos(t);
+            let now = Instant::now();
+            if now > due + MAX_REALTIME_LAG {
+                let slip = now - due;
+                pace_origin += slip;
+                counters.add("realtime.slipped_ms", slip.as_millis() as u64);
+                due = now;
+            }
             tokio::select! {
                 _ = shutdown.wait() => break 'run,
                 _ = tokio::time::sleep_until(due.into()) => {}
