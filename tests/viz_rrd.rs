@@ -4,102 +4,15 @@
 #![cfg(feature = "viz")]
 #![allow(clippy::unwrap_used)]
 
-use std::collections::{BTreeMap, BTreeSet};
-use std::fs::File;
-use std::io::BufReader;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use handguide::viz::{self, VizConfig, paths};
 use handguide_sim::runner::RunSummary;
 use handguide_sim::scenario::Scenario;
-use re_log_encoding::DecoderApp;
-use rerun::StoreKind;
-use rerun::log::{Chunk, LogMsg};
 
-/// What one entity path holds in a recording.
-#[derive(Debug, Default)]
-struct Entity {
-    static_rows: usize,
-    /// Distinct `sim_time` values (ns) of its temporal rows.
-    sim_times: BTreeSet<i64>,
-    temporal_rows: usize,
-    /// Component descriptors (`Transform3D:translation`, ...).
-    components: BTreeSet<String>,
-    /// Other timelines seen.
-    timelines: BTreeSet<String>,
-    /// Texts of `TextLog` rows.
-    texts: Vec<String>,
-}
-
-fn read_rrd(path: &Path) -> BTreeMap<String, Entity> {
-    let reader = BufReader::new(File::open(path).unwrap());
-    let mut entities: BTreeMap<String, Entity> = BTreeMap::new();
-    let mut arrow_msgs = 0;
-    let mut blueprint_msgs = 0;
-    for msg in DecoderApp::decode_lazy(reader) {
-        let LogMsg::ArrowMsg(store, arrow) = msg.unwrap() else {
-            continue;
-        };
-        // The default layout travels in the same file, as a blueprint store.
-        if store.kind() != StoreKind::Recording {
-            blueprint_msgs += 1;
-            continue;
-        }
-        arrow_msgs += 1;
-        let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
-        let name = chunk.entity_path().to_string();
-        let e = entities
-            .entry(name.trim_start_matches('/').to_string())
-            .or_default();
-        for d in chunk.component_descriptors() {
-            e.components.insert(format!("{d:?}"));
-        }
-        if chunk.is_static() {
-            e.static_rows += chunk.num_rows();
-        } else {
-            e.temporal_rows += chunk.num_rows();
-            for (timeline, column) in chunk.timelines() {
-                if timeline.as_str() == paths::SIM_TIME {
-                    e.sim_times.extend(column.times_raw().iter().copied());
-                } else {
-                    e.timelines.insert(timeline.to_string());
-                }
-            }
-        }
-        e.texts.extend(text_lines(&chunk));
-    }
-    assert!(arrow_msgs > 0, "no data messages in {}", path.display());
-    assert!(
-        blueprint_msgs > 0,
-        "no default blueprint in {}",
-        path.display()
-    );
-    entities
-}
-
-/// The `TextLog` and `TextDocument` texts of a chunk, via its string component iterator.
-fn text_lines(chunk: &Chunk) -> Vec<String> {
-    [
-        rerun::archetypes::TextLog::descriptor_text(),
-        rerun::archetypes::TextDocument::descriptor_text(),
-    ]
-    .into_iter()
-    .flat_map(|d| {
-        chunk
-            .iter_slices::<String>(d.component)
-            .flat_map(|texts| texts.into_iter().map(|t| t.to_string()).collect::<Vec<_>>())
-            .collect::<Vec<_>>()
-    })
-    .collect()
-}
-
-fn temp_rrd(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(format!("{name}-{}.rrd", std::process::id()));
-    let _ = std::fs::remove_file(&path);
-    path
-}
+#[path = "support/rrd.rs"]
+mod rrd;
+use rrd::{Entity, read_rrd, temp_rrd};
 
 fn record(scenario: &Scenario, name: &str, config: &VizConfig) -> (RunSummary, PathBuf, u64) {
     let path = temp_rrd(name);
@@ -109,7 +22,7 @@ fn record(scenario: &Scenario, name: &str, config: &VizConfig) -> (RunSummary, P
 }
 
 fn has_component(e: &Entity, archetype: &str) -> bool {
-    e.components.iter().any(|c| c.contains(archetype))
+    e.has(archetype)
 }
 
 /// The first seconds of the doorway run (the guide takes both grippers and starts walking).

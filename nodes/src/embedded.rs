@@ -2,6 +2,13 @@
 //! with its own Zenoh session on loopback (peer, 127.0.0.1 only, multicast scouting off),
 //! talking exactly as separate processes would (CAN through the tunnel, the simulator's
 //! clock, lockstep by default).
+//!
+//! [`run_embedded_recorded`] (`handguide sim --save FILE.rrd`, feature `viz`) adds one more
+//! loopback session: the monitor ([`crate::monitor`]), subscribed before the simulator
+//! starts, recording what the nodes and the simulator publish (the simulator's truth
+//! included) with the scenario's world and robot drawn static. The run is recorded through
+//! the same messages a monitor on another machine would see, so the file shows the nodes'
+//! behaviour, not the built-in runner's; it is complete when the function returns.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -52,6 +59,9 @@ pub struct EmbeddedRun {
     pub summary: RunSummary,
     /// Wall time of the run (sessions up to summary), s.
     pub wall_s: f64,
+    /// What the recording monitor saw ([`run_embedded_recorded`]; `None` otherwise).
+    #[cfg(feature = "viz")]
+    pub monitor: Option<crate::monitor::MonitorStats>,
 }
 
 impl EmbeddedRun {
@@ -65,8 +75,93 @@ fn cfg(e: impl std::fmt::Display) -> NodeError {
     NodeError::Config(e.to_string())
 }
 
+/// What an embedded run does besides running (kept apart from [`EmbeddedOptions`], whose
+/// fields callers list in full).
+#[derive(Debug, Clone, Default)]
+pub struct EmbeddedExtras {
+    /// Record the run to this `.rrd` file through the in-process monitor (feature `viz`).
+    pub save: Option<std::path::PathBuf>,
+    /// More endpoints the simulator's session listens on (`tcp/127.0.0.1:7447`), so that a
+    /// `handguide monitor` (or any Zenoh peer) can join the run; Zenoh's gossip then connects
+    /// it to the other nodes' loopback sessions.
+    pub listen: Vec<String>,
+}
+
 /// Runs the scenario to its end with every node on loopback Zenoh.
 pub async fn run_embedded(opts: EmbeddedOptions) -> Result<EmbeddedRun, NodeError> {
+    run_embedded_with(opts, &EmbeddedExtras::default()).await
+}
+
+/// [`run_embedded`] with the monitor recording the run to the `.rrd` file `save` (time panel
+/// on `sim_time`; rows carry `log_time` too). The file is complete when this returns.
+#[cfg(feature = "viz")]
+pub async fn run_embedded_recorded(
+    opts: EmbeddedOptions,
+    save: &std::path::Path,
+) -> Result<EmbeddedRun, NodeError> {
+    let extras = EmbeddedExtras {
+        save: Some(save.to_owned()),
+        ..EmbeddedExtras::default()
+    };
+    run_embedded_with(opts, &extras).await
+}
+
+/// How long the recording monitor waits for the simulator's summary after the run.
+#[cfg(feature = "viz")]
+const SUMMARY_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
+
+#[cfg(feature = "viz")]
+async fn start_recorder(
+    opts: &EmbeddedOptions,
+    path: &std::path::Path,
+    ports: &[u16],
+) -> Result<(zenoh::Session, crate::monitor::RunningMonitor), NodeError> {
+    use crate::monitor::{MonitorConfig, start_monitor};
+    use crate::viz::{EventLevel, Sink, open_sink_on, paths, recording_name};
+    let mut scenario =
+        handguide_sim::scenario::Scenario::builtin_or_file(&opts.scenario).map_err(cfg)?;
+    if let Some(seed) = opts.seed {
+        scenario = scenario.with_seed(seed).map_err(cfg)?;
+    }
+    let rec = open_sink_on(
+        &Sink::Save(path.to_owned()),
+        &format!("{} (nodes)", recording_name(&scenario)),
+        paths::SIM_TIME,
+    )
+    .map_err(cfg)?;
+    let session = zenoh::open(loopback_config(None, ports).map_err(cfg)?)
+        .await
+        .map_err(NodeError::zenoh)?;
+    let config = MonitorConfig {
+        robot: scenario.robot.clone(),
+        world: scenario.world.clone(),
+        sim_time_from_start: true,
+        ..MonitorConfig::new(&opts.namespace)
+    };
+    let monitor = start_monitor(&session, config, rec).await?;
+    monitor.log_event(
+        EventLevel::Info,
+        &format!(
+            "run start: scenario `{}` seed {} through the nodes ({}), up to {:.0} s",
+            scenario.name(),
+            scenario.seed,
+            if opts.realtime {
+                "realtime"
+            } else {
+                "lockstep"
+            },
+            scenario.file.duration_s
+        ),
+    );
+    Ok((session, monitor))
+}
+
+/// [`run_embedded`] with [`EmbeddedExtras`]: recording, endpoints for outside peers.
+pub async fn run_embedded_with(
+    opts: EmbeddedOptions,
+    extras: &EmbeddedExtras,
+) -> Result<EmbeddedRun, NodeError> {
+    let save = extras.save.as_deref();
     let sim_config = SimNodeConfig {
         namespace: opts.namespace.clone(),
         scenario: opts.scenario.clone(),
@@ -87,11 +182,28 @@ pub async fn run_embedded(opts: EmbeddedOptions) -> Result<EmbeddedRun, NodeErro
     let names = ["sim", "arm", "guide", "base"];
     let mut ports = Vec::new();
     let mut sessions = Vec::new();
-    for _ in names {
+    for i in 0..names.len() {
         let port = free_loopback_port().map_err(cfg)?;
-        let config = loopback_config(Some(port), &ports).map_err(cfg)?;
+        let mut config = loopback_config(Some(port), &ports).map_err(cfg)?;
+        if i == 0 && !extras.listen.is_empty() {
+            let mut listen = vec![format!("tcp/127.0.0.1:{port}")];
+            listen.extend(extras.listen.iter().cloned());
+            let json = serde_json::to_string(&listen).map_err(cfg)?;
+            config
+                .insert_json5("listen/endpoints", &json)
+                .map_err(cfg)?;
+        }
         sessions.push(zenoh::open(config).await.map_err(NodeError::zenoh)?);
         ports.push(port);
+    }
+    #[cfg(feature = "viz")]
+    let recorder = match save {
+        Some(path) => Some(start_recorder(&opts, path, &ports).await?),
+        None => None,
+    };
+    #[cfg(not(feature = "viz"))]
+    if save.is_some() {
+        return Err(NodeError::Config("--save needs the `viz` feature".into()));
     }
     let start = Instant::now();
     let (trigger, shutdown) = shutdown_pair();
@@ -159,6 +271,15 @@ pub async fn run_embedded(opts: EmbeddedOptions) -> Result<EmbeddedRun, NodeErro
     ));
     let summary = run_sim_node(sim_config, sessions[0].clone(), hw, shutdown.clone()).await;
     let wall_s = start.elapsed().as_secs_f64();
+    #[cfg(feature = "viz")]
+    if let Some((_, monitor)) = &recorder
+        && summary.is_ok()
+        && tokio::time::timeout(SUMMARY_WAIT, monitor.summary_logged())
+            .await
+            .is_err()
+    {
+        tracing::warn!("the recording monitor did not hear the run summary");
+    }
     trigger.trigger();
     for (name, r) in [
         ("arm", arm.await.map(|r| r.map(|_| ()))),
@@ -171,11 +292,22 @@ pub async fn run_embedded(opts: EmbeddedOptions) -> Result<EmbeddedRun, NodeErro
             Err(e) => tracing::warn!(node = name, error = %e, "node task failed"),
         }
     }
+    #[cfg(feature = "viz")]
+    let monitor = match recorder {
+        Some((session, monitor)) => {
+            let stats = monitor.stop().await;
+            let _ = session.close().await;
+            Some(stats?)
+        }
+        None => None,
+    };
     for s in sessions {
         let _ = s.close().await;
     }
     Ok(EmbeddedRun {
         summary: summary?,
         wall_s,
+        #[cfg(feature = "viz")]
+        monitor,
     })
 }

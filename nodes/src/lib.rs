@@ -17,7 +17,9 @@
 //! - [`teleop`]: the teleop node (evdev gamepad → F710 mapping → teleop command).
 //! - [`params`]: run-time parameters (the `<ns>/param/<node>` queryable).
 //! - [`sim_node`]: the simulator as a node (CAN tunnel, clock, truth) and lockstep.
-//! - [`embedded`]: `handguide sim`, every node and the simulator in one process.
+//! - [`embedded`]: `handguide sim`, every node and the simulator in one process (with
+//!   `--save`, the monitor too, recording to an `.rrd`).
+//! - `monitor` (feature `viz`): `handguide monitor`, a robot's Zenoh namespace → rerun.
 //!
 //! Node list, keys and the watchdog proof: `docs/NODES.md`.
 
@@ -28,6 +30,8 @@ pub mod clock;
 pub mod embedded;
 pub mod guide;
 pub mod io;
+#[cfg(feature = "viz")]
+pub mod monitor;
 pub mod params;
 pub mod runtime;
 pub mod sim_node;

@@ -6,9 +6,10 @@
 //! handguide node arm    --config deploy/nodes/arm.toml    [zenoh flags]
 //! handguide node guide  --config deploy/nodes/guide.toml  [zenoh flags]
 //! handguide node teleop --config deploy/nodes/teleop.toml [zenoh flags]
-//! handguide node sim ...                    (later)
-//! handguide sim ...                         (later: everything embedded on loopback)
-//! handguide monitor ...                     (later: zenoh → rerun)
+//! handguide node sim --config deploy/nodes/sim.toml [--scenario S] [zenoh flags]
+//! handguide sim [--scenario S] [--realtime] [--save FILE.rrd] [--listen EP]  (loopback)
+//! handguide monitor [--namespace NS] (--spawn | --connect URL | --save FILE.rrd)
+//!                   [--duration-s S] [--scenario S] [--zenoh-config F] [--zenoh-connect EP]...
 //! ```
 
 use std::path::PathBuf;
@@ -52,8 +53,10 @@ enum Command {
     /// Run the simulator and the arm, guide and base nodes in one process (Zenoh on
     /// loopback, lockstep unless --realtime), print the run's summary.
     Sim(SimArgs),
-    /// Stream Zenoh traffic to a rerun viewer (not yet implemented).
-    Monitor,
+    /// Show a robot's Zenoh namespace (real or simulated) in rerun: spawn a viewer, stream
+    /// to one over gRPC, or save an .rrd; until SIGINT/SIGTERM or --duration-s.
+    #[cfg(feature = "viz")]
+    Monitor(MonitorArgs),
     /// Bring-up and test tools (a velocity-command publisher, a base watcher).
     Tool {
         #[command(subcommand)]
@@ -159,6 +162,8 @@ async fn run(cli: Cli) -> Result<(), NodeError> {
             node: NodeCommand::Teleop { config, zenoh },
         } => teleop(config, zenoh).await,
         Command::Sim(args) => embedded_sim(args).await,
+        #[cfg(feature = "viz")]
+        Command::Monitor(args) => monitor(args).await,
         Command::Tool { tool } => tool::run(tool).await,
         Command::Node {
             node:
@@ -327,22 +332,20 @@ struct SimArgs {
     /// Write the summary as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     summary: Option<PathBuf>,
-    /// Record the run to FILE.rrd (needs the `viz` feature).
+    /// Record the run through the nodes to FILE.rrd (the monitor in-process; `viz` feature);
+    /// open it with `rerun FILE.rrd`.
     #[arg(long, value_name = "FILE.rrd")]
     save: Option<PathBuf>,
     /// Pace to wall time instead of running lockstep as fast as possible.
     #[arg(long)]
     realtime: bool,
+    /// Also listen on ENDPOINT (e.g. `tcp/127.0.0.1:7447`) so `handguide monitor -e
+    /// ENDPOINT` can watch the run (repeatable; default: loopback sessions only).
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
 }
 
 async fn embedded_sim(args: SimArgs) -> Result<(), NodeError> {
-    if args.save.is_some() {
-        return Err(NodeError::Config(
-            "--save: recording an embedded run is not wired yet (use `handguide-sim --save` \
-             for the built-in runner)"
-                .into(),
-        ));
-    }
     let scenario = match args.operator.as_deref() {
         None => args.scenario.clone(),
         Some("guide") if args.scenario == "doorway-gamepad" => "doorway".into(),
@@ -356,14 +359,25 @@ async fn embedded_sim(args: SimArgs) -> Result<(), NodeError> {
             )));
         }
     };
-    let run = handguide::embedded::run_embedded(handguide::embedded::EmbeddedOptions {
+    let opts = handguide::embedded::EmbeddedOptions {
         scenario,
         seed: args.seed,
         realtime: args.realtime,
         ..Default::default()
-    })
-    .await?;
+    };
+    let extras = handguide::embedded::EmbeddedExtras {
+        save: args.save.clone(),
+        listen: args.listen.clone(),
+    };
+    let run = handguide::embedded::run_embedded_with(opts, &extras).await?;
     println!("{}", run.summary.to_text());
+    if let Some(path) = &args.save {
+        println!(
+            "recording:            {} (open it with `rerun {}`)",
+            path.display(),
+            path.display()
+        );
+    }
     println!(
         "wall time:            {:.2} s (real-time factor {:.2})",
         run.wall_s,
@@ -406,6 +420,93 @@ async fn sim_node(
     trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
     let s = run_sim_node(config, session.clone(), hw, shutdown).await?;
     println!("{}", s.to_text());
+    session.close().await.map_err(NodeError::zenoh)?;
+    Ok(())
+}
+
+/// `handguide monitor` options. The Zenoh flags are the nodes' except `--connect`, which here
+/// names the viewer: Zenoh endpoints are `--zenoh-connect EP` (`-e EP`).
+#[cfg(feature = "viz")]
+#[derive(clap::Args, Debug)]
+#[command(mut_arg("connect", |a| a.long("zenoh-connect")))]
+struct MonitorArgs {
+    /// The robot's Zenoh namespace.
+    #[arg(long, default_value = "irl1", value_name = "NS")]
+    namespace: String,
+    #[command(flatten)]
+    sink: SinkArgs,
+    /// Stop after S seconds of wall time (default: until SIGINT/SIGTERM).
+    #[arg(long, value_name = "S")]
+    duration_s: Option<f64>,
+    /// Draw this scenario's world (walls, door, goal, guide path) and use its robot
+    /// description (default: IRL-1; walls then come from the simulator's truth, if any).
+    #[arg(long, value_name = "NAME|FILE")]
+    scenario: Option<String>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// Exactly one place for the recording.
+#[cfg(feature = "viz")]
+#[derive(clap::Args, Debug)]
+#[group(required = true, multiple = false)]
+struct SinkArgs {
+    /// Start a local `rerun` viewer (from PATH) and stream to it.
+    #[arg(long)]
+    spawn: bool,
+    /// Stream to a running viewer over gRPC, e.g. `rerun+http://HOST:9876/proxy`.
+    #[arg(id = "viewer_url", long = "connect", value_name = "URL")]
+    connect: Option<String>,
+    /// Save to an .rrd file (complete once the monitor has stopped).
+    #[arg(long, value_name = "FILE.rrd")]
+    save: Option<PathBuf>,
+}
+
+#[cfg(feature = "viz")]
+async fn monitor(args: MonitorArgs) -> Result<(), NodeError> {
+    use handguide::monitor::{MonitorConfig, run_monitor};
+    use handguide::viz::{Sink, open_sink_on, paths};
+    let duration = match args.duration_s {
+        None => None,
+        Some(s) if s.is_finite() && s > 0.0 => Some(std::time::Duration::from_secs_f64(s)),
+        Some(s) => {
+            return Err(NodeError::Config(format!(
+                "--duration-s {s}: expected a finite number of seconds > 0"
+            )));
+        }
+    };
+    let sink = match (args.sink.spawn, args.sink.connect, args.sink.save) {
+        (true, None, None) => Sink::Spawn,
+        (false, Some(url), None) => Sink::Connect(url),
+        (false, None, Some(path)) => Sink::Save(path),
+        _ => {
+            return Err(NodeError::Config(
+                "give exactly one of --spawn, --connect URL, --save FILE.rrd".into(),
+            ));
+        }
+    };
+    let mut config = MonitorConfig::new(&args.namespace);
+    if let Some(name) = &args.scenario {
+        let scenario =
+            handguide_sim::scenario::Scenario::builtin_or_file(name).map_err(config_err)?;
+        config.robot = scenario.robot;
+        config.world = scenario.world;
+    }
+    let session = open_session(&args.zenoh, None).await?;
+    let rec = open_sink_on(
+        &sink,
+        &format!("monitor {}", args.namespace),
+        paths::LOG_TIME,
+    )
+    .map_err(config_err)?;
+    tracing::info!(namespace = %args.namespace, %sink, "monitor starting");
+    let (trigger, shutdown) = shutdown_pair();
+    trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
+    let stats = run_monitor(&session, config, rec, shutdown, duration).await?;
+    println!(
+        "monitor: {} inputs, nodes seen {:?}, undecodable {:?}",
+        stats.inputs, stats.nodes_seen, stats.undecodable
+    );
     session.close().await.map_err(NodeError::zenoh)?;
     Ok(())
 }

@@ -41,6 +41,11 @@ pub fn world_from_base_vector(pose: &Pose2, v_b: &Vector3<f64>) -> Vector3<f64> 
     Vector3::new(c * v_b.x - s * v_b.y, s * v_b.x + c * v_b.y, v_b.z)
 }
 
+/// A point of `{B}` in the world frame: `pose ⊕ p_b` (z unchanged).
+pub fn world_from_base_point(pose: &Pose2, p_b: &Vector3<f64>) -> Vector3<f64> {
+    world_from_base_vector(pose, p_b) + Vector3::new(pose.x_m, pose.y_m, 0.0)
+}
+
 /// The door opening through the world pose named `door`: the segment across the pose's
 /// heading between the nearest walls on either side, found by casting rays up to
 /// `max_reach_m`. `None` without a `door` pose or without a wall on both sides.
@@ -140,6 +145,13 @@ mod tests {
         // The ICR is where the velocity field vanishes: v + ω × r = 0.
         let v = Vector2::new(0.0 - 0.5 * icr.y, 0.5 + 0.5 * icr.x);
         assert!(v.norm() < 1e-12);
+    }
+
+    #[test]
+    fn base_points_rotate_then_translate() {
+        let pose = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
+        let p = world_from_base_point(&pose, &Vector3::new(0.5, 0.0, 0.3));
+        assert!((p - Vector3::new(1.0, 2.5, 0.3)).norm() < 1e-12, "{p}");
     }
 
     #[test]

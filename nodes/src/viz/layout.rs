@@ -12,8 +12,14 @@ use rerun::blueprint::{
 
 use super::paths;
 
-/// The layout described above.
+/// The layout described above, time panel on `sim_time`.
 pub fn default_blueprint() -> Blueprint {
+    default_blueprint_on(paths::SIM_TIME)
+}
+
+/// The layout described above with the time panel on `timeline` (the monitor of a real
+/// robot: `log_time`).
+pub fn default_blueprint_on(timeline: &str) -> Blueprint {
     let series = |name: &str, origin: &str| TimeSeriesView::new(name).with_origin(origin).into();
     let right = Vertical::new([
         series("forces |f| (N): red applied, blue estimated", "plots/force"),
@@ -50,7 +56,7 @@ pub fn default_blueprint() -> Blueprint {
         .with_time_panel(
             TimePanel::new()
                 .with_state(PanelState::Collapsed)
-                .with_timeline(paths::SIM_TIME)
+                .with_timeline(timeline)
                 .with_play_state(PlayState::Following),
         )
 }

@@ -25,8 +25,10 @@
 //! - [`Visualiser`]: `log_world` (static), `log_snapshot` (on `sim_time`, decimated),
 //!   `log_scalar` and the event helpers.
 //!
-//! Everything time-varying is on the `sim_time` timeline (simulated time since the start of
-//! the run); sim recordings turn off rerun's wall-clock `log_time` so a run is reproducible.
+//! The built-in runner's recordings have only the `sim_time` timeline (simulated time since
+//! the start of the run; rerun's wall-clock `log_time` is turned off so a run is
+//! reproducible). The monitor (`crate::monitor`, also behind `handguide sim --save`) keeps
+//! `log_time` on every row and adds `sim_time` when it hears a simulator clock.
 //! Layout, colours, how to open and stream: `docs/VISUALISATION.md`.
 
 pub mod geometry;
@@ -40,7 +42,9 @@ use std::path::PathBuf;
 
 pub use record::{record_run, recording_name, run_visualised};
 pub use rerun::RecordingStream;
-pub use visualiser::{EventLevel, Visualiser, VizConfig};
+pub use visualiser::{
+    Decimator, EventLevel, ForceKind, Visualiser, VizConfig, WheelCommand, WheelSample,
+};
 
 /// The application id of every handguide recording (the viewer groups recordings by it).
 pub const APP_ID: &str = "handguide";
@@ -94,9 +98,19 @@ pub enum VizError {
 /// (made active: a viewer receiving the stream switches to it). The stream is everything a [`Visualiser`] needs; dropping its last handle flushes
 /// it (and, for a file, writes the footer).
 pub fn open_sink(sink: &Sink, recording_name: &str) -> Result<RecordingStream, VizError> {
+    open_sink_on(sink, recording_name, paths::SIM_TIME)
+}
+
+/// [`open_sink`] with the viewer's time panel on `timeline` ([`paths::SIM_TIME`] or
+/// [`paths::LOG_TIME`]).
+pub fn open_sink_on(
+    sink: &Sink,
+    recording_name: &str,
+    timeline: &str,
+) -> Result<RecordingStream, VizError> {
     let builder = rerun::RecordingStreamBuilder::new(APP_ID)
         .recording_name(recording_name)
-        .with_blueprint(layout::default_blueprint());
+        .with_blueprint(layout::default_blueprint_on(timeline));
     let rec = match sink {
         // Chunks by size, not by wall time: a sim runs at any speed, and rerun's 200 ms tick
         // would cut a slow (debug) run into one-row chunks, ten times the file size.

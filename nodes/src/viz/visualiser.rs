@@ -1,14 +1,21 @@
-//! [`Visualiser`]: the sink the simulator (and later the nodes) feed; it writes to whatever
+//! [`Visualiser`]: the sink the simulator runner and the monitor feed; it writes to whatever
 //! [`RecordingStream`] it is given and never knows whether that saves, spawns or streams.
+//!
+//! Two callers share one set of drawing primitives ([`Visualiser::log_base_pose`],
+//! [`Visualiser::log_wheels`], [`Visualiser::log_icr`], [`Visualiser::log_arm`],
+//! [`Visualiser::log_force`], [`Visualiser::log_twist`], [`Visualiser::observe_steering`],
+//! [`Visualiser::observe_contact`], ...): [`Visualiser::log_snapshot`] for the built-in
+//! runner's snapshots, and `crate::monitor` for messages received over Zenoh.
 
 use std::time::Duration;
 
+use handguide_control::guidance::Twist2;
 use handguide_control::kinematics::ArmModel;
-use handguide_control::steering::SteeringState;
+use handguide_control::steering::{Pose2, SteeringState};
 use handguide_protocol::robot::{ArmSide, RobotDescription};
 use handguide_sim::runner::{RunSummary, Snapshot};
 use handguide_sim::world::{Clearance, World};
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 use rerun::archetypes::{
     Arrows3D, Boxes3D, Clear, LineStrips3D, Points3D, Scalars, SeriesLines, TextDocument, TextLog,
     Transform3D, ViewCoordinates,
@@ -79,8 +86,116 @@ impl VizConfig {
         Ok(())
     }
 
-    fn snapshot_period_ns(&self) -> u64 {
+    /// The logging period of [`VizConfig::snapshot_rate_hz`], ns (at least 1).
+    pub fn snapshot_period_ns(&self) -> u64 {
         ((1e9 / self.snapshot_rate_hz).round() as u64).max(1)
+    }
+}
+
+/// Decides which samples of a stream get logged: the first, then one per period on the grid
+/// of the first logged time, skipping missed slots (a late sample takes the slot it falls in).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Decimator {
+    period_ns: u64,
+    next_ns: Option<u64>,
+}
+
+impl Decimator {
+    /// One sample per `period_ns` (at least 1 ns).
+    pub fn new(period_ns: u64) -> Self {
+        Decimator {
+            period_ns: period_ns.max(1),
+            next_ns: None,
+        }
+    }
+
+    /// Whether a sample at `t_ns` is to be logged (and, if so, takes its slot). A sample
+    /// earlier than the next slot (also one going back in time) is not.
+    ///
+    /// ```
+    /// use handguide::viz::Decimator;
+    /// let mut d = Decimator::new(10);
+    /// let kept: Vec<u64> = [0, 3, 10, 12, 35, 39, 40].into_iter().filter(|t| d.due(*t)).collect();
+    /// assert_eq!(kept, [0, 10, 35, 40]);
+    /// ```
+    pub fn due(&mut self, t_ns: u64) -> bool {
+        if self.next_ns.is_some_and(|next| t_ns < next) {
+            return false;
+        }
+        let next = self.next_ns.unwrap_or(t_ns);
+        let missed = (t_ns - next) / self.period_ns;
+        self.next_ns = Some(next + (missed + 1) * self.period_ns);
+        true
+    }
+}
+
+/// One wheel as the visualiser draws it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelSample {
+    /// Contact point in `{B}`, m.
+    pub contact_in_base_m: Vector2<f64>,
+    /// Measured steer angle, rad.
+    pub steer_rad: f64,
+    /// Measured drive speed at the contact point, m/s.
+    pub drive_mps: f64,
+    /// What the base commands, when known (the monitor; the runner's snapshot has no
+    /// per-wheel command).
+    pub command: Option<WheelCommand>,
+}
+
+/// A wheel command: steer angle and drive speed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelCommand {
+    /// Commanded steer angle, rad.
+    pub steer_rad: f64,
+    /// Commanded drive speed, m/s.
+    pub drive_mps: f64,
+}
+
+/// Which force arrow [`Visualiser::log_force`] draws at a gripper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ForceKind {
+    /// The true applied force (simulator), red: `world/forces/<side>/applied`.
+    Applied = 0,
+    /// The estimate `f_H = f_A + f_S`, blue: `world/forces/<side>/estimated`.
+    Estimated = 1,
+    /// The component `f_A` along the shoulder-tilt-to-hand line: `world/forces/<side>/f_a`.
+    FA = 2,
+    /// The component `f_S` along the tilt axis: `world/forces/<side>/f_s`.
+    FS = 3,
+}
+
+impl ForceKind {
+    /// The last path chunk (`applied`, `estimated`, `f_a`, `f_s`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ForceKind::Applied => "applied",
+            ForceKind::Estimated => "estimated",
+            ForceKind::FA => "f_a",
+            ForceKind::FS => "f_s",
+        }
+    }
+
+    fn color(self) -> Color {
+        match self {
+            ForceKind::Applied => style::FORCE_APPLIED,
+            ForceKind::Estimated => style::FORCE_ESTIMATED,
+            ForceKind::FA => style::FORCE_F_A,
+            ForceKind::FS => style::FORCE_F_S,
+        }
+    }
+
+    fn radius_factor(self) -> f32 {
+        match self {
+            ForceKind::Applied => 1.0,
+            ForceKind::Estimated => 0.7,
+            ForceKind::FA | ForceKind::FS => 0.45,
+        }
+    }
+
+    /// Whether the magnitude is plotted (applied and estimated).
+    fn is_plotted(self) -> bool {
+        matches!(self, ForceKind::Applied | ForceKind::Estimated)
     }
 }
 
@@ -138,12 +253,11 @@ pub struct Visualiser {
     world: World,
     arms: Vec<ArmView>,
     wheels: Vec<WheelView>,
-    period_ns: u64,
-    next_log_ns: Option<u64>,
+    decimator: Decimator,
     logged_snapshots: u64,
     events: EventState,
     icr_shown: bool,
-    forces_shown: [bool; 2],
+    forces_shown: [[bool; 2]; 4],
     trail: Vec<[f32; 3]>,
     trail_logged_len: usize,
     next_trail_ns: u64,
@@ -177,17 +291,16 @@ impl Visualiser {
         let config = VizConfig::default();
         Ok(Visualiser {
             rec,
-            period_ns: config.snapshot_period_ns(),
+            decimator: Decimator::new(config.snapshot_period_ns()),
             config,
             robot: robot.clone(),
             world: world.clone(),
             arms,
             wheels,
-            next_log_ns: None,
             logged_snapshots: 0,
             events: EventState::default(),
             icr_shown: false,
-            forces_shown: [false; 2],
+            forces_shown: [[false; 2]; 4],
             trail: Vec::new(),
             trail_logged_len: 0,
             next_trail_ns: 0,
@@ -197,7 +310,7 @@ impl Visualiser {
     /// The same visualiser with other options (validated).
     pub fn with_config(mut self, config: VizConfig) -> Result<Self, VizError> {
         config.validate()?;
-        self.period_ns = config.snapshot_period_ns();
+        self.decimator = Decimator::new(config.snapshot_period_ns());
         self.config = config;
         Ok(self)
     }
@@ -230,21 +343,19 @@ impl Visualiser {
         let rec = &self.rec;
         rec.log_static(paths::WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP())?;
 
-        let walls: Vec<Vec<[f32; 3]>> = self
+        let walls: Vec<([f64; 2], [f64; 2])> = self
             .world
             .walls
             .iter()
             .map(|w| {
                 let s = &w.segment;
-                vec![f32x3(s.a.x, s.a.y, 0.0), f32x3(s.b.x, s.b.y, 0.0)]
+                ([s.a.x, s.a.y], [s.b.x, s.b.y])
             })
             .collect();
-        rec.log_static(
-            paths::WALLS,
-            &LineStrips3D::new(walls)
-                .with_colors([style::WALL])
-                .with_radii([style::WALL_RADIUS_M]),
-        )?;
+        // An open world has none; the monitor may draw them later from the truth.
+        if !walls.is_empty() {
+            self.log_walls(&walls)?;
+        }
 
         if let Some((a, b)) = door_opening(&self.world, 3.0) {
             let width = (a - b).norm();
@@ -355,34 +466,8 @@ impl Visualiser {
     }
 
     fn log_series_styles(&self) -> Result<(), VizError> {
-        let series = |path: String, name: &str, color: Color| {
-            self.rec.log_static(
-                path,
-                &SeriesLines::new().with_names([name]).with_colors([color]),
-            )
-        };
-        for side in ArmSide::BOTH {
-            series(
-                paths::plot_force_applied(side),
-                &format!("{side} applied |f| (N)"),
-                style::FORCE_APPLIED,
-            )?;
-            series(
-                paths::plot_force_estimated(side),
-                &format!("{side} estimated |f| (N)"),
-                style::FORCE_ESTIMATED,
-            )?;
-        }
-        for axis in paths::TWIST_AXES {
-            let unit = if axis == "yaw" { "rad/s" } else { "m/s" };
-            for source in paths::TWIST_SOURCES {
-                series(
-                    paths::plot_velocity(axis, source),
-                    &format!("{axis} {source} ({unit})"),
-                    style::twist(source),
-                )?;
-            }
-        }
+        self.log_force_series_styles()?;
+        self.log_twist_series_styles(&paths::TWIST_SOURCES)?;
         for (path, name) in [
             (
                 paths::PLOT_STEERING_STATE,
@@ -393,37 +478,123 @@ impl Visualiser {
             (paths::PLOT_CLEARANCE_ROBOT, "clearance with arms (m)"),
             (paths::PLOT_OPERATOR_PROGRESS, "operator progress"),
         ] {
-            series(path.to_string(), name, style::SERIES)?;
+            self.log_series_style(path, name, style::SERIES)?;
+        }
+        Ok(())
+    }
+
+    /// The name and colour of the time series at `path` (static).
+    pub fn log_series_style(&self, path: &str, name: &str, color: Color) -> Result<(), VizError> {
+        self.rec.log_static(
+            path,
+            &SeriesLines::new().with_names([name]).with_colors([color]),
+        )?;
+        Ok(())
+    }
+
+    /// Names and colours of the force magnitude series (red applied, blue estimated).
+    pub fn log_force_series_styles(&self) -> Result<(), VizError> {
+        for side in ArmSide::BOTH {
+            for kind in [ForceKind::Applied, ForceKind::Estimated] {
+                self.log_series_style(
+                    &paths::plot_force(side, kind.as_str()),
+                    &format!("{side} {} |f| (N)", kind.as_str()),
+                    kind.color(),
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Names and colours of the velocity series of the twist `sources`.
+    pub fn log_twist_series_styles(&self, sources: &[&str]) -> Result<(), VizError> {
+        for axis in paths::TWIST_AXES {
+            let unit = if axis == "yaw" { "rad/s" } else { "m/s" };
+            for source in sources {
+                self.log_series_style(
+                    &paths::plot_velocity(axis, source),
+                    &format!("{axis} {source} ({unit})"),
+                    style::twist(source),
+                )?;
+            }
         }
         Ok(())
     }
 
     /// Logs one simulator step. Events (steering transitions, collision onsets) are detected
     /// at every call; the scene and the time series only at [`VizConfig::snapshot_rate_hz`]
-    /// of simulated time.
+    /// of simulated time. Built from the same primitives the monitor uses
+    /// ([`Visualiser::log_base_pose`], [`Visualiser::log_wheels`], ...).
     pub fn log_snapshot(&mut self, s: &Snapshot) -> Result<(), VizError> {
         self.set_time_ns(s.t_ns);
-        self.detect_events(s)?;
-        if self.next_log_ns.is_some_and(|next| s.t_ns < next) {
+        self.observe_steering(s.t_s, s.steering_state, s.reorientation_stops)?;
+        let contact = s.robot_clearance.is_collision();
+        let onset = || {
+            let part = if s.footprint_clearance.is_collision() {
+                "chassis"
+            } else {
+                "arm"
+            };
+            format!(
+                "collision onset: {part} touches wall `{}` at ({:.2}, {:.2}) m",
+                self.wall_name(&s.robot_clearance),
+                s.robot_clearance.wall_point.x,
+                s.robot_clearance.wall_point.y
+            )
+        };
+        let onset_text = (contact && self.events.contact_since_s.is_none()).then(onset);
+        self.observe_contact(s.t_s, contact, onset_text)?;
+        if !self.decimator.due(s.t_ns) {
             return Ok(());
         }
-        // Stay on the grid of the first logged time, skipping missed slots.
-        let next = self.next_log_ns.unwrap_or(s.t_ns);
-        let missed = (s.t_ns - next) / self.period_ns;
-        self.next_log_ns = Some(next + (missed + 1) * self.period_ns);
         self.logged_snapshots += 1;
 
-        self.log_base(s)?;
-        self.log_wheels_and_icr(s)?;
-        self.log_arms(s)?;
-        self.log_forces(s)?;
-        self.log_twists(s)?;
-        self.log_trail(s)?;
-        self.log_series(s)
+        self.log_base_pose(s.t_ns, &s.pose)?;
+        self.log_clearance(&s.robot_clearance)?;
+        let wheels: Vec<WheelSample> = s
+            .wheels
+            .iter()
+            .map(|w| WheelSample {
+                contact_in_base_m: w.contact_in_base_m,
+                steer_rad: w.steer_rad,
+                drive_mps: w.drive_mps,
+                command: None,
+            })
+            .collect();
+        self.log_wheels(&wheels)?;
+        let contacts: Vec<Vector2<f64>> = wheels.iter().map(|w| w.contact_in_base_m).collect();
+        self.log_icr(&s.twist_cmd, &contacts)?;
+        for side in ArmSide::BOTH {
+            let i = side as usize;
+            self.log_arm(side, s.q_rad[i])?;
+            let at = s.gripper_world_m[i];
+            self.log_force(ForceKind::Applied, side, &at, s.force_world_n[i])?;
+            let est = world_from_base_vector(&s.pose, &s.estimated_force_base_n[i]);
+            self.log_force(ForceKind::Estimated, side, &at, Some(est))?;
+        }
+        for (source, tw) in [
+            ("requested", &s.twist_requested),
+            ("executed", &s.twist_cmd),
+            ("actual", &s.body_twist),
+        ] {
+            self.log_twist(source, tw)?;
+        }
+        self.log_steering_series(s.steering_state, s.reorientation_stops)?;
+        self.log_scalar(
+            paths::PLOT_CLEARANCE_FOOTPRINT,
+            s.footprint_clearance.distance_m,
+        )?;
+        self.log_scalar(paths::PLOT_CLEARANCE_ROBOT, s.robot_clearance.distance_m)?;
+        self.log_scalar(paths::PLOT_OPERATOR_PROGRESS, s.operator_progress)
     }
 
-    fn log_base(&self, s: &Snapshot) -> Result<(), VizError> {
-        let p = s.pose;
+    /// The base pose `world ← {B}` at [`paths::ROBOT`], and the trail of the base centre at
+    /// [`paths::TRAIL`] (a point every [`VizConfig::trail_spacing_m`], re-logged at most every
+    /// [`VizConfig::trail_period_s`] of `t_ns`, the caller's time base).
+    pub fn log_base_pose(&mut self, t_ns: u64, p: &Pose2) -> Result<(), VizError> {
+        if !(p.x_m.is_finite() && p.y_m.is_finite() && p.yaw_rad.is_finite()) {
+            return Ok(());
+        }
         self.rec.log(
             paths::ROBOT,
             &Transform3D::from_translation_rotation(
@@ -431,7 +602,12 @@ impl Visualiser {
                 RotationAxisAngle::new([0.0_f32, 0.0, 1.0], Angle::from_radians(p.yaw_rad as f32)),
             ),
         )?;
-        let c = &s.robot_clearance;
+        self.log_trail(t_ns, p)
+    }
+
+    /// The line from the robot's nearest point to the nearest wall, labelled with the
+    /// distance (red when touching).
+    pub fn log_clearance(&self, c: &Clearance) -> Result<(), VizError> {
         if c.distance_m.is_finite() {
             self.rec.log(
                 paths::CLEARANCE,
@@ -451,8 +627,11 @@ impl Visualiser {
         Ok(())
     }
 
-    fn log_wheels_and_icr(&mut self, s: &Snapshot) -> Result<(), VizError> {
-        for (view, w) in self.wheels.iter().zip(s.wheels.iter()) {
+    /// Each wheel (in description order): contact point, heading line, drive arrow and, when
+    /// known, the commanded drive arrow along the commanded steer angle.
+    pub fn log_wheels(&self, wheels: &[WheelSample]) -> Result<(), VizError> {
+        let k = self.config.drive_scale_s;
+        for (view, w) in self.wheels.iter().zip(wheels) {
             let c = w.contact_in_base_m;
             let (sn, cs) = w.steer_rad.sin_cos();
             let r = view.radius_m;
@@ -471,7 +650,7 @@ impl Visualiser {
                 .with_colors([style::WHEEL])
                 .with_radii([0.02_f32]),
             )?;
-            let u = w.drive_mps * self.config.drive_scale_s;
+            let u = w.drive_mps * k;
             self.rec.log(
                 paths::wheel_drive(&view.name),
                 &Arrows3D::from_vectors([f32x3(u * cs, u * sn, 0.0)])
@@ -479,8 +658,29 @@ impl Visualiser {
                     .with_colors([style::WHEEL_DRIVE])
                     .with_radii([style::ARROW_RADIUS_M]),
             )?;
+            if let Some(cmd) = &w.command {
+                let (sn, cs) = cmd.steer_rad.sin_cos();
+                let u = cmd.drive_mps * k;
+                self.rec.log(
+                    paths::wheel_drive_cmd(&view.name),
+                    &Arrows3D::from_vectors([f32x3(u * cs, u * sn, 0.0)])
+                        .with_origins([f32x3(c.x, c.y, 0.03)])
+                        .with_colors([style::WHEEL_DRIVE_CMD])
+                        .with_radii([style::ARROW_RADIUS_M * 0.6]),
+                )?;
+            }
         }
-        match icr_in_base(&s.twist_cmd, self.config.icr_max_distance_m) {
+        Ok(())
+    }
+
+    /// The ICR of the executed twist with rays to the wheel contacts, or a clear when it is
+    /// not defined (near-straight motion).
+    pub fn log_icr(
+        &mut self,
+        executed: &Twist2,
+        contacts: &[Vector2<f64>],
+    ) -> Result<(), VizError> {
+        match icr_in_base(executed, self.config.icr_max_distance_m) {
             Some(icr) => {
                 let icr3 = f32x3(icr.x, icr.y, 0.01);
                 self.rec.log(
@@ -490,13 +690,9 @@ impl Visualiser {
                         .with_radii([0.04_f32])
                         .with_labels(["ICR"]),
                 )?;
-                let rays: Vec<[[f32; 3]; 2]> = s
-                    .wheels
+                let rays: Vec<[[f32; 3]; 2]> = contacts
                     .iter()
-                    .map(|w| {
-                        let c = w.contact_in_base_m;
-                        [icr3, f32x3(c.x, c.y, 0.01)]
-                    })
+                    .map(|c| [icr3, f32x3(c.x, c.y, 0.01)])
                     .collect();
                 self.rec.log(
                     paths::ICR_RAYS,
@@ -515,94 +711,106 @@ impl Visualiser {
         Ok(())
     }
 
-    fn log_arms(&self, s: &Snapshot) -> Result<(), VizError> {
-        for arm in &self.arms {
-            let q = s.q_rad[arm.side as usize];
-            // A non-finite joint reading (faulted sensor) leaves the last drawing in place.
-            let Ok(poses) = arm.model.forward(q) else {
-                continue;
-            };
-            let mut pts = vec![v3(&arm.model.base_from_arm0().translation.vector)];
-            for i in 0..poses.dof() {
-                push_distinct(&mut pts, v3(&poses.joint_origin_m(i)));
+    /// One arm's links from forward kinematics of `q_rad` and its gripper; returns the
+    /// gripper position in `{B}`, or `None` (nothing logged, the last drawing stays) when the
+    /// joint values do not fit the arm model (wrong count, non-finite).
+    pub fn log_arm(&self, side: ArmSide, q_rad: &[f64]) -> Result<Option<Vector3<f64>>, VizError> {
+        let Some(arm) = self.arms.iter().find(|a| a.side == side) else {
+            return Ok(None);
+        };
+        let Ok(poses) = arm.model.forward(q_rad) else {
+            return Ok(None);
+        };
+        let mut pts = vec![v3(&arm.model.base_from_arm0().translation.vector)];
+        for i in 0..poses.dof() {
+            push_distinct(&mut pts, v3(&poses.joint_origin_m(i)));
+        }
+        let hand = poses.hand_position_m();
+        push_distinct(&mut pts, v3(&hand));
+        self.rec.log(
+            paths::arm_links(side),
+            &LineStrips3D::new([pts])
+                .with_colors([style::ARM])
+                .with_radii([style::ARM_RADIUS_M]),
+        )?;
+        self.rec.log(
+            paths::gripper(side),
+            &Points3D::new([v3(&hand)])
+                .with_colors([style::GRIPPER])
+                .with_radii([style::GRIPPER_RADIUS_M]),
+        )?;
+        Ok(Some(hand))
+    }
+
+    /// A force arrow of `kind` at `at_world_m` (world frame, scaled by
+    /// [`VizConfig::force_scale_m_per_n`]); `None` clears the arrow (a hand let go). For the
+    /// applied and estimated forces the magnitude goes to `plots/force/<side>/<kind>` too
+    /// (0 when `None`).
+    pub fn log_force(
+        &mut self,
+        kind: ForceKind,
+        side: ArmSide,
+        at_world_m: &Vector3<f64>,
+        force_world_n: Option<Vector3<f64>>,
+    ) -> Result<(), VizError> {
+        let path = paths::force(side, kind.as_str());
+        let shown = &mut self.forces_shown[kind as usize][side as usize];
+        match force_world_n.filter(|f| f.iter().all(|v| v.is_finite())) {
+            Some(f) => {
+                self.rec.log(
+                    path,
+                    &Arrows3D::from_vectors([v3(&(f * self.config.force_scale_m_per_n))])
+                        .with_origins([v3(at_world_m)])
+                        .with_colors([kind.color()])
+                        .with_radii([style::ARROW_RADIUS_M * kind.radius_factor()]),
+                )?;
+                *shown = true;
             }
-            let hand = poses.hand_position_m();
-            push_distinct(&mut pts, v3(&hand));
-            self.rec.log(
-                paths::arm_links(arm.side),
-                &LineStrips3D::new([pts])
-                    .with_colors([style::ARM])
-                    .with_radii([style::ARM_RADIUS_M]),
-            )?;
-            self.rec.log(
-                paths::gripper(arm.side),
-                &Points3D::new([v3(&hand)])
-                    .with_colors([style::GRIPPER])
-                    .with_radii([style::GRIPPER_RADIUS_M]),
-            )?;
+            None if *shown => {
+                self.rec.log(path, &Clear::flat())?;
+                *shown = false;
+            }
+            None => {}
+        }
+        if kind.is_plotted() {
+            let magnitude = force_world_n.map_or(0.0, |f| f.norm());
+            self.log_scalar(&paths::plot_force(side, kind.as_str()), magnitude)?;
         }
         Ok(())
     }
 
-    fn log_forces(&mut self, s: &Snapshot) -> Result<(), VizError> {
-        let k = self.config.force_scale_m_per_n;
-        for side in ArmSide::BOTH {
-            let i = side as usize;
-            let at = v3(&s.gripper_world_m[i]);
-            match s.force_world_n[i] {
-                Some(f) => {
-                    self.rec.log(
-                        paths::force_applied(side),
-                        &Arrows3D::from_vectors([v3(&(f * k))])
-                            .with_origins([at])
-                            .with_colors([style::FORCE_APPLIED])
-                            .with_radii([style::ARROW_RADIUS_M]),
-                    )?;
-                    self.forces_shown[i] = true;
-                }
-                None if self.forces_shown[i] => {
-                    self.rec.log(paths::force_applied(side), &Clear::flat())?;
-                    self.forces_shown[i] = false;
-                }
-                None => {}
-            }
-            let est = world_from_base_vector(&s.pose, &s.estimated_force_base_n[i]);
-            self.rec.log(
-                paths::force_estimated(side),
-                &Arrows3D::from_vectors([v3(&(est * k))])
-                    .with_origins([at])
-                    .with_colors([style::FORCE_ESTIMATED])
-                    .with_radii([style::ARROW_RADIUS_M * 0.7]),
-            )?;
-        }
-        Ok(())
-    }
-
-    fn log_twists(&self, s: &Snapshot) -> Result<(), VizError> {
+    /// A planar twist of `source` (`requested`, `executed`, `actual`, or a command source
+    /// such as `guide`): an arrow at `world/robot/twist/<source>` and its three components at
+    /// `plots/velocity/<axis>/<source>`.
+    pub fn log_twist(&self, source: &str, tw: &Twist2) -> Result<(), VizError> {
         let k = self.config.twist_scale_s;
-        let z = style::TWIST_HEIGHT_M;
-        for (path, tw, color) in [
-            (
-                paths::TWIST_REQUESTED,
-                &s.twist_requested,
-                style::TWIST_REQUESTED,
-            ),
-            (paths::TWIST_EXECUTED, &s.twist_cmd, style::TWIST_EXECUTED),
-            (paths::TWIST_ACTUAL, &s.body_twist, style::TWIST_ACTUAL),
-        ] {
+        if tw.x_mps.is_finite() && tw.y_mps.is_finite() {
             self.rec.log(
-                path,
+                paths::twist(source),
                 &Arrows3D::from_vectors([f32x3(tw.x_mps * k, tw.y_mps * k, 0.0)])
-                    .with_origins([[0.0, 0.0, z]])
-                    .with_colors([color])
+                    .with_origins([[0.0, 0.0, style::TWIST_HEIGHT_M]])
+                    .with_colors([style::twist(source)])
                     .with_radii([style::ARROW_RADIUS_M]),
             )?;
         }
+        for (axis, v) in [("x", tw.x_mps), ("y", tw.y_mps), ("yaw", tw.yaw_radps)] {
+            self.log_scalar(&paths::plot_velocity(axis, source), v)?;
+        }
         Ok(())
     }
 
-    fn log_trail(&mut self, s: &Snapshot) -> Result<(), VizError> {
-        let here = f32x3(s.pose.x_m, s.pose.y_m, 0.01);
+    /// The steering state and the reorientation stops as time series.
+    pub fn log_steering_series(
+        &self,
+        state: SteeringState,
+        reorientation_stops: u64,
+    ) -> Result<(), VizError> {
+        self.log_scalar(paths::PLOT_STEERING_STATE, steering_state_code(state))?;
+        self.log_scalar(paths::PLOT_REORIENTATION_STOPS, reorientation_stops as f64)
+    }
+
+    fn log_trail(&mut self, t_ns: u64, p: &Pose2) -> Result<(), VizError> {
+        let here = f32x3(p.x_m, p.y_m, 0.01);
         let far_enough = self.trail.last().is_none_or(|last| {
             let (dx, dy) = (here[0] - last[0], here[1] - last[1]);
             f64::from(dx.hypot(dy)) >= self.config.trail_spacing_m
@@ -610,7 +818,7 @@ impl Visualiser {
         if far_enough {
             self.trail.push(here);
         }
-        if s.t_ns >= self.next_trail_ns && self.trail.len() != self.trail_logged_len {
+        if t_ns >= self.next_trail_ns && self.trail.len() != self.trail_logged_len {
             self.rec.log(
                 paths::TRAIL,
                 &LineStrips3D::new([self.trail.clone()])
@@ -618,48 +826,20 @@ impl Visualiser {
                     .with_radii([style::TRAIL_RADIUS_M]),
             )?;
             self.trail_logged_len = self.trail.len();
-            self.next_trail_ns = s.t_ns + (self.config.trail_period_s * 1e9) as u64;
+            self.next_trail_ns = t_ns + (self.config.trail_period_s * 1e9) as u64;
         }
         Ok(())
     }
 
-    fn log_series(&self, s: &Snapshot) -> Result<(), VizError> {
-        for side in ArmSide::BOTH {
-            let i = side as usize;
-            let applied = s.force_world_n[i].map_or(0.0, |f| f.norm());
-            self.log_scalar(&paths::plot_force_applied(side), applied)?;
-            self.log_scalar(
-                &paths::plot_force_estimated(side),
-                s.estimated_force_base_n[i].norm(),
-            )?;
-        }
-        for (source, tw) in [
-            ("requested", &s.twist_requested),
-            ("executed", &s.twist_cmd),
-            ("actual", &s.body_twist),
-        ] {
-            for (axis, v) in [("x", tw.x_mps), ("y", tw.y_mps), ("yaw", tw.yaw_radps)] {
-                self.log_scalar(&paths::plot_velocity(axis, source), v)?;
-            }
-        }
-        self.log_scalar(
-            paths::PLOT_STEERING_STATE,
-            steering_state_code(s.steering_state),
-        )?;
-        self.log_scalar(
-            paths::PLOT_REORIENTATION_STOPS,
-            s.reorientation_stops as f64,
-        )?;
-        self.log_scalar(
-            paths::PLOT_CLEARANCE_FOOTPRINT,
-            s.footprint_clearance.distance_m,
-        )?;
-        self.log_scalar(paths::PLOT_CLEARANCE_ROBOT, s.robot_clearance.distance_m)?;
-        self.log_scalar(paths::PLOT_OPERATOR_PROGRESS, s.operator_progress)
-    }
-
-    fn detect_events(&mut self, s: &Snapshot) -> Result<(), VizError> {
-        let state = s.steering_state;
+    /// Steering events, detected at every call (`t_s`: the caller's time base, s): the
+    /// state document at [`paths::STATUS_STEERING`] on change, reorientation start and end,
+    /// e-stop latched and released.
+    pub fn observe_steering(
+        &mut self,
+        t_s: f64,
+        state: SteeringState,
+        reorientation_stops: u64,
+    ) -> Result<(), VizError> {
         let prev = self.events.steering.replace(state);
         if prev != Some(state) {
             self.rec.log(
@@ -667,7 +847,7 @@ impl Visualiser {
                 &TextDocument::new(format!(
                     "steering: {}  (reorientation stops: {})",
                     steering_state_name(state),
-                    s.reorientation_stops
+                    reorientation_stops
                 )),
             )?;
         }
@@ -675,16 +855,13 @@ impl Visualiser {
         // (it then decelerates), or when it enters `Reorienting` from rest; it ends when the
         // wheels drive again or the base is at rest. A fast reorientation can pass through
         // `Reorienting` within one base-control step, so the stop counter is the main signal.
-        let stops_before = self
-            .events
-            .reorientation_stops
-            .replace(s.reorientation_stops);
-        let new_stop = stops_before.is_some_and(|n| s.reorientation_stops > n);
+        let stops_before = self.events.reorientation_stops.replace(reorientation_stops);
+        let new_stop = stops_before.is_some_and(|n| reorientation_stops > n);
         if self.events.reorienting_since_s.is_none() {
             let cause = if new_stop {
                 Some(format!(
                     "stop #{} while moving, {}",
-                    s.reorientation_stops,
+                    reorientation_stops,
                     steering_state_name(state)
                 ))
             } else if state == SteeringState::Reorienting {
@@ -696,7 +873,7 @@ impl Visualiser {
                 None
             };
             if let Some(cause) = cause {
-                self.events.reorienting_since_s = Some(s.t_s);
+                self.events.reorienting_since_s = Some(t_s);
                 self.log_event(EventLevel::Info, &format!("reorientation start ({cause})"))?;
             }
         } else if matches!(
@@ -708,7 +885,7 @@ impl Visualiser {
                 EventLevel::Info,
                 &format!(
                     "reorientation end after {:.2} s, now {}",
-                    s.t_s - t0,
+                    t_s - t0,
                     steering_state_name(state)
                 ),
             )?;
@@ -720,29 +897,28 @@ impl Visualiser {
                 self.log_event(EventLevel::Warn, "e-stop released")?;
             }
         }
+        Ok(())
+    }
 
-        let contact = s.robot_clearance.is_collision();
+    /// Collision events (`t_s`: the caller's time base, s): `onset` (a description, given
+    /// when `contact` starts) is logged as a warning; the end of a contact with its duration.
+    pub fn observe_contact(
+        &mut self,
+        t_s: f64,
+        contact: bool,
+        onset: Option<String>,
+    ) -> Result<(), VizError> {
         match (self.events.contact_since_s, contact) {
             (None, true) => {
-                self.events.contact_since_s = Some(s.t_s);
-                let part = if s.footprint_clearance.is_collision() {
-                    "chassis"
-                } else {
-                    "arm"
-                };
-                let text = format!(
-                    "collision onset: {part} touches wall `{}` at ({:.2}, {:.2}) m",
-                    self.wall_name(&s.robot_clearance),
-                    s.robot_clearance.wall_point.x,
-                    s.robot_clearance.wall_point.y
-                );
+                self.events.contact_since_s = Some(t_s);
+                let text = onset.unwrap_or_else(|| "collision onset".to_owned());
                 self.log_event(EventLevel::Warn, &text)?;
             }
             (Some(t0), false) => {
                 self.events.contact_since_s = None;
                 self.log_event(
                     EventLevel::Info,
-                    &format!("contact ended after {:.2} s", s.t_s - t0),
+                    &format!("contact ended after {:.2} s", t_s - t0),
                 )?;
             }
             _ => {}
@@ -766,9 +942,9 @@ impl Visualiser {
         Ok(())
     }
 
-    /// Logs the CAN bus load (0..1) at [`paths::PLOT_CAN_BUS_LOAD`].
-    pub fn log_can_bus_load(&self, fraction: f64) -> Result<(), VizError> {
-        self.log_scalar(paths::PLOT_CAN_BUS_LOAD, fraction)
+    /// Logs the CAN bus load (0..1) a node reports at `plots/can/bus_load/<node>`.
+    pub fn log_can_bus_load(&self, node: &str, fraction: f64) -> Result<(), VizError> {
+        self.log_scalar(&paths::plot_can_bus_load(node), fraction)
     }
 
     /// Logs the latency of one pipeline stage (ms) at `plots/latency/<stage>`.
@@ -790,20 +966,21 @@ impl Visualiser {
         self.log_event(EventLevel::Critical, &format!("e-stop: {reason}"))
     }
 
-    /// Logs a command-watchdog trip (`WARN`): the base zeroed its command because the last
-    /// one was `age_ms` old.
-    pub fn log_watchdog(&self, age_ms: f64) -> Result<(), VizError> {
+    /// Logs a command-watchdog stop (`WARN`): `what` says which node and how it is known
+    /// (the monitor: from the node's `watchdog.trips` counter).
+    pub fn log_watchdog(&self, what: &str) -> Result<(), VizError> {
         self.log_event(
             EventLevel::Warn,
-            &format!("watchdog: command {age_ms:.0} ms old, base commanded zero"),
+            &format!("watchdog stop: {what}, base commanded zero"),
         )
     }
 
     /// Logs the end of a run: an `events` line and the summary as JSON at
     /// [`paths::SUMMARY`].
     pub fn log_summary(&self, summary: &RunSummary) -> Result<(), VizError> {
-        self.log_event(
-            EventLevel::Info,
+        let json = serde_json::to_string_pretty(summary)
+            .map_err(|e| VizError::Config(format!("summary to JSON: {e}")))?;
+        self.log_summary_text(
             &format!(
                 "run end ({:?}): {:.1} s, {} reorientation stops, {} collisions, min clearance {:.3} m",
                 summary.end_reason,
@@ -812,14 +989,40 @@ impl Visualiser {
                 summary.collisions,
                 summary.min_clearance_m
             ),
-        )?;
-        let json = serde_json::to_string_pretty(summary)
-            .map_err(|e| VizError::Config(format!("summary to JSON: {e}")))?;
+            &json,
+        )
+    }
+
+    /// Logs `headline` to the `events` log and `json` (a run summary) at
+    /// [`paths::SUMMARY`].
+    pub fn log_summary_text(&self, headline: &str, json: &str) -> Result<(), VizError> {
+        self.log_event(EventLevel::Info, headline)?;
         self.rec.log(
             paths::SUMMARY,
             &TextDocument::from_markdown(format!("```json\n{json}\n```")),
         )?;
         Ok(())
+    }
+
+    /// Logs the walls (segments `[x, y]` pairs in the world frame) at [`paths::WALLS`],
+    /// static: what the monitor draws from the simulator's truth when it has no world.
+    pub fn log_walls(&self, walls: &[([f64; 2], [f64; 2])]) -> Result<(), VizError> {
+        let strips: Vec<[[f32; 3]; 2]> = walls
+            .iter()
+            .map(|(a, b)| [f32x3(a[0], a[1], 0.0), f32x3(b[0], b[1], 0.0)])
+            .collect();
+        self.rec.log_static(
+            paths::WALLS,
+            &LineStrips3D::new(strips)
+                .with_colors([style::WALL])
+                .with_radii([style::WALL_RADIUS_M]),
+        )?;
+        Ok(())
+    }
+
+    /// The world the visualiser was made with.
+    pub fn world(&self) -> &World {
+        &self.world
     }
 
     /// Blocks until everything logged so far has reached the sink.
