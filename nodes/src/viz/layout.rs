@@ -1,5 +1,7 @@
 //! The default viewer layout sent with every recording (a rerun blueprint): the 3D scene on
-//! the left; forces, velocities, clearance and the event log on the right; the time panel on
+//! the left; forces, velocities, clearance (tabs also for steering, operator, CAN bus load,
+//! latency, diagnostics, the monitor's counters) and the event log (tabs also for the
+//! steering, base and node status and the run summary) on the right; the time panel on
 //! `sim_time` (it and the blueprint and selection panels collapsed), following the newest data (a finished recording opens at its end, with the
 //! whole trail and every plot; press play or drag the cursor to replay). The viewer's
 //! "reset blueprint" comes back to it.
@@ -30,12 +32,22 @@ pub fn default_blueprint_on(timeline: &str) -> Blueprint {
             series("lateral velocity y (m/s)", "plots/velocity/y"),
             series("steering", "plots/steering"),
             series("operator", "plots/operator"),
+            series("CAN bus load", paths::PLOT_CAN_BUS_LOAD),
+            series("latency (ms)", paths::PLOT_LATENCY),
+            series("diagnostics", paths::PLOT_DIAG),
+            series("monitor", paths::PLOT_MONITOR),
         ])
         .into(),
         Tabs::new([
             TextLogView::new("events").with_origin(paths::EVENTS).into(),
             TextDocumentView::new("steering state")
                 .with_origin(paths::STATUS_STEERING)
+                .into(),
+            TextDocumentView::new("base")
+                .with_origin(paths::STATUS_BASE)
+                .into(),
+            TextDocumentView::new("nodes")
+                .with_origin(paths::STATUS_NODES)
                 .into(),
             TextDocumentView::new("run summary")
                 .with_origin(paths::SUMMARY)

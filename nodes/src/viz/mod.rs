@@ -22,8 +22,16 @@
 //! - [`style`]: colours and sizes (red = true applied force, blue = estimated force).
 //! - [`geometry`]: the pure parts (ICR, door opening, outlines).
 //! - [`layout`]: the default viewer layout (blueprint) sent with every recording.
-//! - [`Visualiser`]: `log_world` (static), `log_snapshot` (on `sim_time`, decimated),
-//!   `log_scalar` and the event helpers.
+//! - [`Visualiser`]: `log_world` (static), the drawing primitives both producers share
+//!   (`log_base_pose`, `log_wheels`, `log_icr`, `log_arm`, `log_force`, `log_twist`,
+//!   `observe_steering`, `observe_contact`, `log_scalar`, the event helpers), and
+//!   `log_snapshot`, which composes them for one runner snapshot (decimated on `sim_time`).
+//! - [`Decimator`]: one sample per period, for the runner's snapshots and each of the
+//!   monitor's streams.
+//!
+//! Producers: the built-in runner ([`record_run`], [`run_visualised`]) and the monitor
+//! (`crate::monitor`: `handguide monitor`, `handguide sim --save`), which maps Zenoh messages
+//! to the same primitives.
 //!
 //! The built-in runner's recordings have only the `sim_time` timeline (simulated time since
 //! the start of the run; rerun's wall-clock `log_time` is turned off so a run is
