@@ -611,7 +611,11 @@ impl MonitorCore {
             Ok((text, v)) => {
                 self.accepted("sim_summary");
                 self.stats.summary_seen = true;
-                let field = |k: &str| v.get(k).map_or("?".to_owned(), |x| x.to_string());
+                let field = |k: &str| match v.get(k) {
+                    Some(serde_json::Value::String(x)) => x.clone(),
+                    Some(x) => x.to_string(),
+                    None => "?".to_owned(),
+                };
                 let headline = format!(
                     "run end ({}): {} s simulated, {} reorientation stops, {} collisions",
                     field("end_reason"),
