@@ -22,11 +22,21 @@
 //! - [`style`]: colours and sizes (red = true applied force, blue = estimated force).
 //! - [`geometry`]: the pure parts (ICR, door opening, outlines).
 //! - [`layout`]: the default viewer layout (blueprint) sent with every recording.
-//! - [`Visualiser`]: `log_world` (static), `log_snapshot` (on `sim_time`, decimated),
-//!   `log_scalar` and the event helpers.
+//! - [`Visualiser`]: `log_world` (static), the drawing primitives both producers share
+//!   (`log_base_pose`, `log_wheels`, `log_icr`, `log_arm`, `log_force`, `log_twist`,
+//!   `observe_steering`, `observe_contact`, `log_scalar`, the event helpers), and
+//!   `log_snapshot`, which composes them for one runner snapshot (decimated on `sim_time`).
+//! - [`Decimator`]: one sample per period, for the runner's snapshots and each of the
+//!   monitor's streams.
 //!
-//! Everything time-varying is on the `sim_time` timeline (simulated time since the start of
-//! the run); sim recordings turn off rerun's wall-clock `log_time` so a run is reproducible.
+//! Producers: the built-in runner ([`record_run`], [`run_visualised`]) and the monitor
+//! (`crate::monitor`: `handguide monitor`, `handguide sim --save`), which maps Zenoh messages
+//! to the same primitives.
+//!
+//! The built-in runner's recordings have only the `sim_time` timeline (simulated time since
+//! the start of the run; rerun's wall-clock `log_time` is turned off so a run is
+//! reproducible). The monitor (`crate::monitor`, also behind `handguide sim --save`) keeps
+//! `log_time` on every row and adds `sim_time` when it hears a simulator clock.
 //! Layout, colours, how to open and stream: `docs/VISUALISATION.md`.
 
 pub mod geometry;
@@ -40,7 +50,9 @@ use std::path::PathBuf;
 
 pub use record::{record_run, recording_name, run_visualised};
 pub use rerun::RecordingStream;
-pub use visualiser::{EventLevel, Visualiser, VizConfig};
+pub use visualiser::{
+    Decimator, EventLevel, ForceKind, Visualiser, VizConfig, WheelCommand, WheelSample,
+};
 
 /// The application id of every handguide recording (the viewer groups recordings by it).
 pub const APP_ID: &str = "handguide";
@@ -94,9 +106,19 @@ pub enum VizError {
 /// (made active: a viewer receiving the stream switches to it). The stream is everything a [`Visualiser`] needs; dropping its last handle flushes
 /// it (and, for a file, writes the footer).
 pub fn open_sink(sink: &Sink, recording_name: &str) -> Result<RecordingStream, VizError> {
+    open_sink_on(sink, recording_name, paths::SIM_TIME)
+}
+
+/// [`open_sink`] with the viewer's time panel on `timeline` ([`paths::SIM_TIME`] or
+/// [`paths::LOG_TIME`]).
+pub fn open_sink_on(
+    sink: &Sink,
+    recording_name: &str,
+    timeline: &str,
+) -> Result<RecordingStream, VizError> {
     let builder = rerun::RecordingStreamBuilder::new(APP_ID)
         .recording_name(recording_name)
-        .with_blueprint(layout::default_blueprint());
+        .with_blueprint(layout::default_blueprint_on(timeline));
     let rec = match sink {
         // Chunks by size, not by wall time: a sim runs at any speed, and rerun's 200 ms tick
         // would cut a slow (debug) run into one-row chunks, ten times the file size.
