@@ -1,6 +1,6 @@
 //! Run-time parameters over real Zenoh on loopback: the guide node's `<ns>/param/guide`
 //! queryable read and changed by a client session while the node runs, with its effect on
-//! the published command.
+//! the published command; the base node's `<ns>/param/base` read, set and refused.
 
 #![allow(clippy::unwrap_used)]
 
@@ -31,8 +31,17 @@ fn guide_name() -> NodeName {
 
 /// Gets `name` (or all parameters): every reply, decoded; `Err` for error replies.
 async fn get(session: &zenoh::Session, name: Option<&str>) -> Vec<Result<ParamReply, String>> {
+    get_from(session, &guide_name(), name).await
+}
+
+/// [`get`] from any node's parameters.
+async fn get_from(
+    session: &zenoh::Session,
+    node: &NodeName,
+    name: Option<&str>,
+) -> Vec<Result<ParamReply, String>> {
     let replies = session
-        .get(keys().param_get_selector(&guide_name(), name))
+        .get(keys().param_get_selector(node, name))
         // Every reply comes on the same key: the default consolidation would keep one.
         .consolidation(zenoh::query::ConsolidationMode::None)
         .timeout(Duration::from_secs(2))
@@ -61,8 +70,21 @@ async fn set(
     name: &str,
     value: ParamValue,
 ) -> ParamReply {
-    set_raw(
+    set_on(session, &guide_name(), clock, seq, name, value).await
+}
+
+/// [`set`] on any node's parameters.
+async fn set_on(
+    session: &zenoh::Session,
+    node: &NodeName,
+    clock: &WallClock,
+    seq: u64,
+    name: &str,
+    value: ParamValue,
+) -> ParamReply {
+    set_raw_on(
         session,
+        node,
         codec::encode(&set_request(
             NodeName::new("tuner").unwrap(),
             seq,
@@ -79,8 +101,16 @@ async fn set(
 }
 
 async fn set_raw(session: &zenoh::Session, payload: Vec<u8>) -> Vec<Result<ParamReply, String>> {
+    set_raw_on(session, &guide_name(), payload).await
+}
+
+async fn set_raw_on(
+    session: &zenoh::Session,
+    node: &NodeName,
+    payload: Vec<u8>,
+) -> Vec<Result<ParamReply, String>> {
     let replies = session
-        .get(keys().param(&guide_name()))
+        .get(keys().param(node))
         .payload(payload)
         .timeout(Duration::from_secs(2))
         .await
@@ -294,4 +324,79 @@ async fn guide_parameters_are_read_and_set_live() {
         .find(|(n, _)| n == "param.refused")
         .map_or(0, |(_, v)| *v);
     assert!(refused >= 4, "{:?}", exit.counters);
+}
+
+/// The base's parameters over Zenoh: all listed, a limit lowered and read back, a watchdog
+/// that would break the 200 ms stop bound refused (the value in force unchanged).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn base_parameters_are_read_set_and_refused_live() {
+    use handguide::base::{BaseNodeConfig, run_base_node};
+    use handguide::can_backend::LoopbackBackend;
+    let clock = Arc::new(WallClock::new());
+    let (hub_port, base_port) = (free_loopback_port().unwrap(), free_loopback_port().unwrap());
+    let hub = zenoh::open(loopback_config(Some(hub_port), &[]).unwrap())
+        .await
+        .unwrap();
+    let base_session = zenoh::open(loopback_config(Some(base_port), &[hub_port]).unwrap())
+        .await
+        .unwrap();
+    let (trigger, shutdown) = shutdown_pair();
+    let config = BaseNodeConfig {
+        namespace: keys().namespace().to_owned(),
+        ..BaseNodeConfig::default()
+    };
+    let ctx = NodeContext {
+        clock: clock.clone(),
+        shutdown,
+    };
+    let (can, _peer) = LoopbackBackend::pair();
+    let bs = base_session.clone();
+    let task = tokio::spawn(async move { run_base_node(config, bs, can, ctx).await.unwrap() });
+    let base = NodeName::new("base").unwrap();
+
+    // The queryable is up once a get-all answers.
+    let mut all = Vec::new();
+    for _ in 0..50 {
+        all = get_from(&hub, &base, None).await;
+        if !all.is_empty() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let names: Vec<String> = all.iter().map(|r| r.clone().unwrap().name).collect();
+    for n in [
+        "limits.max_linear_mps",
+        "watchdog_ms",
+        "steering.hold_headings_at_zero_speed",
+    ] {
+        assert!(names.iter().any(|x| x == n), "{n} missing from {names:?}");
+    }
+    let r = set_on(
+        &hub,
+        &base,
+        &clock,
+        1,
+        "limits.max_linear_mps",
+        ParamValue::F64(0.25),
+    )
+    .await;
+    assert_eq!((r.value, r.error), (Some(ParamValue::F64(0.25)), None));
+    let r = set_on(
+        &hub,
+        &base,
+        &clock,
+        2,
+        "watchdog_ms",
+        ParamValue::F64(180.0),
+    )
+    .await;
+    assert!(r.error.is_some(), "{r:?}");
+    assert_eq!(r.value, Some(ParamValue::F64(100.0)));
+    let back = get_from(&hub, &base, Some("limits.max_linear_mps")).await;
+    assert_eq!(back[0].clone().unwrap().value, Some(ParamValue::F64(0.25)));
+
+    trigger.trigger();
+    task.await.unwrap();
+    base_session.close().await.unwrap();
+    hub.close().await.unwrap();
 }

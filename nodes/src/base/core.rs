@@ -59,11 +59,14 @@ use handguide_protocol::can::{
     NodeId, NodeState, WheelCommand, WheelFeedback, decode_any,
 };
 use handguide_protocol::msg::diag::names;
-use handguide_protocol::msg::{self, CmdSource, CmdVel, EStop, EStopAction, SteeringMode};
+use handguide_protocol::msg::{
+    self, CmdSource, CmdVel, EStop, EStopAction, ParamValue, SteeringMode,
+};
 use handguide_protocol::robot::RobotDescription;
 use handguide_protocol::{Header, NodeName};
 
 use crate::io::Counters;
+use crate::params::{ParamError, Params, as_bool, as_f64, check_range};
 
 const MS: u64 = 1_000_000;
 /// DESIGN §9: zero wheel speed commanded within this of the last valid command.
@@ -260,6 +263,9 @@ pub struct BaseOutput {
 #[derive(Debug, Clone)]
 pub struct BaseCore {
     config: BaseCoreConfig,
+    /// The limits the core was built with: run-time parameters may lower the envelope and
+    /// raise it back, never above these.
+    ceiling: TwistLimits,
     geometry: SteeringGeometry,
     controller: SteeringController,
     wheel_nodes: [NodeId; WHEEL_COUNT],
@@ -302,6 +308,7 @@ impl BaseCore {
         }
         let steer = *controller.steer_rad();
         Ok(BaseCore {
+            ceiling: config.limits,
             config,
             geometry,
             controller,
@@ -800,6 +807,102 @@ fn mode_of(s: SteeringState) -> SteeringMode {
         SteeringState::Reorienting => SteeringMode::Reorienting,
         SteeringState::Stopped => SteeringMode::Stopped,
         SteeringState::EStopped => SteeringMode::EStopped,
+    }
+}
+
+/// The base's run-time parameters (`<ns>/param/base`, docs/NODES.md). Limits may be lowered
+/// and raised back up to the ones the node started with (its config, itself within the
+/// robot description), never above; `0` turns the optional limits off. A change applies
+/// at the next step. Every change goes through [`BaseCoreConfig::validate`] or the steering
+/// controller's own validation, so no value that would break a safety bound is taken.
+const BASE_PARAMS: [&str; 9] = [
+    "limits.max_linear_mps",
+    "limits.max_angular_radps",
+    "limits.icr_zone_ratio",
+    "limits.min_turning_radius_m",
+    "watchdog_ms",
+    "steering.reorientation_threshold_rad",
+    "steering.slow_until_aligned_rad",
+    "steering.hold_headings_at_zero_speed",
+    "steering.compensate_steer_rate",
+];
+
+impl Params for BaseCore {
+    fn param_names(&self) -> Vec<String> {
+        BASE_PARAMS.iter().map(|s| (*s).to_owned()).collect()
+    }
+
+    fn get_param(&self, name: &str) -> Option<ParamValue> {
+        let l = &self.config.limits;
+        let st = self.controller.config();
+        let f = ParamValue::F64;
+        Some(match name {
+            "limits.max_linear_mps" => f(l.max_linear_mps),
+            "limits.max_angular_radps" => f(l.max_angular_radps),
+            "limits.icr_zone_ratio" => f(l.icr_zone_ratio.unwrap_or(0.0)),
+            "limits.min_turning_radius_m" => f(l.min_turning_radius_m.unwrap_or(0.0)),
+            "watchdog_ms" => f(self.config.watchdog_ns as f64 / MS as f64),
+            "steering.reorientation_threshold_rad" => f(st.reorientation_threshold_rad),
+            "steering.slow_until_aligned_rad" => f(st.slow_until_aligned_rad.unwrap_or(0.0)),
+            "steering.hold_headings_at_zero_speed" => {
+                ParamValue::Bool(st.hold_headings_at_zero_speed)
+            }
+            "steering.compensate_steer_rate" => ParamValue::Bool(st.compensate_steer_rate),
+            _ => return None,
+        })
+    }
+
+    fn set_param(&mut self, name: &str, value: &ParamValue) -> Result<(), ParamError> {
+        let mut c = self.config.clone();
+        let mut st = *self.controller.config();
+        let top = self.ceiling;
+        match name {
+            "limits.max_linear_mps" => {
+                c.limits.max_linear_mps =
+                    check_range(name, as_f64(name, value)?, 0.01, top.max_linear_mps)?
+            }
+            "limits.max_angular_radps" => {
+                c.limits.max_angular_radps =
+                    check_range(name, as_f64(name, value)?, 0.01, top.max_angular_radps)?
+            }
+            "limits.icr_zone_ratio" => {
+                let r = check_range(name, as_f64(name, value)?, 0.0, 0.99)?;
+                c.limits.icr_zone_ratio = (r > 0.0).then_some(r);
+            }
+            "limits.min_turning_radius_m" => {
+                let r = check_range(name, as_f64(name, value)?, 0.0, 10.0)?;
+                c.limits.min_turning_radius_m = (r > 0.0).then_some(r);
+            }
+            "watchdog_ms" => {
+                let ms = check_range(name, as_f64(name, value)?, 1.0, 200.0)?;
+                let ns = (ms * MS as f64).round() as u64;
+                // Each source's timeout stays within the watchdog.
+                for t in &mut c.source_timeout_ns {
+                    *t = (*t).min(ns);
+                }
+                c.watchdog_ns = ns;
+            }
+            "steering.reorientation_threshold_rad" => {
+                st.reorientation_threshold_rad = as_f64(name, value)?
+            }
+            "steering.slow_until_aligned_rad" => {
+                let e0 = as_f64(name, value)?;
+                st.slow_until_aligned_rad = (e0 != 0.0).then_some(e0);
+            }
+            "steering.hold_headings_at_zero_speed" => {
+                st.hold_headings_at_zero_speed = as_bool(name, value)?
+            }
+            "steering.compensate_steer_rate" => st.compensate_steer_rate = as_bool(name, value)?,
+            _ => return Err(ParamError::Unknown(name.to_owned())),
+        }
+        c.steering = st;
+        c.validate()
+            .map_err(|e| ParamError::Refused(e.to_string()))?;
+        self.controller
+            .set_config(st)
+            .map_err(|e| ParamError::Refused(e.to_string()))?;
+        self.config = c;
+        Ok(())
     }
 }
 

@@ -118,6 +118,9 @@ pub async fn run_base_node<B: CanBackend>(
     let mut diag_pub = Publisher::<Diagnostics>::declare(&session, keys.diag(&node), node.clone())
         .await
         .map_err(NodeError::zenoh)?;
+    let mut params = crate::params::ParamServer::declare(&session, &keys, &node)
+        .await
+        .map_err(NodeError::zenoh)?;
     let token = session
         .liveliness()
         .declare_token(keys.alive(&node))
@@ -173,6 +176,10 @@ pub async fn run_base_node<B: CanBackend>(
                 let Ok(s) = s else { break };
                 rx.on_cmd(&s, &mut core, clock.now_ns());
             }
+            q = params.recv() => {
+                let Some(q) = q else { break };
+                params.serve(q, &mut core, clock.now_ns()).await;
+            }
             _ = tick.tick() => {
                 let now_i = Instant::now();
                 if let Some(prev) = last_tick {
@@ -227,7 +234,7 @@ pub async fn run_base_node<B: CanBackend>(
                     window_steps = 0;
                     window_start = now_i;
                     next_diag = now_i + diag_period;
-                    let d = diagnostics(&core, &rx, &loop_counters, start, loop_rate_hz);
+                    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
                     if diag_pub.put(d, now).await.is_err() {
                         loop_counters.incr(names::TX_DROPPED);
                     }
@@ -243,7 +250,7 @@ pub async fn run_base_node<B: CanBackend>(
             tracing::error!(error = %e, "CAN send of the shutdown stop failed");
         }
     }
-    let d = diagnostics(&core, &rx, &loop_counters, start, loop_rate_hz);
+    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
     let all: Vec<(String, u64)> = d
         .counters
         .iter()
@@ -261,6 +268,7 @@ pub async fn run_base_node<B: CanBackend>(
 fn diagnostics(
     core: &BaseCore,
     rx: &Rx,
+    params: &crate::params::ParamServer,
     loop_counters: &Counters,
     start: Instant,
     loop_rate_hz: f64,
@@ -272,6 +280,7 @@ fn diagnostics(
     for (n, v) in core.counters().iter().chain(loop_counters.iter()) {
         all.add(n, v);
     }
+    crate::params::merge_counters(&mut all, &params.counters);
     all.add(names::REORIENTATION_STOPS, 0);
     let reorientations = core.reorientation_stops();
     let mut d = all.to_diagnostics(

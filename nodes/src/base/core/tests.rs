@@ -436,3 +436,87 @@ fn a_wheel_module_faulted_by_host_silence_is_reset_and_started_once_a_second() {
     c.on_estop(&estop(EStopAction::Engage, t));
     assert!(at(&mut c, 2200 * MS, FaultCode::CommandTimeout).is_empty());
 }
+
+#[test]
+fn run_time_limits_bound_the_wheels_and_never_exceed_the_start_envelope() {
+    let mut c = core();
+    let top = c.config().limits;
+    let f = ParamValue::F64;
+    // Every listed parameter reads back.
+    for n in c.param_names() {
+        assert!(c.get_param(&n).is_some(), "{n}");
+    }
+    // Lower the speed limit: a 1 m/s straight command drives the wheels at 0.2 m/s at most
+    // (pure translation: every wheel's contact point moves at the body speed).
+    c.set_param("limits.max_linear_mps", &f(0.2)).unwrap();
+    let mut peak: f64 = 0.0;
+    let mut t = 0;
+    for k in 0..200 {
+        if k % 2 == 0 {
+            c.on_cmd(&cmd(CmdSource::Guide, k, t, 1.0, 0.0), t);
+        }
+        let out = c.step(t);
+        assert_safe(&c, &out);
+        peak = peak.max(max_speed(&out));
+        t += P;
+    }
+    assert!((0.19..=0.2 + 1e-9).contains(&peak), "peak {peak}");
+    // Raising it back up to the start envelope is fine; above it is refused, value kept.
+    c.set_param("limits.max_linear_mps", &f(top.max_linear_mps))
+        .unwrap();
+    let e = c
+        .set_param("limits.max_linear_mps", &f(top.max_linear_mps + 0.1))
+        .unwrap_err();
+    assert!(matches!(e, ParamError::Refused(_)), "{e}");
+    assert_eq!(
+        c.get_param("limits.max_linear_mps"),
+        Some(f(top.max_linear_mps))
+    );
+    for bad in [f64::NAN, f64::INFINITY, -1.0, 0.0] {
+        assert!(c.set_param("limits.max_angular_radps", &f(bad)).is_err());
+    }
+    assert_eq!(
+        c.get_param("limits.max_angular_radps"),
+        Some(f(top.max_angular_radps))
+    );
+    // Wrong type, unknown name.
+    assert!(matches!(
+        c.set_param("steering.compensate_steer_rate", &f(1.0)),
+        Err(ParamError::WrongType { .. })
+    ));
+    assert!(matches!(
+        c.set_param("limits.nonsense", &f(1.0)),
+        Err(ParamError::Unknown(_))
+    ));
+}
+
+#[test]
+fn a_run_time_watchdog_keeps_the_stop_bound() {
+    let mut c = core();
+    let f = ParamValue::F64;
+    // 150 + 10 + 50 > 190 ms: refused, the old watchdog stays.
+    let before = c.config().watchdog_ns;
+    assert!(c.set_param("watchdog_ms", &f(150.0)).is_err());
+    assert_eq!(c.config().watchdog_ns, before);
+    // A shorter watchdog is taken (source timeouts follow it down) and acts: zero speed
+    // within 60 + 10 + 50 ms of the last command.
+    c.set_param("watchdog_ms", &f(60.0)).unwrap();
+    assert!(c.config().source_timeout_ns.iter().all(|t| *t <= 60 * MS));
+    let t = drive(&mut c, 0, 100, 0.3, 0.0);
+    let last_cmd = t - 2 * P;
+    let mut now = t;
+    loop {
+        let out = c.step(now);
+        if max_speed(&out) == 0.0 {
+            break;
+        }
+        now += P;
+        assert!(now - last_cmd <= 300 * MS, "never stopped");
+    }
+    assert!(now - last_cmd <= 120 * MS, "{} ms", (now - last_cmd) / MS);
+    // A steering change goes through the controller's own validation.
+    assert!(
+        c.set_param("steering.reorientation_threshold_rad", &f(-1.0))
+            .is_err()
+    );
+}
