@@ -302,13 +302,11 @@ async fn a_restarted_base_comes_back_stopped_and_rejoins() {
     drop(obs);
 }
 
-/// The whole rejoin: the restarted base moves the robot again. Fails today: the simulated
-/// wheel modules latch `CommandTimeout` 50 ms after the old node's last command (as the
-/// real ones do), and the base node never sends them `ResetFault` + `Start` (the arm node
-/// does, for its joints), so the new node's commands are ignored and the robot stays put.
-/// Needs that recovery in `nodes/src/base` (see docs/NODES.md, "Restarting a node").
+/// The whole rejoin: the restarted base moves the robot again. The simulated wheel modules
+/// latch `CommandTimeout` 50 ms after the old node's last command (as the real ones do); the
+/// new base hears them report that host-caused fault and sends `ResetFault` + `Start`
+/// (docs/NODES.md, "Wheel-module faults"), then follows the guide.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "the base node does not yet reset wheel modules faulted by its own silence"]
 async fn a_restarted_base_moves_the_robot_again() {
     let mut robot = Robot::new("restart-base-moves", "hgmp4");
     let obs = robot.observer().await;
