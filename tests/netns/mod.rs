@@ -174,7 +174,11 @@ impl Net {
             .arg(env!("CARGO_BIN_EXE_handguide"))
             .args(args)
             .current_dir(manifest_dir())
-            .env("RUST_LOG", "warn")
+            // `HG_NETNS_RUST_LOG` (e.g. `warn,zenoh_transport=debug`) to debug a run.
+            .env(
+                "RUST_LOG",
+                std::env::var("HG_NETNS_RUST_LOG").unwrap_or_else(|_| "warn".into()),
+            )
             .env("HANDGUIDE_PKI_DIR", pki)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -387,10 +391,16 @@ impl Net {
 impl Drop for Net {
     fn drop(&mut self) {
         let _ = self.script_cmd(&["down"]).status();
-        if std::thread::panicking() {
+        // `HG_NETNS_KEEP_LOGS=1` keeps them after a pass too (to compare with a failure).
+        if std::thread::panicking() || std::env::var_os("HG_NETNS_KEEP_LOGS").is_some() {
             // Keep the processes' logs for the post-mortem (the PKI goes).
             let _ = std::fs::remove_dir_all(self.pki());
-            eprintln!("netns test failed: logs kept in {}", self.dir.display());
+            let why = if std::thread::panicking() {
+                "netns test failed"
+            } else {
+                "HG_NETNS_KEEP_LOGS"
+            };
+            eprintln!("{why}: logs kept in {}", self.dir.display());
         } else {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
