@@ -162,6 +162,30 @@ async fn arm_node_runs_the_impedance_loop_and_goes_safe_when_feedback_stops() {
         pan.len()
     );
     assert!(rate > 800.0, "loop rate {rate}");
+    // Bus load over the last diagnostics window against the traffic this test put on the
+    // loopback bus and took off it: 8 joint feedbacks every 5 ms one way, the node's joint
+    // commands (counted above, per second) the other; heartbeats and gains add ~2 %.
+    let load = d.gauge(names::CAN_BUS_LOAD).unwrap();
+    let fb_bits = f64::from(handguide_protocol::can::timing::frame_bits(
+        &JointFeedback::default()
+            .encode(NodeId::new(1).unwrap())
+            .unwrap(),
+    ));
+    let cmd_bits = f64::from(handguide_protocol::can::timing::frame_bits(
+        &JointCommand::default()
+            .encode(NodeId::new(1).unwrap())
+            .unwrap(),
+    ));
+    let expected = (8.0 * 200.0 * fb_bits + cmds.len() as f64 * cmd_bits) / 1e6;
+    println!(
+        "CAN bus load {:.1} % (expected ≈ {:.1} %)",
+        load * 100.0,
+        expected * 100.0
+    );
+    assert!(
+        (0.8 * expected..=1.25 * expected).contains(&load),
+        "bus load {load} vs {expected}"
+    );
     assert!((150..=210).contains(&pan.len()), "{} exchanges", pan.len());
     assert!(
         pan.iter()

@@ -28,6 +28,7 @@ pub mod base;
 pub mod can_backend;
 pub mod clock;
 pub mod embedded;
+pub mod gauges;
 pub mod guide;
 pub mod io;
 #[cfg(feature = "viz")]

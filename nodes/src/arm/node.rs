@@ -76,6 +76,8 @@ pub async fn run_arm_node<B: CanBackend>(
     });
     let mut estop_counters = Counters::default();
     let mut loop_counters = Counters::default();
+    let mut bus =
+        crate::gauges::BusLoadMeter::new(handguide_protocol::can::schedule::IRL1_BITRATE_BPS);
     tracing::info!(
         node = node.as_str(),
         can = can.name(),
@@ -136,7 +138,10 @@ pub async fn run_arm_node<B: CanBackend>(
                 match can.try_recv() {
                     Ok(events) => for ev in events {
                         match ev {
-                            CanEvent::Frame(f) => core.on_can_frame(&f, now),
+                            CanEvent::Frame(f) => {
+                                bus.add([&f]);
+                                core.on_can_frame(&f, now);
+                            }
                             CanEvent::Error { bus_off, description } => {
                                 tracing::warn!(%description, "CAN error frame");
                                 core.on_can_error(bus_off);
@@ -150,11 +155,14 @@ pub async fn run_arm_node<B: CanBackend>(
                     }
                 }
                 let out = core.tick(now);
-                if !out.frames.is_empty()
-                    && let Err(e) = can.send(&out.frames).await
-                {
-                    loop_counters.incr("can.tx_errors");
-                    tracing::error!(error = %e, "CAN send failed");
+                if !out.frames.is_empty() {
+                    match can.send(&out.frames).await {
+                        Ok(()) => bus.add(&out.frames),
+                        Err(e) => {
+                            loop_counters.incr("can.tx_errors");
+                            tracing::error!(error = %e, "CAN send failed");
+                        }
+                    }
                 }
                 for js in out.joint_states {
                     let i = ArmSide::BOTH.iter().position(|s| *s == js.side).unwrap_or(0);
@@ -169,7 +177,8 @@ pub async fn run_arm_node<B: CanBackend>(
                     window_ticks = 0;
                     window_start = now_i;
                     next_diag = now_i + diag_period;
-                    let d = diagnostics(&core, &estop_counters, &params, &loop_counters, start, loop_rate_hz);
+                    let g = crate::gauges::window_gauges(loop_rate_hz, None, Some(&mut bus), now);
+                    let d = diagnostics(&core, &estop_counters, &params, &loop_counters, start, &g);
                     if diag_pub.put(d, now).await.is_err() {
                         loop_counters.incr(names::TX_DROPPED);
                     }
@@ -191,7 +200,7 @@ pub async fn run_arm_node<B: CanBackend>(
         &params,
         &loop_counters,
         start,
-        loop_rate_hz,
+        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
     );
     let all = d
         .counters
@@ -213,7 +222,7 @@ fn diagnostics(
     params: &ParamServer,
     loop_counters: &Counters,
     start: Instant,
-    loop_rate_hz: f64,
+    gauges: &[(&str, f64)],
 ) -> Diagnostics {
     let mut all = Counters::default();
     for (n, v) in estop_counters.iter() {
@@ -223,8 +232,5 @@ fn diagnostics(
         all.add(n, v);
     }
     merge_counters(&mut all, &params.counters);
-    all.to_diagnostics(
-        start.elapsed().as_secs_f64(),
-        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
-    )
+    all.to_diagnostics(start.elapsed().as_secs_f64(), gauges)
 }

@@ -32,6 +32,7 @@ struct Rx {
     reset: Inbox<EStop>,
     cmd_counters: Counters,
     estop_counters: Counters,
+    latency: crate::gauges::LatencyWindow,
 }
 
 impl Rx {
@@ -53,7 +54,10 @@ impl Rx {
         let inbox = self.cmd[i].get_or_insert_with(|| Inbox::new(window));
         let bytes = sample.payload().to_bytes();
         match inbox.accept(&bytes, now_ns, &mut self.cmd_counters) {
-            Ok(cmd) if cmd.source == source => core.on_cmd(&cmd, now_ns),
+            Ok(cmd) if cmd.source == source => {
+                self.latency.record(cmd.header.stamp_ns, now_ns);
+                core.on_cmd(&cmd, now_ns);
+            }
             Ok(_) => self.cmd_counters.incr("cmd_vel.source_mismatch"),
             Err(e) => tracing::debug!(key, error = %e, "command refused"),
         }
@@ -137,7 +141,10 @@ pub async fn run_base_node<B: CanBackend>(
         reset: Inbox::new(window),
         cmd_counters: Counters::default(),
         estop_counters: Counters::default(),
+        latency: crate::gauges::LatencyWindow::default(),
     };
+    let mut bus =
+        crate::gauges::BusLoadMeter::new(handguide_protocol::can::schedule::IRL1_BITRATE_BPS);
     let mut loop_counters = Counters::default();
     tracing::info!(
         node = node.as_str(),
@@ -192,7 +199,10 @@ pub async fn run_base_node<B: CanBackend>(
                 match can.try_recv() {
                     Ok(events) => for ev in events {
                         match ev {
-                            CanEvent::Frame(f) => core.on_can_frame(&f),
+                            CanEvent::Frame(f) => {
+                                bus.add([&f]);
+                                core.on_can_frame(&f);
+                            }
                             CanEvent::Error { bus_off, description } => {
                                 tracing::warn!(%description, "CAN error frame");
                                 core.on_can_error(bus_off);
@@ -219,9 +229,12 @@ pub async fn run_base_node<B: CanBackend>(
                     ),
                     None => {}
                 }
-                if let Err(e) = can.send(&out.frames).await {
-                    loop_counters.incr("can.tx_errors");
-                    tracing::error!(error = %e, "CAN send failed");
+                match can.send(&out.frames).await {
+                    Ok(()) => bus.add(&out.frames),
+                    Err(e) => {
+                        loop_counters.incr("can.tx_errors");
+                        tracing::error!(error = %e, "CAN send failed");
+                    }
                 }
                 if state_pub.put(core.state(), now).await.is_err() {
                     loop_counters.incr(names::TX_DROPPED);
@@ -234,7 +247,8 @@ pub async fn run_base_node<B: CanBackend>(
                     window_steps = 0;
                     window_start = now_i;
                     next_diag = now_i + diag_period;
-                    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
+                    let g = crate::gauges::window_gauges(loop_rate_hz, Some(&mut rx.latency), Some(&mut bus), now);
+                    let d = diagnostics(&core, &rx, &params, &loop_counters, start, &g);
                     if diag_pub.put(d, now).await.is_err() {
                         loop_counters.incr(names::TX_DROPPED);
                     }
@@ -250,7 +264,14 @@ pub async fn run_base_node<B: CanBackend>(
             tracing::error!(error = %e, "CAN send of the shutdown stop failed");
         }
     }
-    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
+    let d = diagnostics(
+        &core,
+        &rx,
+        &params,
+        &loop_counters,
+        start,
+        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
+    );
     let all: Vec<(String, u64)> = d
         .counters
         .iter()
@@ -271,7 +292,7 @@ fn diagnostics(
     params: &crate::params::ParamServer,
     loop_counters: &Counters,
     start: Instant,
-    loop_rate_hz: f64,
+    gauges: &[(&str, f64)],
 ) -> Diagnostics {
     let mut all = rx.cmd_counters.clone();
     for (n, v) in rx.estop_counters.iter() {
@@ -286,12 +307,13 @@ fn diagnostics(
     let mut d = all.to_diagnostics(
         start.elapsed().as_secs_f64(),
         &[
-            (names::LOOP_RATE_HZ, loop_rate_hz),
-            (
+            gauges,
+            &[(
                 "base.wheel_fault_latched",
                 f64::from(u8::from(core.wheel_fault().is_some())),
-            ),
-        ],
+            )],
+        ]
+        .concat(),
     );
     if let Some(c) = d
         .counters

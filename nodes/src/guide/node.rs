@@ -33,13 +33,17 @@ pub struct GuideExit {
 struct Rx {
     inbox: [Inbox<JointState>; 2],
     counters: Counters,
+    latency: crate::gauges::LatencyWindow,
 }
 
 impl Rx {
     fn on_joint_state(&mut self, i: usize, sample: &Sample, core: &mut GuideCore, now_ns: u64) {
         let bytes = sample.payload().to_bytes();
         match self.inbox[i].accept(&bytes, now_ns, &mut self.counters) {
-            Ok(js) if js.side == ArmSide::BOTH[i] => core.on_joint_state(&js, now_ns),
+            Ok(js) if js.side == ArmSide::BOTH[i] => {
+                self.latency.record(js.header.stamp_ns, now_ns);
+                core.on_joint_state(&js, now_ns);
+            }
             Ok(_) => self.counters.incr("joint_state.side_mismatch"),
             Err(e) => tracing::debug!(key = %sample.key_expr(), error = %e, "joint state refused"),
         }
@@ -104,6 +108,7 @@ pub async fn run_guide_node(
     };
     let mut rx = Rx {
         inbox: [Inbox::new(window), Inbox::new(window)],
+        latency: crate::gauges::LatencyWindow::default(),
         counters: Counters::default(),
     };
     let mut loop_counters = Counters::default();
@@ -192,7 +197,8 @@ pub async fn run_guide_node(
                     window_steps = 0;
                     window_start = now_i;
                     next_diag = now_i + diag_period;
-                    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
+                    let g = crate::gauges::window_gauges(loop_rate_hz, Some(&mut rx.latency), None, now);
+                    let d = diagnostics(&core, &rx, &params, &loop_counters, start, &g);
                     if diag_pub.put(d, now).await.is_err() {
                         loop_counters.incr(names::TX_DROPPED);
                     }
@@ -201,7 +207,14 @@ pub async fn run_guide_node(
         }
     }
 
-    let d = diagnostics(&core, &rx, &params, &loop_counters, start, loop_rate_hz);
+    let d = diagnostics(
+        &core,
+        &rx,
+        &params,
+        &loop_counters,
+        start,
+        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
+    );
     let all = d
         .counters
         .iter()
@@ -223,15 +236,12 @@ fn diagnostics(
     params: &ParamServer,
     loop_counters: &Counters,
     start: Instant,
-    loop_rate_hz: f64,
+    gauges: &[(&str, f64)],
 ) -> Diagnostics {
     let mut all = rx.counters.clone();
     for (n, v) in core.counters().iter().chain(loop_counters.iter()) {
         all.add(n, v);
     }
     crate::params::merge_counters(&mut all, &params.counters);
-    all.to_diagnostics(
-        start.elapsed().as_secs_f64(),
-        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
-    )
+    all.to_diagnostics(start.elapsed().as_secs_f64(), gauges)
 }

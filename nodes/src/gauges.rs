@@ -1,0 +1,181 @@
+//! Windowed diagnostics gauges, pure (the node passes its clock's time in):
+//!
+//! - [`LatencyWindow`]: the age of each accepted message at arrival (receiver clock − the
+//!   sender's stamp), reported as `latency_p50_s` / `latency_p99_s` per diagnostics window;
+//! - [`BusLoadMeter`]: the bits of every CAN frame a host sends and receives (on IRL-1's one
+//!   bus each host hears every frame, so its own plus the received frames are the whole
+//!   bus), as `can.bus_load`, the fraction of the window's bit time.
+//!
+//! Both reset when read, so each diagnostics message describes its own window.
+
+use handguide_protocol::can::CanFrame;
+use handguide_protocol::can::timing::frame_bits;
+
+/// Samples kept per window; beyond it the window keeps its first samples and counts the
+/// rest in [`LatencyWindow::overflow`] (a 100 Hz input with a 1 s window uses 100).
+pub const MAX_LATENCY_SAMPLES: usize = 8192;
+
+/// Arrival ages of one window.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LatencyWindow {
+    ages_ns: Vec<u64>,
+    overflow: u64,
+}
+
+impl LatencyWindow {
+    /// A message stamped `stamp_ns` accepted at `now_ns` (both on the node's clock; a stamp
+    /// ahead of the receiver, within the freshness window, counts as age 0).
+    pub fn record(&mut self, stamp_ns: u64, now_ns: u64) {
+        if self.ages_ns.len() < MAX_LATENCY_SAMPLES {
+            self.ages_ns.push(now_ns.saturating_sub(stamp_ns));
+        } else {
+            self.overflow += 1;
+        }
+    }
+
+    /// Samples beyond [`MAX_LATENCY_SAMPLES`] in this window.
+    pub fn overflow(&self) -> u64 {
+        self.overflow
+    }
+
+    /// The window's median and 99th-percentile age in seconds (nearest rank), `None`
+    /// without samples; starts a new window.
+    pub fn take_percentiles_s(&mut self) -> Option<(f64, f64)> {
+        let mut ages = std::mem::take(&mut self.ages_ns);
+        self.overflow = 0;
+        if ages.is_empty() {
+            return None;
+        }
+        ages.sort_unstable();
+        let rank = |p: f64| {
+            let k = (p * ages.len() as f64).ceil() as usize;
+            ages[k.clamp(1, ages.len()) - 1] as f64 * 1e-9
+        };
+        Some((rank(0.50), rank(0.99)))
+    }
+}
+
+/// CAN bus load seen by one host.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusLoadMeter {
+    bitrate_bps: u32,
+    bits: u64,
+    since_ns: Option<u64>,
+}
+
+impl BusLoadMeter {
+    /// A meter for a bus at `bitrate_bps` (IRL-1: 1 Mbit/s,
+    /// `handguide_protocol::can::schedule::IRL1_BITRATE_BPS`).
+    pub fn new(bitrate_bps: u32) -> Self {
+        BusLoadMeter {
+            bitrate_bps: bitrate_bps.max(1),
+            bits: 0,
+            since_ns: None,
+        }
+    }
+
+    /// Frames put on the bus or heard on it.
+    pub fn add<'a>(&mut self, frames: impl IntoIterator<Item = &'a CanFrame>) {
+        for f in frames {
+            self.bits += u64::from(frame_bits(f));
+        }
+    }
+
+    /// The load since the last call (the first call starts the window and returns `None`),
+    /// as a fraction of the bit time; starts a new window.
+    pub fn take_load(&mut self, now_ns: u64) -> Option<f64> {
+        let since = self.since_ns.replace(now_ns);
+        let bits = std::mem::take(&mut self.bits);
+        let window_ns = now_ns.saturating_sub(since?);
+        if window_ns == 0 {
+            return None;
+        }
+        let capacity_bits = f64::from(self.bitrate_bps) * window_ns as f64 * 1e-9;
+        Some(bits as f64 / capacity_bits)
+    }
+}
+
+/// The gauges of one diagnostics window, starting new windows: the node's loop rate, the
+/// arrival-age percentiles when messages were accepted, the bus load when metered.
+pub fn window_gauges(
+    loop_rate_hz: f64,
+    latency: Option<&mut LatencyWindow>,
+    bus: Option<&mut BusLoadMeter>,
+    now_ns: u64,
+) -> Vec<(&'static str, f64)> {
+    use handguide_protocol::msg::diag::names;
+    let mut g = vec![(names::LOOP_RATE_HZ, loop_rate_hz)];
+    if let Some((p50, p99)) = latency.and_then(LatencyWindow::take_percentiles_s) {
+        g.push((names::LATENCY_P50_S, p50));
+        g.push((names::LATENCY_P99_S, p99));
+    }
+    if let Some(load) = bus.and_then(|b| b.take_load(now_ns)) {
+        g.push((names::CAN_BUS_LOAD, load));
+    }
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use handguide_protocol::can::schedule::{IRL1_BITRATE_BPS, ScheduleConfig};
+
+    #[test]
+    fn percentiles_of_a_known_distribution() {
+        let mut w = LatencyWindow::default();
+        assert_eq!(w.take_percentiles_s(), None);
+        // Ages 1..=200 ms in shuffled order (stamp = now − age).
+        for i in 0..200u64 {
+            let age_ms = (i * 37) % 200 + 1;
+            w.record(1_000_000_000 - age_ms * 1_000_000, 1_000_000_000);
+        }
+        let (p50, p99) = w.take_percentiles_s().unwrap();
+        assert!((p50 - 0.100).abs() < 1e-12, "{p50}");
+        assert!((p99 - 0.198).abs() < 1e-12, "{p99}");
+        // A new window; a stamp from the future is age 0.
+        w.record(2_000, 1_000);
+        assert_eq!(w.take_percentiles_s(), Some((0.0, 0.0)));
+    }
+
+    #[test]
+    fn a_full_window_counts_its_overflow() {
+        let mut w = LatencyWindow::default();
+        for _ in 0..MAX_LATENCY_SAMPLES + 5 {
+            w.record(0, 10);
+        }
+        assert_eq!(w.overflow(), 5);
+        assert!(w.take_percentiles_s().is_some());
+        assert_eq!(w.overflow(), 0);
+    }
+
+    /// The meter over one second of IRL-1's 200 Hz exchange, every stream of the
+    /// protocol's schedule sent at its rate with 0x55-patterned payloads (no stuff bits),
+    /// reads the load the schedule computes analytically from worst-case (fully stuffed)
+    /// frame lengths: never above it, and no further below than stuffing accounts for.
+    #[test]
+    fn one_second_of_the_exchange_reads_the_schedule_load() {
+        use handguide_protocol::can::{CanId, schedule::Schedule};
+        let schedule = Schedule::new(&ScheduleConfig::irl1(200.0));
+        let analytic = schedule.load_fraction();
+        let mut m = BusLoadMeter::new(IRL1_BITRATE_BPS);
+        assert_eq!(m.take_load(0), None);
+        for (k, s) in schedule.streams.iter().enumerate() {
+            let frame = CanFrame::new(
+                CanId::new(0x100 + k as u16).unwrap(),
+                &[0x55; 8][..s.data_len],
+            )
+            .unwrap();
+            let n = s.frames_per_s.round() as usize;
+            m.add(std::iter::repeat_n(&frame, n));
+        }
+        let load = m.take_load(1_000_000_000).unwrap();
+        assert!(
+            load > 0.0 && load <= analytic + 1e-9,
+            "{load} vs {analytic}"
+        );
+        // Stuffing adds at most ~20 % to a frame's length.
+        assert!(load > 0.75 * analytic, "{load} vs {analytic}");
+        // The next window is empty.
+        assert_eq!(m.take_load(2_000_000_000), Some(0.0));
+    }
+}
