@@ -200,11 +200,11 @@ impl BaseCoreConfig {
                 ),
             ));
         }
-        if self.wheel_timeout_ns < 2 * self.period_ns || self.wheel_timeout_ns > 1_000 * MS {
+        if self.wheel_timeout_ns < 2 * self.period_ns || self.wheel_timeout_ns > 2_000 * MS {
             return Err(invalid(
                 "wheel_timeout",
                 format!(
-                    "{} ms must be in [2 control periods, 1000 ms]",
+                    "{} ms must be in [2 control periods, 2000 ms]",
                     self.wheel_timeout_ns / MS
                 ),
             ));
