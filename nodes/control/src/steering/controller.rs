@@ -1157,6 +1157,77 @@ mod tests {
         }
     }
 
+    /// The body of [`jittery_commands_never_hold_the_wheels_in_reorienting`], shared with
+    /// the regression test of the case CI found.
+    fn check_jittery(
+        start: [f64; 4],
+        segments: &[Nominal],
+        seed: u64,
+    ) -> Result<(), TestCaseError> {
+        use rand::SeedableRng;
+        let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
+        let mut c = SteeringController::with_headings(g, SteeringConfig::default(), start).unwrap();
+        let bound = reorientation_bound_s(&c);
+        // A stop needs at most this long to ramp the speeds to zero.
+        let decel_bound = c
+            .geometry()
+            .wheels()
+            .iter()
+            .map(|w| w.max_drive_speed_mps / w.max_drive_accel_mps2)
+            .fold(0.0, f64::max)
+            + 5.0 * DT;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut streak = 0usize;
+        // Steps since the controller last was Driving.
+        let mut not_driving = 0usize;
+        for (k, n) in segments.iter().enumerate() {
+            // Driving on near a range limit is allowed, and the first jitter sample that
+            // pushes the line out of range costs one stop (see the module docs): that may
+            // come in the segment's last seconds, too late to finish within it. The stop
+            // must then still complete, with the same command, within one deceleration
+            // plus one reorientation of the moment the controller left Driving.
+            for i in 0usize.. {
+                let settled = c.state() == SteeringState::Driving
+                    || not_driving as f64 * DT > decel_bound + bound;
+                if i >= 500 && settled {
+                    break;
+                }
+                let out = c.step(&jittered(*n, &mut rng), DT);
+                streak = if out.state == SteeringState::Reorienting {
+                    streak + 1
+                } else {
+                    0
+                };
+                not_driving = if out.state == SteeringState::Driving {
+                    0
+                } else {
+                    not_driving + 1
+                };
+                prop_assert!(
+                    streak as f64 * DT <= bound,
+                    "segment {k} {n:?}: {streak} steps in Reorienting, headings {:?}",
+                    c.steer_rad()
+                );
+            }
+            prop_assert_eq!(
+                c.state(),
+                SteeringState::Driving,
+                "segment {} {:?}: not Driving for {} steps",
+                k,
+                n,
+                not_driving
+            );
+            let most = k as u64 + 1;
+            prop_assert!(
+                c.reorientation_stops() <= most && c.reorientations() <= most,
+                "segment {k}: {} stops, {} reorientations",
+                c.reorientation_stops(),
+                c.reorientations()
+            );
+        }
+        Ok(())
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
         /// Whatever the headings and however a jittery command sits at the range edges, a
@@ -1168,57 +1239,29 @@ mod tests {
             segments in prop::collection::vec(nominal(), 1..4),
             seed in any::<u64>(),
         ) {
-            use rand::SeedableRng;
-            let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
-            let mut c = SteeringController::with_headings(g, SteeringConfig::default(), start)
-                .unwrap();
-            let bound = reorientation_bound_s(&c);
-            // A stop needs at most this long to ramp the speeds to zero.
-            let decel_bound = c
-                .geometry()
-                .wheels()
-                .iter()
-                .map(|w| w.max_drive_speed_mps / w.max_drive_accel_mps2)
-                .fold(0.0, f64::max)
-                + 5.0 * DT;
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let mut streak = 0usize;
-            // Steps since the controller last was Driving.
-            let mut not_driving = 0usize;
-            for (k, n) in segments.iter().enumerate() {
-                // Driving on near a range limit is allowed, and the first jitter sample that
-                // pushes the line out of range costs one stop (see the module docs): that may
-                // come in the segment's last seconds, too late to finish within it. The stop
-                // must then still complete, with the same command, within one deceleration
-                // plus one reorientation of the moment the controller left Driving.
-                for i in 0usize.. {
-                    let settled = c.state() == SteeringState::Driving
-                        || not_driving as f64 * DT > decel_bound + bound;
-                    if i >= 500 && settled {
-                        break;
-                    }
-                    let out = c.step(&jittered(*n, &mut rng), DT);
-                    streak = if out.state == SteeringState::Reorienting { streak + 1 } else { 0 };
-                    not_driving = if out.state == SteeringState::Driving { 0 } else { not_driving + 1 };
-                    prop_assert!(
-                        streak as f64 * DT <= bound,
-                        "segment {k} {n:?}: {streak} steps in Reorienting, headings {:?}",
-                        c.steer_rad()
-                    );
-                }
-                prop_assert_eq!(
-                    c.state(),
-                    SteeringState::Driving,
-                    "segment {} {:?}: not Driving for {} steps",
-                    k,
-                    n,
-                    not_driving
-                );
-                let most = k as u64 + 1;
-                prop_assert!(c.reorientation_stops() <= most && c.reorientations() <= most,
-                    "segment {k}: {} stops, {} reorientations", c.reorientation_stops(), c.reorientations());
-            }
+            check_jittery(start, &segments, seed)?;
         }
+    }
+
+    /// A case the property test found in CI (session 2): driving along −164° then along
+    /// −76° (near the wheels' range overlap) with ±2° jitter costs 3 reorientation stops and
+    /// no reorientation in the second segment: decelerations for a reorientation that the
+    /// next jitter sample abandons, three times. A known defect of the range-edge
+    /// hysteresis, not fixed yet; kept here so it is reproducible (`--ignored`).
+    #[test]
+    #[ignore = "known defect: range-edge jitter can cost several aborted stops (see the doc comment)"]
+    fn regression_range_edge_jitter_costs_one_stop_at_most() {
+        let segments = [
+            Nominal::Along {
+                dir_rad: -2.8694025431524524,
+                speed_mps: 0.22668310099442077,
+            },
+            Nominal::Along {
+                dir_rad: -1.3262233804624781,
+                speed_mps: 0.1,
+            },
+        ];
+        check_jittery([0.0; 4], &segments, 11530871345720142518).unwrap();
     }
 
     fn wild() -> impl Strategy<Value = f64> {
