@@ -6,7 +6,11 @@
 //!   bus each host hears every frame, so its own plus the received frames are the whole
 //!   bus), as `can.bus_load`, the fraction of the window's bit time.
 //!
-//! Both reset when read, so each diagnostics message describes its own window.
+//! - [`LoopMeter`]: a control loop's missed periods, achieved rate and diagnostics window.
+//!
+//! All reset when read, so each diagnostics message describes its own window.
+
+use std::time::{Duration, Instant};
 
 use handguide_protocol::can::CanFrame;
 use handguide_protocol::can::timing::frame_bits;
@@ -95,6 +99,70 @@ impl BusLoadMeter {
     }
 }
 
+/// A node loop's timing: missed periods per tick, the achieved rate per diagnostics
+/// window, and when the next diagnostics message is due (wall time, passed in).
+#[derive(Debug, Clone)]
+pub struct LoopMeter {
+    period: Duration,
+    diag_period: Duration,
+    last_tick: Option<Instant>,
+    window_start: Instant,
+    window_ticks: u64,
+    next_diag: Instant,
+    rate_hz: f64,
+}
+
+impl LoopMeter {
+    /// A meter for a loop of `period`, publishing diagnostics every `diag_period` from
+    /// `start`.
+    pub fn new(period: Duration, diag_period: Duration, start: Instant) -> Self {
+        LoopMeter {
+            period: period.max(Duration::from_nanos(1)),
+            diag_period,
+            last_tick: None,
+            window_start: start,
+            window_ticks: 0,
+            next_diag: start + diag_period,
+            rate_hz: 0.0,
+        }
+    }
+
+    /// A tick at `now`: the periods missed since the previous tick (a gap of at least 1.5
+    /// periods counts, rounded), 0 otherwise.
+    pub fn tick(&mut self, now: Instant) -> u64 {
+        self.window_ticks += 1;
+        let missed = self.last_tick.replace(now).map_or(0.0, |prev| {
+            now.saturating_duration_since(prev).as_secs_f64() / self.period.as_secs_f64() - 1.0
+        });
+        if missed >= 0.5 {
+            missed.round() as u64
+        } else {
+            0
+        }
+    }
+
+    /// Whether a diagnostics message is due at `now`; if so the window closes (its rate
+    /// becomes [`LoopMeter::rate_hz`]) and the next one starts.
+    pub fn diag_due(&mut self, now: Instant) -> bool {
+        if now < self.next_diag {
+            return false;
+        }
+        let secs = now
+            .saturating_duration_since(self.window_start)
+            .as_secs_f64();
+        self.rate_hz = self.window_ticks as f64 / secs.max(1e-9);
+        self.window_ticks = 0;
+        self.window_start = now;
+        self.next_diag = now + self.diag_period;
+        true
+    }
+
+    /// The achieved rate over the last closed window, Hz (0 before the first).
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+}
+
 /// The gauges of one diagnostics window, starting new windows: the node's loop rate, the
 /// arrival-age percentiles when messages were accepted, the bus load when metered.
 pub fn window_gauges(
@@ -119,6 +187,33 @@ pub fn window_gauges(
 mod tests {
     use super::*;
     use handguide_protocol::can::schedule::{IRL1_BITRATE_BPS, ScheduleConfig};
+
+    #[test]
+    fn loop_meter_counts_missed_periods_and_the_rate() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut m = LoopMeter::new(ms(10), ms(1000), t0);
+        let mut missed = 0;
+        // 100 ticks 10 ms apart, one of them 35 ms after the previous (2.5 → 3 missed).
+        let mut t = t0;
+        for k in 0..100 {
+            t += if k == 50 { ms(35) } else { ms(10) };
+            missed += m.tick(t);
+            if k == 10 {
+                assert!(!m.diag_due(t), "not due before the diagnostics period");
+            }
+        }
+        assert_eq!(missed, 3);
+        assert!(m.diag_due(t));
+        // 100 ticks over 1.025 s.
+        assert!(
+            (m.rate_hz() - 100.0 / 1.025).abs() < 1e-9,
+            "{}",
+            m.rate_hz()
+        );
+        assert!(!m.diag_due(t + ms(999)));
+        assert!(m.diag_due(t + ms(1000)));
+    }
 
     #[test]
     fn percentiles_of_a_known_distribution() {

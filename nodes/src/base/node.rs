@@ -158,10 +158,8 @@ pub async fn run_base_node<B: CanBackend>(
     let mut tick = crate::sim_node::lockstep::Ticker::new(&ctx.clock, period);
     let start = Instant::now();
     let diag_period = Duration::from_millis(config.diag_period_ms.max(10));
-    let mut next_diag = start + diag_period;
-    let mut last_tick: Option<Instant> = None;
-    let (mut steps, mut window_steps, mut window_start) = (0u64, 0u64, start);
-    let mut loop_rate_hz = 0.0;
+    let mut meter = crate::gauges::LoopMeter::new(period, diag_period, start);
+    let mut steps = 0u64;
 
     loop {
         tokio::select! {
@@ -189,13 +187,10 @@ pub async fn run_base_node<B: CanBackend>(
             }
             _ = tick.tick() => {
                 let now_i = Instant::now();
-                if let Some(prev) = last_tick {
-                    let missed = (now_i - prev).as_secs_f64() / period.as_secs_f64() - 1.0;
-                    if missed >= 0.5 {
-                        loop_counters.add(names::LOOP_MISSED_PERIODS, missed.round() as u64);
-                    }
+                let missed = meter.tick(now_i);
+                if missed > 0 {
+                    loop_counters.add(names::LOOP_MISSED_PERIODS, missed);
                 }
-                last_tick = Some(now_i);
                 match can.try_recv() {
                     Ok(events) => for ev in events {
                         match ev {
@@ -240,14 +235,8 @@ pub async fn run_base_node<B: CanBackend>(
                     loop_counters.incr(names::TX_DROPPED);
                 }
                 steps += 1;
-                window_steps += 1;
-                if now_i >= next_diag {
-                    let secs = (now_i - window_start).as_secs_f64();
-                    loop_rate_hz = window_steps as f64 / secs.max(1e-9);
-                    window_steps = 0;
-                    window_start = now_i;
-                    next_diag = now_i + diag_period;
-                    let g = crate::gauges::window_gauges(loop_rate_hz, Some(&mut rx.latency), Some(&mut bus), now);
+                if meter.diag_due(now_i) {
+                    let g = crate::gauges::window_gauges(meter.rate_hz(), Some(&mut rx.latency), Some(&mut bus), now);
                     let d = diagnostics(&core, &rx, &params, &loop_counters, start, &g);
                     if diag_pub.put(d, now).await.is_err() {
                         loop_counters.incr(names::TX_DROPPED);
@@ -270,7 +259,7 @@ pub async fn run_base_node<B: CanBackend>(
         &params,
         &loop_counters,
         start,
-        &[(names::LOOP_RATE_HZ, loop_rate_hz)],
+        &[(names::LOOP_RATE_HZ, meter.rate_hz())],
     );
     let all: Vec<(String, u64)> = d
         .counters
