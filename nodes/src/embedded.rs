@@ -1,7 +1,7 @@
-//! `handguide sim`: the simulator and the arm, guide and base nodes in one process, each
-//! with its own Zenoh session on loopback (peer, 127.0.0.1 only, multicast scouting off),
-//! talking exactly as separate processes would (CAN through the tunnel, the simulator's
-//! clock, lockstep by default).
+//! `handguide sim`: the simulator and the arm, teleop, guide and base nodes in one process,
+//! each with its own Zenoh session on loopback (peer, 127.0.0.1 only, multicast scouting
+//! off), talking exactly as separate processes would (CAN through the tunnel, the
+//! simulator's clock, lockstep by default; the teleop node reads the simulated gamepad).
 //!
 //! [`run_embedded_recorded`] (`handguide sim --save FILE.rrd`, feature `viz`) adds one more
 //! loopback session: the monitor ([`crate::monitor`]), subscribed before the simulator
@@ -18,13 +18,14 @@ use handguide_protocol::keys::KeySpace;
 use handguide_sim::runner::RunSummary;
 
 use crate::arm::{ArmNodeConfig, run_arm_node};
-use crate::base::{BaseNodeConfig, ClockKind, run_base_node};
+use crate::base::{BaseNodeConfig, run_base_node};
 use crate::can_backend::SimZenohCanBackend;
-use crate::clock::Clock;
+use crate::clock::lockstep::{DEFAULT_ORDER, LockstepClock};
+use crate::clock::{Clock, ClockKind};
 use crate::guide::{GuideNodeConfig, run_guide_node};
-use crate::runtime::{NodeContext, NodeError, shutdown_pair};
-use crate::sim_node::lockstep::{DEFAULT_ORDER, LockstepClock};
+use crate::runtime::{NodeContext, NodeError, Shutdown, shutdown_pair};
 use crate::sim_node::{Pacing, SimNodeConfig, run_sim_node};
+use crate::teleop::{TeleopNodeConfig, run_teleop_node};
 use crate::zenoh_config::{free_loopback_port, loopback_config};
 
 /// What to run.
@@ -85,6 +86,9 @@ pub struct EmbeddedExtras {
     /// `handguide monitor` (or any Zenoh peer) can join the run; Zenoh's gossip then connects
     /// it to the other nodes' loopback sessions.
     pub listen: Vec<String>,
+    /// Stops the run from outside (Ctrl-C): the summary is then partial and says
+    /// `interrupted`, the recording is flushed.
+    pub interrupt: Option<Shutdown>,
 }
 
 /// Runs the scenario to its end with every node on loopback Zenoh.
@@ -174,12 +178,13 @@ pub async fn run_embedded_with(
         ..SimNodeConfig::default()
     };
     // Scenario errors surface before any session is opened.
+    let params = sim_config.scenario()?.node_params();
     let hw = sim_config.hardware()?;
     let keys = KeySpace::new(&opts.namespace).map_err(cfg)?;
 
     // Full mesh on loopback: every session listens on its own port and connects to all
     // earlier ones.
-    let names = ["sim", "arm", "guide", "base"];
+    let names = ["sim", "arm", "teleop", "guide", "base"];
     let mut ports = Vec::new();
     let mut sessions = Vec::new();
     for i in 0..names.len() {
@@ -227,6 +232,12 @@ pub async fn run_embedded_with(
         can: "sim:torso".into(),
         ..ArmNodeConfig::default()
     };
+    let teleop_config = TeleopNodeConfig {
+        namespace: opts.namespace.clone(),
+        clock: ClockKind::Sim,
+        device: "sim".into(),
+        ..TeleopNodeConfig::default()
+    };
     let guide_config = GuideNodeConfig {
         namespace: opts.namespace.clone(),
         clock: ClockKind::Sim,
@@ -248,11 +259,11 @@ pub async fn run_embedded_with(
     )
     .await?;
     let base_can = SimZenohCanBackend::open(
-        &sessions[3],
+        &sessions[4],
         &keys,
         bus("base")?,
         NodeName::new("base").map_err(cfg)?,
-        clocks[2].clone(),
+        clocks[3].clone(),
     )
     .await?;
 
@@ -262,14 +273,31 @@ pub async fn run_embedded_with(
         arm_can,
         ctx(0),
     ));
-    let guide = tokio::spawn(run_guide_node(guide_config, sessions[2].clone(), ctx(1)));
+    let teleop_source = teleop_config.evdev_source();
+    let teleop = tokio::spawn(run_teleop_node(
+        teleop_config,
+        sessions[2].clone(),
+        teleop_source,
+        ctx(1),
+    ));
+    let guide = tokio::spawn(run_guide_node(guide_config, sessions[3].clone(), ctx(2)));
     let base = tokio::spawn(run_base_node(
         base_config,
-        sessions[3].clone(),
+        sessions[4].clone(),
         base_can,
-        ctx(2),
+        ctx(3),
     ));
-    let summary = run_sim_node(sim_config, sessions[0].clone(), hw, shutdown.clone()).await;
+    // The simulator stops at the end of its scenario, or when interrupted from outside.
+    let (sim_trigger, sim_shutdown) = shutdown_pair();
+    if let Some(mut interrupt) = extras.interrupt.clone() {
+        let t = sim_trigger.clone();
+        tokio::spawn(async move {
+            interrupt.wait().await;
+            t.trigger();
+        });
+    }
+    let summary = run_sim_node(sim_config, sessions[0].clone(), hw, &params, sim_shutdown).await;
+    drop(sim_trigger);
     let wall_s = start.elapsed().as_secs_f64();
     #[cfg(feature = "viz")]
     if let Some((_, monitor)) = &recorder
@@ -283,6 +311,7 @@ pub async fn run_embedded_with(
     trigger.trigger();
     for (name, r) in [
         ("arm", arm.await.map(|r| r.map(|_| ()))),
+        ("teleop", teleop.await.map(|r| r.map(|_| ()))),
         ("guide", guide.await.map(|r| r.map(|_| ()))),
         ("base", base.await.map(|r| r.map(|_| ()))),
     ] {

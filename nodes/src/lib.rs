@@ -35,6 +35,7 @@ pub mod io;
 pub mod monitor;
 pub mod params;
 pub mod runtime;
+pub mod shell;
 pub mod sim_node;
 pub mod teleop;
 #[cfg(feature = "viz")]

@@ -20,11 +20,11 @@ use std::sync::Arc;
 
 use clap::{Parser, Subcommand};
 use handguide::arm::{ArmNodeConfig, run_arm_node};
-use handguide::base::{BaseNodeConfig, ClockKind, run_base_node};
+use handguide::base::{BaseNodeConfig, run_base_node};
 use handguide::can_backend::{
     AnyCanBackend, CanBackendSpec, LoopbackBackend, SimZenohCanBackend, SocketCanBackend,
 };
-use handguide::clock::{Clock, WallClock};
+use handguide::clock::{Clock, ClockKind, WallClock};
 use handguide::guide::{GuideNodeConfig, run_guide_node};
 use handguide::runtime::{NodeContext, NodeError, shutdown_pair, trigger_on_signals};
 use handguide::teleop::{TeleopNodeConfig, run_teleop_node};
@@ -52,8 +52,9 @@ enum Command {
         #[command(subcommand)]
         node: NodeCommand,
     },
-    /// Run the simulator and the arm, guide and base nodes in one process (Zenoh on
-    /// loopback, lockstep unless --realtime), print the run's summary.
+    /// Run the simulator and the arm, teleop, guide and base nodes in one process (Zenoh
+    /// on loopback, lockstep unless --realtime), print the run's summary (stdout; logs go to
+    /// stderr). Ctrl-C stops it with a partial summary marked interrupted (exit status 130).
     Sim(SimArgs),
     /// Show a robot's Zenoh namespace (real or simulated) in rerun: spawn a viewer, stream
     /// to one over gRPC, or save an .rrd; until SIGINT/SIGTERM or --duration-s.
@@ -122,8 +123,17 @@ enum NodeCommand {
     },
 }
 
+/// Exit status of a run stopped by SIGINT or SIGTERM (the shell's 128 + SIGINT).
+const EXIT_INTERRUPTED: u8 = 130;
+
+/// A run stopped from outside: its partial summary was printed.
+#[derive(Debug)]
+struct Interrupted;
+
 fn main() -> ExitCode {
+    // Logs go to stderr, so stdout holds the result alone (`handguide sim > run.txt`).
     tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
@@ -141,7 +151,8 @@ fn main() -> ExitCode {
         }
     };
     match runtime.block_on(run(cli)) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(Ok(())) => ExitCode::SUCCESS,
+        Ok(Err(Interrupted)) => ExitCode::from(EXIT_INTERRUPTED),
         Err(e) => {
             tracing::error!(error = %e, "exiting");
             ExitCode::FAILURE
@@ -149,8 +160,26 @@ fn main() -> ExitCode {
     }
 }
 
-async fn run(cli: Cli) -> Result<(), NodeError> {
+async fn run(cli: Cli) -> Result<Result<(), Interrupted>, NodeError> {
     match cli.command {
+        Command::Sim(args) => embedded_sim(args).await,
+        Command::Node {
+            node:
+                NodeCommand::Sim {
+                    config,
+                    scenario,
+                    seed,
+                    realtime,
+                    summary,
+                    zenoh,
+                },
+        } => sim_node(config, scenario, seed, realtime, summary, zenoh).await,
+        other => run_other(other).await.map(Ok),
+    }
+}
+
+async fn run_other(command: Command) -> Result<(), NodeError> {
+    match command {
         Command::Node {
             node: NodeCommand::Base { config, zenoh },
         } => base(config, zenoh).await,
@@ -163,25 +192,13 @@ async fn run(cli: Cli) -> Result<(), NodeError> {
         Command::Node {
             node: NodeCommand::Teleop { config, zenoh },
         } => teleop(config, zenoh).await,
-        Command::Sim(args) => embedded_sim(args).await,
         #[cfg(feature = "viz")]
         Command::Monitor(args) => monitor(args).await,
         Command::Tool { tool } => tool::run(tool).await,
-        Command::Node {
-            node:
-                NodeCommand::Sim {
-                    config,
-                    scenario,
-                    seed,
-                    realtime,
-                    summary,
-                    zenoh,
-                },
-        } => sim_node(config, scenario, seed, realtime, summary, zenoh).await,
-        #[allow(unreachable_patterns)]
-        other => Err(NodeError::Config(format!(
-            "{other:?} is not implemented yet (see docs/NODES.md)"
-        ))),
+        Command::Sim(_)
+        | Command::Node {
+            node: NodeCommand::Sim { .. },
+        } => Err(NodeError::Config("the simulator runs through `run`".into())),
     }
 }
 
@@ -222,11 +239,11 @@ async fn node_context(
         // The simulator's clock, taking part in lockstep (docs/NODES.md).
         ClockKind::Sim => {
             let node = NodeName::new(node).map_err(config_err)?;
-            handguide::sim_node::lockstep::LockstepClock::start(
+            handguide::clock::lockstep::LockstepClock::start(
                 session,
                 keys,
                 &node,
-                &handguide::sim_node::lockstep::DEFAULT_ORDER,
+                &handguide::clock::lockstep::DEFAULT_ORDER,
             )
             .await
             .map_err(NodeError::zenoh)?
@@ -347,7 +364,7 @@ struct SimArgs {
     listen: Vec<String>,
 }
 
-async fn embedded_sim(args: SimArgs) -> Result<(), NodeError> {
+async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeError> {
     let scenario = match args.operator.as_deref() {
         None => args.scenario.clone(),
         Some("guide") if args.scenario == "doorway-gamepad" => "doorway".into(),
@@ -367,9 +384,12 @@ async fn embedded_sim(args: SimArgs) -> Result<(), NodeError> {
         realtime: args.realtime,
         ..Default::default()
     };
+    let (trigger, interrupt) = shutdown_pair();
+    trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
     let extras = handguide::embedded::EmbeddedExtras {
         save: args.save.clone(),
         listen: args.listen.clone(),
+        interrupt: Some(interrupt),
     };
     let run = handguide::embedded::run_embedded_with(opts, &extras).await?;
     println!("{}", run.summary.to_text());
@@ -391,7 +411,16 @@ async fn embedded_sim(args: SimArgs) -> Result<(), NodeError> {
         std::fs::write(&path, json)
             .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?;
     }
-    Ok(())
+    Ok(interrupted(&run.summary))
+}
+
+/// `Err(Interrupted)` when the run was stopped from outside.
+fn interrupted(s: &handguide_sim::runner::RunSummary) -> Result<(), Interrupted> {
+    if s.end_reason == handguide_sim::runner::EndReason::Interrupted {
+        Err(Interrupted)
+    } else {
+        Ok(())
+    }
 }
 
 async fn sim_node(
@@ -401,7 +430,7 @@ async fn sim_node(
     realtime: bool,
     summary: Option<PathBuf>,
     zenoh_args: ZenohArgs,
-) -> Result<(), NodeError> {
+) -> Result<Result<(), Interrupted>, NodeError> {
     use handguide::sim_node::{Pacing, SimNodeConfig, run_sim_node};
     let mut config = SimNodeConfig::load(&config_path)?;
     if let Some(s) = scenario {
@@ -416,14 +445,15 @@ async fn sim_node(
     if summary.is_some() {
         config.summary = summary;
     }
+    let params = config.scenario()?.node_params();
     let hw = config.hardware()?;
     let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
     let (trigger, shutdown) = shutdown_pair();
     trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
-    let s = run_sim_node(config, session.clone(), hw, shutdown).await?;
+    let s = run_sim_node(config, session.clone(), hw, &params, shutdown).await?;
     println!("{}", s.to_text());
     session.close().await.map_err(NodeError::zenoh)?;
-    Ok(())
+    Ok(interrupted(&s))
 }
 
 /// `handguide monitor` options. The Zenoh flags are the nodes' except `--connect`, which here

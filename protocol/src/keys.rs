@@ -174,6 +174,12 @@ impl KeySpace {
         self.key(&["sim", "tick_done", "*"])
     }
 
+    /// `<ns>/sim/gamepad`: the simulated gamepad's input events (a teleop node with
+    /// `device = "sim"` reads them).
+    pub fn sim_gamepad(&self) -> String {
+        self.key(&["sim", "gamepad"])
+    }
+
     /// `<ns>/sim/summary`: the simulator's final run summary (JSON).
     pub fn sim_summary(&self) -> String {
         self.key(&["sim", "summary"])

@@ -1,5 +1,7 @@
-//! Real-time factor of the doorway scenario (simulated seconds per wall second), with the
-//! per-step cost split between the operator model, the control core and the plants.
+//! Real-time factor of the doorway scenario through the node cores in process (simulated
+//! seconds per wall second), with the per-step cost split between the simulated hardware
+//! (people, CAN bus and devices, plants, metrics) and the node cores with their in-process
+//! transport.
 //!
 //! ```text
 //! cargo bench -p handguide-sim --bench doorway
@@ -38,13 +40,11 @@ fn full_run_report(name: &str) {
         summary.completed,
     );
     println!(
-        "{name}: per-step split: controller {:.1} %, plants {:.1} %, operator {:.1} %, \
-         metrics/clearance {:.1} %  (controller/plants = {:.2})",
-        100.0 * times.controller_ns as f64 / total,
-        100.0 * times.plants_ns as f64 / total,
-        100.0 * times.operator_ns as f64 / total,
-        100.0 * times.metrics_ns as f64 / total,
-        times.controller_ns as f64 / times.plants_ns.max(1) as f64,
+        "{name}: per-step split: node cores + transport {:.1} %, simulated hardware {:.1} % \
+         (nodes/hardware = {:.2})",
+        100.0 * times.nodes_ns as f64 / total,
+        100.0 * times.hardware_ns as f64 / total,
+        times.nodes_ns as f64 / times.hardware_ns.max(1) as f64,
     );
 }
 

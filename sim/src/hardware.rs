@@ -1,62 +1,57 @@
 //! The simulated hardware: the physical world of a scenario (walls, both arm plants, the
-//! base plant, the operator, the metrics), and [`SimHardware`], which drives those plants
-//! from the CAN device emulators on a simulated bus instead of a built-in controller.
-//!
-//! [`Physics`] is shared by the built-in [`Runner`](crate::runner::Runner) (control core
-//! called directly, no CAN) and [`SimHardware`] (actuation from the [`DeviceSet`], the
-//! controllers being the real nodes on the other side of the bus), so both report the same
-//! [`RunSummary`] computed by the same code.
+//! base plant, the operator, the metrics) driven by the CAN device emulators on the one
+//! simulated bus. The controllers are the node cores on the other side of the bus: in
+//! process ([`Runner`](crate::runner::Runner)) or the real nodes over Zenoh (the sim node).
+//! Either way the same [`SimHardware`] computes the same [`RunSummary`] from the physics and
+//! from the typed messages the nodes publish ([`SimHardware::observe_wrench`],
+//! [`SimHardware::observe_base_state`]).
 //!
 //! # One [`SimHardware::step`] (1 ms by default)
 //!
 //! 1. Faults: `device_silent` windows silence (or revive) a device's transmitter;
 //!    `device_bus_off` puts a device's controller bus-off (and back, with `until_s`).
-//! 2. Operator: forces at the grippers (guide, script), or the gamepad's stick twist at the
-//!    guidance rate (taken with [`SimHardware::take_gamepad_command`]).
+//! 2. Operator: forces at the grippers (guide, script), or, at the operator rate, the
+//!    gamepad's input events as a real F710 would send them (taken with
+//!    [`SimHardware::take_gamepad_events`]; a teleop node maps them).
 //! 3. Devices: the bus runs to now; every emulator gets the frames that reached it (the
 //!    hosts' frames queued with [`SimHardware::transmit`]) and queues its feedback and
 //!    heartbeats; the hosts' bus nodes collect what reached them
 //!    ([`SimHardware::take_received`]).
 //! 4. Actuation: each joint module's power-stage torque goes to its arm plant; each wheel
 //!    module's setpoint to the base plant.
-//! 5. Plants step, the measurements go back to the emulators, the clock advances, metrics.
+//! 5. Plants step, the measurements go back to the emulators (with `joint_noise` on the
+//!    joint positions, non-finite readings in an `arm_sensor_fault` window), the clock
+//!    advances, metrics.
 //!
 //! One physical bus: IRL-1 has a single 1 Mbps bus shared by the torso and base computers.
 //! Each host name given to [`SimHardware::new`] is a controller of its own on that one bus
 //! (so each host also sees the other's frames, as on the robot). `can_drop` is the bus's
 //! drop probability (seeded from the scenario's seed); `device_silent` silences one
-//! module's transmitter for a window.
+//! module's transmitter for a window. `command_loss` is a fault of the network between the
+//! nodes, not of the hardware: [`SimHardware::command_loss`] says when it applies and the
+//! transport (the in-process runner) drops the commands.
 
-use handguide_control::guidance::Twist2;
 use handguide_control::kinematics::ArmModel;
 use handguide_protocol::can::{CanFrame, NodeId as CanNodeId};
-use handguide_protocol::robot::{ArmSide, Footprint, JointRole, VelocityLimits};
+use handguide_protocol::msg::{ArmWrench, BaseState, InputEvent, SteeringMode};
+use handguide_protocol::robot::{ArmSide, Footprint, JointRole};
 use nalgebra::{Point2, Vector3};
-use serde::Serialize;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use crate::arm_plant::{ArmPlant, ArmPlantParams, ExternalForce};
 use crate::base_plant::{BasePlant, WheelActual, WheelCommand};
 use crate::canbus::{BusConfig, BusStats, CanBus, FaultConfig, NodeId as BusNode, StampedFrame};
 use crate::clock::{Clock, SimClock};
 use crate::devices::{DeviceSet, DeviceSetConfig, JointSensors, WheelSensors};
-use crate::people::{GamepadOperator, Guide, ScriptedForces, f710_twist};
-use crate::runner::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
+use crate::people::{GamepadOperator, GamepadState, Guide, ScriptedForces, SimulatedF710};
 use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario};
+use crate::summary::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
 use crate::world::{BodyCircle, Clearance, Pose2, World};
 
 fn setup(what: impl Into<String>) -> impl FnOnce(String) -> RunError {
     let what = what.into();
     move |message| RunError::Setup { what, message }
-}
-
-/// Counts that only the base's steering controller knows (the built-in one, or the base
-/// node's as reported in its `BaseState`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-pub struct ControlCounts {
-    /// Stops to reorient while moving.
-    pub reorientation_stops: u64,
-    /// Entries into reorientation.
-    pub reorientations: u64,
 }
 
 pub(crate) struct ArmBody {
@@ -67,14 +62,8 @@ pub(crate) struct ArmBody {
 
 pub(crate) enum OperatorState {
     Guide(Box<Guide>),
-    Gamepad {
-        op: Box<GamepadOperator>,
-        limits: VelocityLimits,
-    },
-    Scripted {
-        forces: ScriptedForces,
-        end_s: f64,
-    },
+    Gamepad(Box<GamepadOperator>),
+    Scripted { forces: ScriptedForces, end_s: f64 },
 }
 
 #[derive(Default)]
@@ -93,7 +82,13 @@ pub(crate) struct Metrics {
     pub(crate) peak_speed_mps: f64,
     pub(crate) estimator_invalid_count: u64,
     pub(crate) commands_lost: u64,
-    pub(crate) watchdog_zero_steps: u64,
+    /// The base's own count, from its latest `BaseState`.
+    pub(crate) reorientation_stops: u64,
+    /// The base's latest `BaseState` says it is reorienting.
+    pub(crate) reorienting: bool,
+    pub(crate) reorienting_steps: u64,
+    /// The guide's latest valid estimate at each gripper, N.
+    pub(crate) estimated_force_n: [Option<f64>; 2],
 }
 
 /// Hand point of one arm in the world.
@@ -122,7 +117,7 @@ pub(crate) struct Physics {
     pub(crate) rates: Rates,
     pub(crate) dt_s: f64,
     pub(crate) duration_ns: u64,
-    pub(crate) guide_div: u64,
+    pub(crate) operator_div: u64,
     pub(crate) clock: SimClock,
     pub(crate) world: World,
     pub(crate) footprint: Footprint,
@@ -181,13 +176,10 @@ impl Physics {
                 Guide::new(*params, path_points(path)?, *hold, scenario.seed)
                     .map_err(|e| setup("guide")(e.to_string()))?,
             )),
-            Operator::Gamepad { path, params } => OperatorState::Gamepad {
-                op: Box::new(
-                    GamepadOperator::new(*params, path_points(path)?, scenario.seed)
-                        .map_err(|e| setup("gamepad operator")(e.to_string()))?,
-                ),
-                limits: robot.limits,
-            },
+            Operator::Gamepad { path, params } => OperatorState::Gamepad(Box::new(
+                GamepadOperator::new(*params, path_points(path)?, scenario.seed)
+                    .map_err(|e| setup("gamepad operator")(e.to_string()))?,
+            )),
             Operator::Scripted { segments } => OperatorState::Scripted {
                 end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
                 forces: ScriptedForces::new(segments.clone())
@@ -202,7 +194,7 @@ impl Physics {
             rates,
             dt_s,
             duration_ns: (file.duration_s * 1e9).round().min(u64::MAX as f64) as u64,
-            guide_div: rates.divider(rates.guidance_hz),
+            operator_div: rates.divider(rates.operator_hz),
             clock,
             world: scenario.world.clone(),
             footprint: robot.base.footprint,
@@ -227,8 +219,8 @@ impl Physics {
     }
 
     /// The operator acts: forces on the hands (routed into the arm plants), or, for the
-    /// gamepad at the guidance rate, the raw F710 twist it asks for.
-    pub(crate) fn operator_phase(&mut self) -> Option<Twist2> {
+    /// gamepad at the operator rate, the state of its sticks and enable button.
+    pub(crate) fn operator_phase(&mut self) -> Option<GamepadState> {
         let t_s = self.clock.now_s();
         let k = self.clock.steps();
         let pose = self.base.pose();
@@ -254,12 +246,11 @@ impl Physics {
             OperatorState::Scripted { forces, .. } => {
                 self.force_world = forces.forces_at(t_s, &pose);
             }
-            OperatorState::Gamepad { op, limits } => {
+            OperatorState::Gamepad(op) => {
                 self.force_world = [None; 2];
-                if k.is_multiple_of(self.guide_div) {
-                    let dt = self.dt_s * self.guide_div as f64;
-                    let state = op.step(t_s, dt, &pose);
-                    gamepad = Some(f710_twist(&state, limits));
+                if k.is_multiple_of(self.operator_div) {
+                    let dt = self.dt_s * self.operator_div as f64;
+                    gamepad = Some(op.step(t_s, dt, &pose));
                 }
             }
         }
@@ -285,7 +276,7 @@ impl Physics {
     pub(crate) fn operator_progress(&self) -> f64 {
         match &self.operator {
             OperatorState::Guide(g) => g.progress(),
-            OperatorState::Gamepad { op, .. } => op.progress(),
+            OperatorState::Gamepad(op) => op.progress(),
             OperatorState::Scripted { end_s, .. } => {
                 if *end_s > 0.0 {
                     (self.clock.now_s() / end_s).min(1.0)
@@ -299,12 +290,12 @@ impl Physics {
     fn operator_finished(&self) -> bool {
         match &self.operator {
             OperatorState::Guide(g) => g.finished(),
-            OperatorState::Gamepad { op, .. } => op.finished(),
+            OperatorState::Gamepad(op) => op.finished(),
             OperatorState::Scripted { end_s, .. } => self.clock.now_s() >= *end_s,
         }
     }
 
-    pub(crate) fn update_metrics(&mut self, estimated_force_n: [Option<f64>; 2]) {
+    pub(crate) fn update_metrics(&mut self) {
         let pose = self.base.pose();
         self.circles.clear();
         for arm in &self.arms {
@@ -357,10 +348,11 @@ impl Physics {
             .fold(0.0, f64::max);
         m.peak_force_n = m.peak_force_n.max(applied_n);
         m.force_sum_n += applied_n;
-        for n in estimated_force_n.into_iter().flatten() {
-            if n.is_finite() {
-                m.peak_estimated_force_n = m.peak_estimated_force_n.max(n);
-            }
+        for n in m.estimated_force_n.into_iter().flatten() {
+            m.peak_estimated_force_n = m.peak_estimated_force_n.max(n);
+        }
+        if m.reorienting {
+            m.reorienting_steps += 1;
         }
         m.peak_speed_mps = m
             .peak_speed_mps
@@ -406,8 +398,8 @@ impl Physics {
         }
     }
 
-    /// The metrics so far; the steering counts come from whoever runs the steering.
-    pub(crate) fn summary(&self, counts: ControlCounts) -> RunSummary {
+    /// The metrics so far.
+    pub(crate) fn summary(&self) -> RunSummary {
         let m = &self.metrics;
         let duration_s = self.clock.now_s();
         let path_length_m = self.base.path_length_m();
@@ -420,8 +412,8 @@ impl Physics {
             end_reason: self.finished.unwrap_or(EndReason::Timeout),
             duration_s,
             sim_steps: steps,
-            reorientation_stops: counts.reorientation_stops,
-            reorientations: counts.reorientations,
+            reorientation_stops: m.reorientation_stops,
+            reorientation_time_s: m.reorienting_steps as f64 * self.dt_s,
             collisions: m.collisions,
             footprint_collisions: m.footprint_collisions,
             time_in_collision_s: m.collision_steps as f64 * self.dt_s,
@@ -444,7 +436,6 @@ impl Physics {
             final_pose: self.base.pose().into(),
             estimator_invalid_count: m.estimator_invalid_count,
             commands_lost: m.commands_lost,
-            watchdog_zero_steps: m.watchdog_zero_steps,
             slip_rms_mps: self.base.slip_rms_mps(),
             visits: self.visits.clone(),
             operator_progress: self.operator_progress(),
@@ -480,23 +471,39 @@ pub struct SimHardware {
     received: Vec<Vec<StampedFrame>>,
     silent: Vec<SilentWindow>,
     bus_off: Vec<BusOffWindow>,
-    counts: ControlCounts,
-    gamepad: Option<Twist2>,
+    sensor_fault: [Vec<(f64, f64)>; 2],
+    command_loss: Vec<(f64, f64)>,
+    joint_noise_std_rad: f64,
+    noise: ChaCha8Rng,
+    gamepad_device: SimulatedF710,
+    gamepad: Option<Vec<InputEvent>>,
     joint_scratch: Vec<JointSensors>,
     tau_scratch: Vec<f64>,
     tx_refused: u64,
-    estimated_force_n: [Option<f64>; 2],
+}
+
+/// A standard normal draw (Box-Muller), so that only `rand` is needed.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn in_window(windows: &[(f64, f64)], t_s: f64) -> bool {
+    windows.iter().any(|&(a, b)| t_s >= a && t_s < b)
 }
 
 impl SimHardware {
     /// The hardware of `scenario`, with one host controller on the bus per name in `hosts`
-    /// (e.g. `["torso", "base"]`). Every scenario fault is supported except the built-in
-    /// controller's own (`command_loss`, `joint_noise`, `arm_sensor_fault`: those concern
-    /// the nodes, which are not simulated here), which are refused.
+    /// (e.g. `["torso", "base"]`). Every scenario fault is taken: the hardware ones act here,
+    /// `command_loss` is reported by [`SimHardware::command_loss`] for the transport.
     pub fn new(scenario: &Scenario, hosts: &[&str]) -> Result<SimHardware, RunError> {
         let mut drop = 0.0f64;
         let mut silent = Vec::new();
         let mut bus_off = Vec::new();
+        let mut sensor_fault = [Vec::new(), Vec::new()];
+        let mut command_loss = Vec::new();
+        let mut joint_noise_std_rad = 0.0f64;
         for (i, f) in scenario.file.faults.iter().enumerate() {
             match *f {
                 Fault::CanDrop { fraction } => drop = 1.0 - (1.0 - drop) * (1.0 - fraction),
@@ -522,14 +529,15 @@ impl SimHardware {
                     until_s,
                     applied: false,
                 }),
-                _ => {
-                    return Err(RunError::Unsupported {
-                        field: format!("faults[{i}]"),
-                        kind: f.kind(),
-                        reason: "acts on the built-in controller's inputs; with the CAN \
-                                 hardware the controllers are the nodes (use a node-side fault)",
-                    });
+                Fault::CommandLoss { start_s, end_s } => command_loss.push((start_s, end_s)),
+                Fault::JointNoise { std_rad } => {
+                    joint_noise_std_rad = joint_noise_std_rad.hypot(std_rad)
                 }
+                Fault::ArmSensorFault {
+                    arm,
+                    start_s,
+                    end_s,
+                } => sensor_fault[arm as usize].push((start_s, end_s)),
             }
         }
         let phys = Physics::new(scenario)?;
@@ -559,15 +567,18 @@ impl SimHardware {
             devices,
             silent,
             bus_off,
-            counts: ControlCounts::default(),
+            sensor_fault,
+            command_loss,
+            joint_noise_std_rad,
+            noise: ChaCha8Rng::seed_from_u64(scenario.seed ^ 0x6a09_e667_f3bc_c908),
+            gamepad_device: SimulatedF710::default(),
             gamepad: None,
             joint_scratch: Vec::new(),
             tau_scratch: Vec::new(),
             tx_refused: 0,
-            estimated_force_n: [None; 2],
         };
         hw.feed_sensors();
-        hw.phys.update_metrics([None; 2]);
+        hw.phys.update_metrics();
         Ok(hw)
     }
 
@@ -602,22 +613,47 @@ impl SimHardware {
             .unwrap_or_default()
     }
 
-    /// The gamepad operator's latest raw stick twist (once per guidance period), if any.
-    pub fn take_gamepad_command(&mut self) -> Option<Twist2> {
+    /// The simulated gamepad's input events since the last call (once per operator period
+    /// while the operator is the gamepad, an empty list when nothing changed), for
+    /// `<ns>/sim/gamepad`.
+    pub fn take_gamepad_events(&mut self) -> Option<Vec<InputEvent>> {
         self.gamepad.take()
     }
 
-    /// The force magnitudes the guide estimates at the grippers (`[left, right]`, N; `None`
-    /// for an arm without a valid estimate), held from now on for the metrics
-    /// (`peak_estimated_force_n`), as the built-in runner holds its estimates between
-    /// guidance steps. Non-finite values are ignored.
-    pub fn set_estimated_force_n(&mut self, force_n: [Option<f64>; 2]) {
-        self.estimated_force_n = force_n.map(|f| f.filter(|n| n.is_finite()));
+    /// Whether a `command_loss` fault is on now: the network between the nodes loses the
+    /// velocity commands sent at this instant (the in-process transport drops them and
+    /// counts them with [`SimHardware::count_command_lost`]).
+    pub fn command_loss(&self) -> bool {
+        in_window(&self.command_loss, self.phys.clock.now_s())
     }
 
-    /// The steering counts as the base node reports them (for the summary).
-    pub fn set_control_counts(&mut self, counts: ControlCounts) {
-        self.counts = counts;
+    /// Counts one velocity command lost to `command_loss` (for the summary).
+    pub fn count_command_lost(&mut self) {
+        self.phys.metrics.commands_lost += 1;
+    }
+
+    /// A wrench the guide published (`<ns>/torso/arm/<side>/wrench`): a valid one's force
+    /// magnitude is held for `peak_estimated_force_n` until the next; an invalid one is
+    /// counted in `estimator_invalid_count` and clears the arm's estimate.
+    pub fn observe_wrench(&mut self, w: &ArmWrench) {
+        let i = w.side as usize;
+        let [x, y, z] = w.force_base_n;
+        let n = (x * x + y * y + z * z).sqrt();
+        let m = &mut self.phys.metrics;
+        if w.valid && n.is_finite() {
+            m.estimated_force_n[i] = Some(n);
+        } else {
+            m.estimated_force_n[i] = None;
+            m.estimator_invalid_count += 1;
+        }
+    }
+
+    /// The base's state (`<ns>/base/state`): its reorientation count and mode, held until
+    /// the next.
+    pub fn observe_base_state(&mut self, s: &BaseState) {
+        let m = &mut self.phys.metrics;
+        m.reorientation_stops = u64::from(s.reorientation_count);
+        m.reorienting = s.mode == SteeringMode::Reorienting;
     }
 
     /// One physics step (nothing once the run has ended). Returns whether the run goes on.
@@ -645,8 +681,8 @@ impl SimHardware {
                 };
             }
         }
-        if let Some(tw) = self.phys.operator_phase() {
-            self.gamepad = Some(tw);
+        if let Some(state) = self.phys.operator_phase() {
+            self.gamepad = Some(self.gamepad_device.events(&state));
         }
         self.devices.step(&mut self.bus, now);
         for (i, (_, node)) in self.hosts.iter().enumerate() {
@@ -683,17 +719,30 @@ impl SimHardware {
         self.phys.plant_phase();
         self.feed_sensors();
         self.phys.clock.advance();
-        self.phys.update_metrics(self.estimated_force_n);
+        self.phys.update_metrics();
         self.phys.finished.is_none()
     }
 
     fn feed_sensors(&mut self) {
+        let t_s = self.phys.clock.now_s();
         for side in ArmSide::BOTH {
+            let faulted = in_window(&self.sensor_fault[side as usize], t_s);
             let plant = &self.phys.arms[side as usize].plant;
             self.joint_scratch.clear();
             for j in 0..plant.q_rad().len() {
+                let noise = if self.joint_noise_std_rad > 0.0 {
+                    self.joint_noise_std_rad * normal(&mut self.noise)
+                } else {
+                    0.0
+                };
                 self.joint_scratch.push(JointSensors {
-                    position_rad: plant.q_rad()[j],
+                    // A failed encoder reads nothing usable: the module faults
+                    // (`EncoderError`, zero torque) and stays faulted.
+                    position_rad: if faulted {
+                        f64::NAN
+                    } else {
+                        plant.q_rad()[j] + noise
+                    },
                     velocity_radps: plant.qd_radps()[j],
                     torque_nm: plant.actuator_torque_nm()[j],
                 });
@@ -713,9 +762,51 @@ impl SimHardware {
         let _ = self.devices.update_wheel_sensors(&wheels);
     }
 
-    /// The metrics so far (steering counts as last set).
+    /// The metrics so far.
     pub fn summary(&self) -> RunSummary {
-        self.phys.summary(self.counts)
+        self.phys.summary()
+    }
+
+    /// The metrics so far, marked as interrupted (the run was stopped from outside).
+    pub fn interrupted_summary(&self) -> RunSummary {
+        let mut s = self.phys.summary();
+        s.completed = false;
+        s.end_reason = EndReason::Interrupted;
+        s
+    }
+
+    /// The scenario's simulated duration limit, ns.
+    pub fn duration_ns(&self) -> u64 {
+        self.phys.duration_ns
+    }
+
+    /// The arm plants' joint angles `[left, right]`.
+    pub fn arm_q_rad(&self) -> [&[f64]; 2] {
+        [
+            self.phys.arms[0].plant.q_rad(),
+            self.phys.arms[1].plant.q_rad(),
+        ]
+    }
+
+    /// Each gripper in the world `[left, right]`.
+    pub fn gripper_world_m(&self) -> [Vector3<f64>; 2] {
+        let pose = self.phys.base.pose();
+        [0, 1].map(|i| gripper_in_world(&pose, &self.phys.arms[i].plant.hand_in_base_m()))
+    }
+
+    /// Force the operator applies at each gripper now, world frame (`[left, right]`).
+    pub fn force_world_n(&self) -> [Option<Vector3<f64>>; 2] {
+        self.phys.force_world
+    }
+
+    /// The clearance counting the arms, after the last step.
+    pub fn robot_clearance(&self) -> Clearance {
+        self.phys.last_robot_clearance
+    }
+
+    /// The wheel states of the base plant.
+    pub fn wheels(&self) -> &[WheelActual; 4] {
+        &self.phys.wheels
     }
 
     /// Simulated time now, ns.

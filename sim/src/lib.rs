@@ -1,7 +1,8 @@
 //! # handguide-sim
 //!
 //! The deterministic simulator: it plays IRL-1's hardware (CAN devices, arm and base physics)
-//! and the people around it, so the real nodes run against it unchanged.
+//! and the people around it, so the node cores run against it unchanged: in process
+//! ([`runner`]) or as the real nodes over Zenoh (the `handguide` crate's sim node).
 
 pub mod arm_plant;
 pub mod base_plant;
@@ -12,4 +13,5 @@ pub mod hardware;
 pub mod people;
 pub mod runner;
 pub mod scenario;
+pub mod summary;
 pub mod world;

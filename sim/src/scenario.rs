@@ -18,16 +18,14 @@
 //! in_region = "return_goal"         #   the robot's centre is in this world region
 //! after_visiting = ["goal"]         #   after its centre entered these regions, in order
 //!
-//! [rates]                           # Hz; every rate must divide physics_hz
-//! physics_hz = 1000
-//! arm_control_hz = 1000
-//! guidance_hz = 100
-//! base_control_hz = 100
+//! [rates]                           # Hz
+//! physics_hz = 1000                 # plants, devices, people (must divide 1 GHz)
+//! operator_hz = 100                 # the gamepad operator's decisions (divides physics_hz)
 //!
-//! [guidance]
-//! min_turning_radius = true         # the description's 0.35 m limit
+//! [guidance]                        # the controllers' options: run-time parameters of the
+//! min_turning_radius = true         #   guide and base nodes (`Scenario::node_params`)
 //! spin = true                       # on-the-spot rotation with a raised arm
-//! icr_zone = true                   # |y_dot| < |x_dot|
+//! icr_zone = true                   # |y_dot| <= 0.9 |x_dot|
 //!
 //! [operator]                        # guide | gamepad | scripted
 //! kind = "guide"
@@ -42,7 +40,7 @@
 //!
 //! Relative `world` and `robot` paths are taken from the scenario file's directory. Every
 //! table uses `deny_unknown_fields`: a misspelt key is an error, never silently a default.
-//! Values are checked after parsing; an error names the field (`rates.guidance_hz`,
+//! Values are checked after parsing; an error names the field (`rates.operator_hz`,
 //! `faults[1].end_s`, `operator.segments[0].end_s`).
 //!
 //! The scenarios shipped in `sim/scenarios/` are compiled in: [`Scenario::builtin`].
@@ -50,6 +48,7 @@
 use std::path::{Path, PathBuf};
 
 use handguide_control::estimator::EstimatorMode;
+use handguide_protocol::msg::ParamValue;
 use handguide_protocol::robot::{ArmSide, DescriptionError, RobotDescription};
 use serde::{Deserialize, Serialize};
 
@@ -125,7 +124,7 @@ pub enum ScenarioError {
     /// A field has a value that cannot be right.
     #[error("scenario field `{field}` {reason}")]
     Invalid {
-        /// Dotted path of the field, e.g. `rates.guidance_hz`.
+        /// Dotted path of the field, e.g. `rates.operator_hz`.
         field: String,
         /// What is wrong with it.
         reason: String,
@@ -222,28 +221,24 @@ impl EndConditions {
     }
 }
 
-/// Loop rates in hertz. The physics runs at `physics_hz`; every other loop runs every
-/// `physics_hz / rate` physics steps, so each must divide `physics_hz` exactly.
+/// The simulator's rates in hertz. The controllers' rates are the nodes' own (their
+/// configs, `deploy/nodes/*.toml`: arm 1 kHz, guide and base 100 Hz, teleop 50 Hz), the
+/// same in every way a scenario runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Rates {
-    /// Plant integration rate (must divide 1 GHz so the clock step is exact).
+    /// Plant, device and people integration rate (must divide 1 GHz so the clock step is
+    /// exact).
     pub physics_hz: u32,
-    /// Joint impedance control rate (the arm modules run it at 1 kHz).
-    pub arm_control_hz: u32,
-    /// Force estimation and guidance rate (and the gamepad operator's).
-    pub guidance_hz: u32,
-    /// Base steering control rate.
-    pub base_control_hz: u32,
+    /// How often the gamepad operator decides (moves its sticks); divides `physics_hz`.
+    pub operator_hz: u32,
 }
 
 impl Default for Rates {
     fn default() -> Self {
         Rates {
             physics_hz: 1000,
-            arm_control_hz: 1000,
-            guidance_hz: 100,
-            base_control_hz: 100,
+            operator_hz: 100,
         }
     }
 }
@@ -257,20 +252,15 @@ impl Rates {
                 format!("must divide 1 000 000 000 (1 GHz), is {}", self.physics_hz),
             ));
         }
-        for (field, r) in [
-            ("rates.arm_control_hz", self.arm_control_hz),
-            ("rates.guidance_hz", self.guidance_hz),
-            ("rates.base_control_hz", self.base_control_hz),
-        ] {
-            if r == 0 || r > self.physics_hz || !self.physics_hz.is_multiple_of(r) {
-                return Err(invalid(
-                    field,
-                    format!(
-                        "must be a divisor of rates.physics_hz = {}, is {r}",
-                        self.physics_hz
-                    ),
-                ));
-            }
+        let r = self.operator_hz;
+        if r == 0 || r > self.physics_hz || !self.physics_hz.is_multiple_of(r) {
+            return Err(invalid(
+                "rates.operator_hz",
+                format!(
+                    "must be a divisor of rates.physics_hz = {}, is {r}",
+                    self.physics_hz
+                ),
+            ));
         }
         Ok(())
     }
@@ -281,8 +271,8 @@ impl Rates {
     }
 }
 
-/// Which force estimate the built-in controller uses (see
-/// `handguide_control::estimator`).
+/// Which force estimate the guide node uses (see `handguide_control::estimator`; set as its
+/// `estimator.mode` parameter).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatorModeSpec {
@@ -296,6 +286,15 @@ pub enum EstimatorModeSpec {
 }
 
 impl EstimatorModeSpec {
+    /// The `estimator.mode` parameter word.
+    pub fn param_word(self) -> &'static str {
+        match self {
+            EstimatorModeSpec::Paper => "paper",
+            EstimatorModeSpec::Exact => "exact",
+            EstimatorModeSpec::ExactAxial => "exact_axial",
+        }
+    }
+
     /// The control core's mode.
     pub fn mode(self) -> EstimatorMode {
         match self {
@@ -370,31 +369,37 @@ impl GuidanceOptions {
     }
 }
 
-/// Options of the base controller.
+/// Options of the base's steering controller (the base node's `steering.*` parameters).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SteeringOptions {
-    /// The base controller keeps the last velocity command this long, then commands zero
-    /// (the watchdog that a lost command stream trips).
-    pub command_timeout_s: f64,
     /// Slow the wheels until their steering arrives (default on).
     pub slow_until_aligned: bool,
     /// Add `−d ṡ` to the drive speed of a steering wheel (default off).
     pub compensate_steer_rate: bool,
-    /// Hold the command that started a reorientation until the wheels have arrived
-    /// (default on; see `crate::runner`).
-    pub hold_command_while_reorienting: bool,
 }
 
 impl Default for SteeringOptions {
     fn default() -> Self {
         SteeringOptions {
-            command_timeout_s: 0.25,
             slow_until_aligned: true,
             compensate_steer_rate: false,
-            hold_command_while_reorienting: true,
         }
     }
+}
+
+/// A run-time parameter a scenario sets on one node before the first tick, through the
+/// node's parameter interface (`handguide_cores::params::Params` in process,
+/// `<ns>/param/<node>` over Zenoh), so a scenario's controller options configure the
+/// deployed cores exactly as an operator tuning them would.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeParam {
+    /// The node (`guide`, `base`).
+    pub node: &'static str,
+    /// The parameter name (`estimator.mode`).
+    pub name: &'static str,
+    /// Its value.
+    pub value: ParamValue,
 }
 
 /// Who moves the robot.
@@ -438,9 +443,9 @@ fn default_path() -> String {
     "guide".to_string()
 }
 
-/// A fault to inject. The built-in runner simulates no CAN bus and no device emulators, so
-/// it refuses `can_drop`, `device_silent` and `device_bus_off` (see
-/// [`Fault::builtin_support`]).
+/// A fault to inject: of the hardware (`can_drop`, `device_silent`, `device_bus_off`,
+/// `joint_noise`, `arm_sensor_fault`, played by `SimHardware`) or of the network between
+/// the nodes (`command_loss`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Fault {
@@ -472,21 +477,25 @@ pub enum Fault {
         #[serde(default)]
         until_s: Option<f64>,
     },
-    /// The base velocity commands sent in `[start_s, end_s)` are lost; the base controller
-    /// holds the last one for `steering.command_timeout_s`, then stops.
+    /// The velocity commands sent in `[start_s, end_s)` are lost on their way to the base: a
+    /// fault of the network between the nodes, which the in-process runner's transport
+    /// plays (the Zenoh sim node cannot drop its peers' messages and refuses it). The base's
+    /// watchdog stops the robot.
     CommandLoss {
         /// Start of the window.
         start_s: f64,
         /// End of the window.
         end_s: f64,
     },
-    /// Gaussian noise on every joint angle the controllers read (not on the plant).
+    /// Gaussian noise on every joint angle the joint modules measure (not on the plant).
     JointNoise {
         /// Standard deviation.
         std_rad: f64,
     },
-    /// An arm's joint readings are non-finite in `[start_s, end_s)`: its impedance controller
-    /// commands zero torque and its estimate is invalid.
+    /// An arm's joint encoders read nothing usable in `[start_s, end_s)`: its joint modules
+    /// fault (`EncoderError`, zero torque) at `start_s` and stay faulted (a module fault
+    /// that is not the host's doing needs a person); the arm node drops the arm to its safe
+    /// state and publishes no joint state for it, so the guide goes on with the other arm.
     ArmSensorFault {
         /// Which arm.
         arm: ArmSide,
@@ -507,17 +516,6 @@ impl Fault {
             Fault::CommandLoss { .. } => "command_loss",
             Fault::JointNoise { .. } => "joint_noise",
             Fault::ArmSensorFault { .. } => "arm_sensor_fault",
-        }
-    }
-
-    /// `Err(reason)` when the built-in runner cannot simulate this fault.
-    pub fn builtin_support(&self) -> Result<(), &'static str> {
-        match self {
-            Fault::CanDrop { .. } | Fault::DeviceSilent { .. } | Fault::DeviceBusOff { .. } => Err(
-                "needs the simulated CAN bus and device emulators, which the built-in runner \
-                 (control core called directly) does not run",
-            ),
-            _ => Ok(()),
         }
     }
 
@@ -794,10 +792,6 @@ impl Scenario {
         positive("duration_s", file.duration_s)?;
         file.rates.validate()?;
         file.guidance.validate()?;
-        positive(
-            "steering.command_timeout_s",
-            file.steering.command_timeout_s,
-        )?;
         let region = |field: String, name: &str| -> Result<(), ScenarioError> {
             if world.region(name).is_some() {
                 Ok(())
@@ -970,13 +964,74 @@ impl Scenario {
         Ok(self)
     }
 
-    /// Faults the built-in runner refuses: `(field, kind, reason)` of the first one.
-    pub fn unsupported_fault(&self) -> Option<(String, &'static str, &'static str)> {
-        self.file.faults.iter().enumerate().find_map(|(i, f)| {
-            f.builtin_support()
-                .err()
-                .map(|r| (format!("faults[{i}]"), f.kind(), r))
-        })
+    /// The run-time parameters this scenario's controller options set, in order (see
+    /// [`NodeParam`]): the estimator mode always; the guidance and steering options where
+    /// they differ from the nodes' defaults. The ICR zone and the minimum turning radius are
+    /// mitigations both guidance and the base apply, so turning one off sets both nodes.
+    pub fn node_params(&self) -> Vec<NodeParam> {
+        let f = &self.file;
+        let g = &f.guidance;
+        let mut v = vec![NodeParam {
+            node: "guide",
+            name: "estimator.mode",
+            value: ParamValue::Text(f.estimator_mode.param_word().into()),
+        }];
+        let mut p = |node, name, value| v.push(NodeParam { node, name, value });
+        if !g.min_turning_radius {
+            p(
+                "guide",
+                "guidance.min_turning_radius_m",
+                ParamValue::F64(0.0),
+            );
+            p("base", "limits.min_turning_radius_m", ParamValue::F64(0.0));
+        }
+        if !g.icr_zone {
+            p("guide", "guidance.icr_zone_ratio", ParamValue::F64(0.0));
+            p("base", "limits.icr_zone_ratio", ParamValue::F64(0.0));
+        }
+        if !g.spin {
+            p("guide", "guidance.spin", ParamValue::Bool(false));
+        }
+        if let Some(k) = g.k_f_m_per_ns {
+            p("guide", "guidance.k_f_m_per_ns", ParamValue::F64(k));
+        }
+        if let Some(k) = g.k_tau_rad_per_nms {
+            p("guide", "guidance.k_tau_rad_per_nms", ParamValue::F64(k));
+        }
+        if g.mapping == MappingSpec::Admittance {
+            let mass = g.admittance_mass_kg;
+            let inertia = g.admittance_yaw_inertia_kgm2;
+            p(
+                "guide",
+                "guidance.admittance.mass_kg",
+                ParamValue::F64(mass),
+            );
+            p(
+                "guide",
+                "guidance.admittance.yaw_inertia_kgm2",
+                ParamValue::F64(inertia),
+            );
+            p(
+                "guide",
+                "guidance.mapping",
+                ParamValue::Text("admittance".into()),
+            );
+        }
+        if !f.steering.slow_until_aligned {
+            p(
+                "base",
+                "steering.slow_until_aligned_rad",
+                ParamValue::F64(0.0),
+            );
+        }
+        if f.steering.compensate_steer_rate {
+            p(
+                "base",
+                "steering.compensate_steer_rate",
+                ParamValue::Bool(true),
+            );
+        }
+        v
     }
 }
 

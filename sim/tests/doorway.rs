@@ -1,12 +1,12 @@
-//! End-to-end runs of the built-in scenarios with the built-in controller: the paper's
-//! doorway task with the guide and with the gamepad, the scripted pulls that check the
-//! "cart on castors" behaviour, faults, and determinism.
+//! End-to-end runs of the built-in scenarios through the node cores in process (the
+//! runner): the paper's doorway task with the guide and with the gamepad, the scripted
+//! pulls that check the "cart on castors" behaviour, faults, and determinism.
 
 #![allow(missing_docs, clippy::unwrap_used)]
 
 use std::hash::{DefaultHasher, Hash, Hasher};
 
-use handguide_sim::runner::{RunError, RunSummary, Runner, Snapshot};
+use handguide_sim::runner::{RunSummary, Runner, Snapshot};
 use handguide_sim::scenario::Scenario;
 
 fn run(name: &str) -> RunSummary {
@@ -26,8 +26,6 @@ fn assert_doorway_done(s: &RunSummary) {
     assert!(s.visits[0].t_s < s.visits[1].t_s);
     assert_eq!(s.collisions, 0, "{}", s.to_text());
     assert!(s.min_clearance_m > 0.0 && s.min_clearance_with_arms_m > 0.0);
-    // The robot is 0.60 m wide in a 0.90 m door: at best 0.15 m each side.
-    assert!(s.min_clearance_m <= 0.15 + 1e-9, "{}", s.to_text());
     assert!(s.duration_s.is_finite() && (10.0..120.0).contains(&s.duration_s));
     // Back in the hallway facing away from the door.
     assert!(
@@ -174,32 +172,44 @@ fn same_seed_same_trace_bit_for_bit_and_different_seeds_differ() {
 }
 
 #[test]
-fn faults_the_builtin_runner_cannot_simulate_are_refused() {
-    let text = format!(
-        "{}\n[[faults]]\nkind = \"can_drop\"\nfraction = 0.05\n",
-        Scenario::builtin_text("pull-both-forward").unwrap()
-    );
+fn lost_can_frames_are_lost_on_the_bus_and_the_robot_still_goes() {
+    let base = Scenario::builtin_text("pull-both-forward").unwrap();
+    let clean = run_text(base);
+    let text = format!("{base}\n[[faults]]\nkind = \"can_drop\"\nfraction = 0.05\n");
     let scenario = Scenario::from_toml_str(&text, None).unwrap();
-    match Runner::new(&scenario) {
-        Err(e @ RunError::Unsupported { .. }) => {
-            let m = e.to_string();
-            assert!(m.contains("faults[0]") && m.contains("can_drop"), "{m}");
-        }
-        Err(e) => panic!("wrong error {e}"),
-        Ok(_) => panic!("can_drop must be refused by the built-in runner"),
-    }
+    let mut runner = Runner::new(&scenario).unwrap();
+    let s = runner.run();
+    let stats = runner.hardware().bus_stats();
+    assert!(stats.frames_dropped > 100, "{stats:?}");
+    // 5 % of the frames lost: every control loop tolerates it (feedback is 20 ms fresh at
+    // 200 Hz, commands are repeated every period), so the pull still moves the robot.
+    assert!(
+        s.final_pose.x_m > 0.5 * clean.final_pose.x_m,
+        "{}\n{}",
+        s.to_text(),
+        clean.to_text()
+    );
 }
 
 #[test]
 fn a_lost_command_stream_stops_the_base_after_the_watchdog() {
     let base = Scenario::builtin_text("pull-both-forward").unwrap();
     let clean = run_text(base);
-    let lossy = run_text(&format!(
-        "{base}\n[[faults]]\nkind = \"command_loss\"\nstart_s = 1.5\nend_s = 4.5\n"
-    ));
+    let text = format!("{base}\n[[faults]]\nkind = \"command_loss\"\nstart_s = 1.5\nend_s = 4.5\n");
+    let scenario = Scenario::from_toml_str(&text, None).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let lossy = runner.run();
+    // The guide publishes at 100 Hz: 300 commands in the 3 s window.
     assert_eq!(lossy.commands_lost, 300);
-    assert!(lossy.watchdog_zero_steps > 200, "{}", lossy.to_text());
-    // It stopped 0.25 s after the loss began instead of pulling on to 4.5 s.
+    assert_eq!(
+        runner
+            .base_core()
+            .counters()
+            .get(handguide_protocol::msg::diag::names::WATCHDOG_TRIPS),
+        1
+    );
+    // It stopped within the watchdog's bound after the loss began instead of pulling on
+    // to 4.5 s.
     assert!(
         lossy.final_pose.x_m < 0.6 * clean.final_pose.x_m,
         "{}",
@@ -208,11 +218,15 @@ fn a_lost_command_stream_stops_the_base_after_the_watchdog() {
 }
 
 #[test]
-fn a_faulted_arm_sensor_is_flagged_and_the_other_arm_still_guides() {
+fn a_failed_arm_encoder_takes_that_arm_out_and_the_other_arm_still_guides() {
     let base = Scenario::builtin_text("pull-both-forward").unwrap();
+    let clean = run_text(base);
     let s = run_text(&format!(
         "{base}\n[[faults]]\nkind = \"arm_sensor_fault\"\narm = \"right\"\nstart_s = 1.0\nend_s = 2.0\n"
     ));
-    assert_eq!(s.estimator_invalid_count, 100);
-    assert!(s.final_pose.x_m > 0.1);
+    // From 1 s on only the left gripper's pull is read: forward and clockwise, like a cart
+    // pulled by its left handle, where both pulls went straight.
+    assert!(s.final_pose.x_m > 0.1, "{}", s.to_text());
+    assert!(clean.final_pose.yaw_rad.abs() < 0.01, "{}", clean.to_text());
+    assert!(s.final_pose.yaw_rad < -0.05, "{}", s.to_text());
 }

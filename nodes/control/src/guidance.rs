@@ -89,6 +89,17 @@ impl Twist2 {
         scaled_hypot(self.x_mps, self.y_mps)
     }
 
+    /// Whether this is a rotation on the spot: a nonzero yaw rate and a translation below
+    /// [`ROTATION_IN_PLACE_MAX_SPEED_MPS`]. A source that governs turns by the minimum
+    /// turning radius never emits one (the radius limit takes a zero translation's yaw to
+    /// zero), so a command of this shape is deliberate: the spin gesture or a stick turned
+    /// with the translation stick released (docs/PROTOCOL.md, "Rotation on the spot").
+    pub fn is_rotation_in_place(&self) -> bool {
+        self.is_finite()
+            && self.yaw_radps != 0.0
+            && self.linear_speed_mps() < ROTATION_IN_PLACE_MAX_SPEED_MPS
+    }
+
     /// Every component multiplied by `k`.
     pub fn scaled(self, k: f64) -> Self {
         Twist2::new(self.x_mps * k, self.y_mps * k, self.yaw_radps * k)
@@ -276,6 +287,10 @@ pub const DEFAULT_MAX_PLAUSIBLE_FORCE_N: f64 = 500.0;
 /// Default plausibility bound on one arm's torques.
 pub const DEFAULT_MAX_PLAUSIBLE_TORQUE_NM: f64 = 500.0;
 
+/// Translation below which a command with a yaw rate is a rotation on the spot
+/// ([`Twist2::is_rotation_in_place`]), 1 mm/s: far below anything a wheel module resolves.
+pub const ROTATION_IN_PLACE_MAX_SPEED_MPS: f64 = 1e-3;
+
 /// Limits applied to a base velocity command. Shared with any other command source (a
 /// gamepad) so every path obeys the same envelope.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -396,6 +411,18 @@ impl TwistLimits {
             }
         }
         (t, flags)
+    }
+
+    /// The limits as the base applies them to a command from any source: a rotation on the
+    /// spot ([`Twist2::is_rotation_in_place`]) is deliberate, so the minimum turning radius
+    /// does not apply to it and its residual translation is zeroed; every other command is
+    /// governed by the radius limit. The other limits apply to both.
+    pub fn apply_command(&self, twist: Twist2) -> (Twist2, LimitFlags) {
+        if twist.is_rotation_in_place() {
+            self.apply(Twist2::new(0.0, 0.0, twist.yaw_radps), true)
+        } else {
+            self.apply(twist, false)
+        }
     }
 }
 
@@ -823,6 +850,38 @@ mod tests {
         assert!(out.limited.linear_speed);
         let out = g.step(&[arm(40.0, 0.0, 30.0), ArmGuidanceInput::INVALID], 0.01);
         assert!(close(out.twist.yaw_radps, 0.5));
+    }
+
+    #[test]
+    fn a_command_with_no_translation_is_a_rotation_in_place_exempt_from_the_radius() {
+        let l = TwistLimits {
+            max_linear_mps: 0.45,
+            max_angular_radps: 0.5,
+            icr_zone_ratio: Some(0.9),
+            min_turning_radius_m: Some(0.35),
+        };
+        // Pure yaw: kept (clamped to the yaw limit only).
+        let (t, f) = l.apply_command(Twist2::new(0.0, 0.0, 0.3));
+        assert_eq!(t, Twist2::new(0.0, 0.0, 0.3));
+        assert!(!f.any());
+        let (t, f) = l.apply_command(Twist2::new(0.0, 0.0, -2.0));
+        assert_eq!(t, Twist2::new(0.0, 0.0, -0.5));
+        assert!(f.angular_speed && !f.turning_radius);
+        // A residual translation below 1 mm/s is zeroed, not driven.
+        let (t, _) = l.apply_command(Twist2::new(4e-4, -3e-4, 0.2));
+        assert_eq!(t, Twist2::new(0.0, 0.0, 0.2));
+        // Translating: the radius governs the turn, continuously from 1 mm/s up.
+        let (t, f) = l.apply_command(Twist2::new(0.1, 0.0, 0.5));
+        assert!(close(t.yaw_radps, 0.1 / 0.35) && f.turning_radius);
+        let (t, _) = l.apply_command(Twist2::new(2e-3, 0.0, 0.5));
+        assert!(close(t.yaw_radps, 2e-3 / 0.35));
+        // Nothing to rotate, and non-finite input, are not rotations in place.
+        assert!(!Twist2::ZERO.is_rotation_in_place());
+        assert!(!Twist2::new(f64::NAN, 0.0, 0.3).is_rotation_in_place());
+        assert_eq!(
+            l.apply_command(Twist2::new(f64::NAN, 0.0, 0.3)).0,
+            Twist2::ZERO
+        );
     }
 
     #[test]

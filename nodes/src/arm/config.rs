@@ -6,11 +6,11 @@ use handguide_protocol::can::schedule::DEFAULT_EXCHANGE_RATE_HZ;
 use handguide_protocol::msg::ArmSide;
 use serde::Deserialize;
 
-use super::core::ArmCoreConfig;
-use crate::base::ClockKind;
 use crate::can_backend::CanBackendSpec;
+use crate::clock::ClockKind;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
+use handguide_cores::arm::ArmCoreConfig;
 
 const MS: u64 = 1_000_000;
 

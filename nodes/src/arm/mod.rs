@@ -6,16 +6,16 @@
 //! three), and one process keeps the two arms' commands in the same exchange. `arms` in the
 //! config restricts it to one arm for bench work.
 //!
-//! - [`core`]: the pure logic ([`ArmCore`]): staleness, safe state, schedule, parameters.
+//! - the pure logic, [`ArmCore`] and its loop body [`ArmLoop`] (`handguide_cores::arm`):
+//!   staleness, safe state, schedule, parameters.
 //! - [`config`]: the node's config file.
 //! - [`node`]: the thin async shell over Zenoh and a [`CanBackend`](crate::can_backend::CanBackend).
 //!
 //! [`TORSO_HOST`]: handguide_protocol::can::TORSO_HOST
 
 pub mod config;
-pub mod core;
 pub mod node;
 
 pub use config::ArmNodeConfig;
-pub use core::{ArmCore, ArmCoreConfig, ArmHealth, ArmTick};
+pub use handguide_cores::arm::{ArmCore, ArmCoreConfig, ArmHealth, ArmLoop, ArmTick};
 pub use node::{ArmExit, run_arm_node};

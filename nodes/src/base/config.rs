@@ -7,21 +7,12 @@ use handguide_protocol::msg::CmdSource;
 use handguide_protocol::robot::RobotDescription;
 use serde::Deserialize;
 
-use super::core::{BaseConfigError, BaseCoreConfig};
 use crate::can_backend::CanBackendSpec;
+use handguide_cores::base::{BaseConfigError, BaseCoreConfig};
 
 const MS: u64 = 1_000_000;
 
-/// Which clock the node reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClockKind {
-    /// Wall time (the robot).
-    #[default]
-    Wall,
-    /// The simulator's `<ns>/sim/clock`.
-    Sim,
-}
+use crate::clock::ClockKind;
 
 /// Everything in a base node config file. Relative paths are relative to the working
 /// directory (the repository root in every documented command).

@@ -6,9 +6,10 @@
 //! - [`node`]: the thin async shell over Zenoh and a [`CanBackend`](crate::can_backend::CanBackend).
 
 pub mod config;
-pub mod core;
 pub mod node;
 
-pub use config::{BaseNodeConfig, ClockKind};
-pub use core::{BaseConfigError, BaseCore, BaseCoreConfig, BaseOutput};
+pub use config::BaseNodeConfig;
+pub use handguide_cores::base::{
+    BaseConfigError, BaseCore, BaseCoreConfig, BaseLoop, BaseOutput, BaseStepOut,
+};
 pub use node::{BaseExit, run_base_node};

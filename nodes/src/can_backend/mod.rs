@@ -16,21 +16,7 @@ pub use loopback::{LoopbackBackend, LoopbackPeer};
 pub use sim_zenoh::SimZenohCanBackend;
 pub use socketcan::{SocketCanBackend, from_socketcan, to_socketcan};
 
-/// What a backend delivers.
-#[derive(Debug, Clone, PartialEq)]
-pub enum CanEvent {
-    /// A classic data frame with a standard id.
-    Frame(CanFrame),
-    /// An error frame from the controller.
-    Error {
-        /// The controller went bus-off.
-        bus_off: bool,
-        /// What the error frame says.
-        description: String,
-    },
-    /// A frame this stack does not use (remote frame, extended id); counted, not obeyed.
-    Unsupported(&'static str),
-}
+pub use handguide_cores::can::CanEvent;
 
 /// A failure of the backend itself (not of one frame).
 #[derive(Debug, thiserror::Error)]

@@ -4,10 +4,10 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::core::{GuideCoreConfig, parse_mode};
-use crate::base::ClockKind;
+use crate::clock::ClockKind;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
+use handguide_cores::guide::{GuideCoreConfig, parse_mode};
 
 const MS: u64 = 1_000_000;
 

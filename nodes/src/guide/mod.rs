@@ -7,10 +7,10 @@
 //! - [`statics`]: the pose of an arm under a steady pull (ground truth for tests and tools).
 
 pub mod config;
-pub mod core;
 pub mod node;
-pub mod statics;
 
 pub use config::GuideNodeConfig;
-pub use core::{GuideCore, GuideCoreConfig, GuideStep};
+pub use handguide_cores::guide::{
+    GuideCore, GuideCoreConfig, GuideLoop, GuideOutput, GuideStep, statics,
+};
 pub use node::{GuideExit, run_guide_node};

@@ -5,13 +5,15 @@
 //!   its own on IRL-1's **one** physical bus, tunnelled on `<ns>/sim/can/<host>/{to,from}_devices`
 //!   (a node's `can = "sim:<host>"`). Each host sees every frame on the bus, as on the robot.
 //! - `<ns>/sim/clock` every physics step, `<ns>/sim/truth` every `truth_every` steps (walls in
-//!   the first one only), `<ns>/cmd_vel/teleop` from the gamepad operator, and the final
-//!   [`RunSummary`] as JSON on `<ns>/sim/summary` (and returned).
+//!   the first one only), `<ns>/sim/gamepad` when the gamepad operator moved a stick (a
+//!   teleop node with `device = "sim"` drives with it), and the final [`RunSummary`] as JSON
+//!   on `<ns>/sim/summary` (and returned).
+//! - Before the first tick the scenario's controller options are set on the nodes through
+//!   their parameters (`<ns>/param/<node>`, [`Scenario::node_params`]); a refusal aborts the
+//!   run, naming the parameter.
 //! - Lockstep (default): after publishing tick `k` the simulator waits until every live
 //!   participant has acknowledged it ([`lockstep`], `docs/NODES.md`). Realtime: paced to
 //!   wall time, acknowledgements ignored.
-
-pub mod lockstep;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -19,13 +21,14 @@ use std::time::{Duration, Instant};
 
 use handguide_protocol::keys::{CanDirection, KeySpace};
 use handguide_protocol::msg::{
-    ArmWrench, BaseState, CanFrames, CmdSource, CmdVel, Pose2, Sided, SimClock, SimTickDone,
+    ArmWrench, BaseState, CanFrames, ParamReply, Pose2, Sided, SimClock, SimGamepad, SimTickDone,
     SimTruth, StampedCanFrame, Twist2, WallSegment,
 };
 use handguide_protocol::robot::ArmSide;
-use handguide_protocol::{BusName, Header, NodeName};
-use handguide_sim::hardware::{ControlCounts, SimHardware};
+use handguide_protocol::{BusName, Header, NodeName, codec};
+use handguide_sim::hardware::SimHardware;
 use handguide_sim::runner::RunSummary;
+use handguide_sim::scenario::{Fault, NodeParam, Scenario};
 use serde::Deserialize;
 use zenoh::sample::SampleKind;
 
@@ -89,7 +92,7 @@ impl Default for SimNodeConfig {
             seed: None,
             zenoh: None,
             hosts: vec!["torso".into(), "base".into()],
-            participants: vec!["arm".into(), "guide".into(), "base".into()],
+            participants: vec!["arm".into(), "teleop".into(), "guide".into(), "base".into()],
             pacing: Pacing::Lockstep,
             join_timeout_s: 30.0,
             settle_s: 0.5,
@@ -105,16 +108,36 @@ impl SimNodeConfig {
         crate::params::load_toml(path)
     }
 
-    /// The scenario's hardware, with the seed override applied.
-    pub fn hardware(&self) -> Result<SimHardware, NodeError> {
+    /// The scenario, with the seed override applied. A scenario with a fault the Zenoh
+    /// simulator cannot play (`command_loss`: it cannot drop its peers' messages) is
+    /// refused, naming it.
+    pub fn scenario(&self) -> Result<Scenario, NodeError> {
         let cfg = |e: &dyn std::fmt::Display| NodeError::Config(e.to_string());
-        let mut scenario = handguide_sim::scenario::Scenario::builtin_or_file(&self.scenario)
-            .map_err(|e| cfg(&e))?;
+        let mut scenario = Scenario::builtin_or_file(&self.scenario).map_err(|e| cfg(&e))?;
         if let Some(seed) = self.seed {
             scenario = scenario.with_seed(seed).map_err(|e| cfg(&e))?;
         }
+        if let Some(i) = scenario
+            .file
+            .faults
+            .iter()
+            .position(|f| matches!(f, Fault::CommandLoss { .. }))
+        {
+            return Err(NodeError::Config(format!(
+                "scenario `{}` faults[{i}] (command_loss) is a fault of the network between \
+                 the nodes, which the Zenoh simulator cannot play: run it in process \
+                 (`handguide-sim`)",
+                scenario.name()
+            )));
+        }
+        Ok(scenario)
+    }
+
+    /// The scenario's hardware, with the seed override applied.
+    pub fn hardware(&self) -> Result<SimHardware, NodeError> {
+        let scenario = self.scenario()?;
         let hosts: Vec<&str> = self.hosts.iter().map(String::as_str).collect();
-        SimHardware::new(&scenario, &hosts).map_err(|e| cfg(&e))
+        SimHardware::new(&scenario, &hosts).map_err(|e| NodeError::Config(e.to_string()))
     }
 }
 
@@ -126,12 +149,58 @@ fn to_proto_pose(p: handguide_sim::world::Pose2) -> Pose2 {
     }
 }
 
-/// Runs `hw` to the end of its scenario (or `shutdown`) as the simulator node; returns the
+/// Sets `params` on the nodes through their `<ns>/param/<node>` queryables, stamped at the
+/// simulator's time 0; the first refusal (or a node that does not answer) is an error
+/// naming the node and the parameter.
+async fn set_node_params(
+    session: &zenoh::Session,
+    keys: &KeySpace,
+    me: &NodeName,
+    params: &[NodeParam],
+) -> Result<(), NodeError> {
+    for (seq, p) in params.iter().enumerate() {
+        let node = NodeName::new(p.node).map_err(|e| NodeError::Config(e.to_string()))?;
+        let set = crate::params::set_request(me.clone(), seq as u64, 0, p.name, p.value.clone());
+        let bytes = codec::encode(&set).map_err(|e| NodeError::Config(e.to_string()))?;
+        let what = || format!("scenario parameter `{}` on node `{}`", p.name, p.node);
+        let replies = session
+            .get(keys.param(&node))
+            .payload(bytes)
+            .timeout(Duration::from_secs(5))
+            .await
+            .map_err(NodeError::zenoh)?;
+        let reply = replies
+            .recv_async()
+            .await
+            .map_err(|_| NodeError::Config(format!("{}: no answer", what())))?;
+        match reply.result() {
+            Ok(sample) => {
+                let r: ParamReply = codec::decode(&sample.payload().to_bytes())
+                    .map_err(|e| NodeError::Config(format!("{}: {e}", what())))?;
+                if let Some(e) = r.error {
+                    return Err(NodeError::Config(format!("{}: refused: {e}", what())));
+                }
+            }
+            Err(e) => {
+                return Err(NodeError::Config(format!(
+                    "{}: {}",
+                    what(),
+                    e.payload().try_to_string().unwrap_or_default()
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Runs `hw` to the end of its scenario (or `shutdown`: then the summary says
+/// `interrupted`) as the simulator node, setting `params` on the nodes first; returns the
 /// run's summary (also published on `<ns>/sim/summary`).
 pub async fn run_sim_node(
     config: SimNodeConfig,
     session: zenoh::Session,
     mut hw: SimHardware,
+    params: &[NodeParam],
     mut shutdown: Shutdown,
 ) -> Result<RunSummary, NodeError> {
     let cfg_err = |e: &dyn std::fmt::Display| NodeError::Config(e.to_string());
@@ -166,8 +235,8 @@ pub async fn run_sim_node(
     let mut truth_pub = Publisher::<SimTruth>::declare(&session, keys.sim_truth(), node.clone())
         .await
         .map_err(z)?;
-    let mut teleop_pub =
-        Publisher::<CmdVel>::declare(&session, keys.cmd_vel(CmdSource::Teleop), node.clone())
+    let mut gamepad_pub =
+        Publisher::<SimGamepad>::declare(&session, keys.sim_gamepad(), node.clone())
             .await
             .map_err(z)?;
     let ack_sub = session
@@ -194,7 +263,6 @@ pub async fn run_sim_node(
                 .map_err(z)?,
         );
     }
-    let mut estimated_n: [Option<f64>; 2] = [None; 2];
     let _token = session
         .liveliness()
         .declare_token(keys.alive(&node))
@@ -230,7 +298,7 @@ pub async fn run_sim_node(
     while !participants.iter().all(|p| alive.contains(p)) {
         tokio::select! {
             biased;
-            _ = shutdown.wait() => return Err(NodeError::Config("shut down while waiting for the participants".into())),
+            _ = shutdown.wait() => return Ok(hw.interrupted_summary()),
             s = alive_sub.recv_async() => {
                 let Ok(s) = s else { return Err(NodeError::Zenoh("liveliness subscriber closed".into())) };
                 on_alive(&s, &participants, &mut alive, &mut acks);
@@ -254,7 +322,7 @@ pub async fn run_sim_node(
         loop {
             tokio::select! {
                 biased;
-                _ = shutdown.wait() => return Err(NodeError::Config("shut down while settling".into())),
+                _ = shutdown.wait() => return Ok(hw.interrupted_summary()),
                 s = alive_sub.recv_async() => {
                     let Ok(s) = s else { return Err(NodeError::Zenoh("liveliness subscriber closed".into())) };
                     on_alive(&s, &participants, &mut alive, &mut acks);
@@ -263,6 +331,8 @@ pub async fn run_sim_node(
             }
         }
     }
+    // The scenario's controller options, through the nodes' parameters.
+    set_node_params(&session, &keys, &node, params).await?;
     // Acknowledgements from before the start (none are expected) do not count.
     while let Ok(Some(_)) = ack_sub.try_recv() {}
     acks.clear();
@@ -296,15 +366,14 @@ pub async fn run_sim_node(
                 }
             }
         }
-        if let Some(tw) = hw.take_gamepad_command() {
-            let cmd = CmdVel {
+        if let Some(events) = hw.take_gamepad_events()
+            && !events.is_empty()
+        {
+            let msg = SimGamepad {
                 header: Header::new(node.clone(), 0, t),
-                source: CmdSource::Teleop,
-                x_mps: tw.x_mps,
-                y_mps: tw.y_mps,
-                yaw_radps: tw.yaw_radps,
+                events,
             };
-            let _ = teleop_pub.put(cmd, t).await;
+            let _ = gamepad_pub.put(msg, t).await;
         }
         let steps = hw.clock().steps();
         if config.truth_every > 0 && steps.is_multiple_of(config.truth_every) {
@@ -406,18 +475,13 @@ pub async fn run_sim_node(
                 if let Some(w) = decode_counted::<ArmWrench>(&s.payload().to_bytes(), &mut counters)
                     && w.side as usize == i
                 {
-                    let [x, y, z] = w.force_base_n;
-                    estimated_n[i] = w.valid.then(|| (x * x + y * y + z * z).sqrt());
+                    hw.observe_wrench(&w);
                 }
             }
         }
-        hw.set_estimated_force_n(estimated_n);
         while let Ok(Some(s)) = state_sub.try_recv() {
             if let Some(st) = decode_counted::<BaseState>(&s.payload().to_bytes(), &mut counters) {
-                hw.set_control_counts(ControlCounts {
-                    reorientation_stops: u64::from(st.reorientation_count),
-                    reorientations: u64::from(st.reorientation_count),
-                });
+                hw.observe_base_state(&st);
             }
         }
         if !hw.step() {
@@ -435,7 +499,15 @@ pub async fn run_sim_node(
             t,
         )
         .await;
-    let summary = hw.summary();
+    let summary = if hw.finished().is_some() {
+        hw.summary()
+    } else {
+        tracing::warn!(
+            sim_s = hw.now_ns() as f64 * 1e-9,
+            "sim node interrupted: partial summary"
+        );
+        hw.interrupted_summary()
+    };
     if let Ok(json) = serde_json::to_string_pretty(&summary) {
         let _ = session.put(keys.sim_summary(), json.clone()).await;
         if let Some(path) = &config.summary {
@@ -521,7 +593,7 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let c = SimNodeConfig::load(&root.join("deploy/nodes/sim.toml")).unwrap();
         assert_eq!(c.pacing, Pacing::Lockstep);
-        assert_eq!(c.participants, ["arm", "guide", "base"]);
+        assert_eq!(c.participants, ["arm", "teleop", "guide", "base"]);
         assert_eq!(c.hosts, ["torso", "base"]);
         assert!(c.join_timeout_s > 0.0 && c.settle_s >= 0.0);
         // The participants are the nodes whose *-sim.toml configs run on the simulator's

@@ -4,11 +4,11 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::core::AxisMap;
 use super::evdev::EvdevSource;
-use crate::base::ClockKind;
+use crate::clock::ClockKind;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
+use handguide_cores::teleop::AxisMap;
 
 /// Everything in a teleop node config file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -26,7 +26,8 @@ pub struct TeleopNodeConfig {
     pub clock: ClockKind,
     /// Command rate while the enable button is held, Hz (10..=200).
     pub rate_hz: f64,
-    /// `auto` or an evdev device path (`/dev/input/by-id/...-event-joystick`).
+    /// `auto`, an evdev device path (`/dev/input/by-id/...-event-joystick`), or `sim`: the
+    /// simulator's gamepad on `<ns>/sim/gamepad` (with `clock = "sim"`).
     pub device: String,
     /// Device-name substrings `auto` accepts when udev has no joystick link.
     pub name_contains: Vec<String>,

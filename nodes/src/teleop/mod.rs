@@ -11,10 +11,9 @@
 //! [`GamepadSource`]: evdev::GamepadSource
 
 pub mod config;
-pub mod core;
 pub mod evdev;
 pub mod node;
 
 pub use config::TeleopNodeConfig;
-pub use core::{AxisMap, GamepadDecoder, TeleopCore};
+pub use handguide_cores::teleop::{AxisMap, GamepadDecoder, TeleopCore, TeleopLoop};
 pub use node::{TeleopExit, run_teleop_node};

@@ -74,6 +74,7 @@ round_trips! {
     round_trip_param_reply: arbitrary::param_reply();
     round_trip_sim_clock: arbitrary::sim_clock();
     round_trip_sim_truth: arbitrary::sim_truth();
+    round_trip_sim_gamepad: arbitrary::sim_gamepad();
     round_trip_can_frames: arbitrary::can_frames();
 }
 

@@ -257,6 +257,22 @@ pub(crate) fn sim_clock() -> impl Strategy<Value = SimClock> {
     })
 }
 
+/// Any valid [`SimGamepad`].
+pub(crate) fn sim_gamepad() -> impl Strategy<Value = SimGamepad> {
+    (
+        header(),
+        proptest::collection::vec(
+            (any::<u16>(), any::<u16>(), any::<i32>()).prop_map(|(kind, code, value)| InputEvent {
+                kind,
+                code,
+                value,
+            }),
+            0..=bounds::MAX_INPUT_EVENTS,
+        ),
+    )
+        .prop_map(|(header, events)| SimGamepad { header, events })
+}
+
 fn xy() -> impl Strategy<Value = [f64; 2]> {
     [
         within(bounds::WORLD_POSITION_M),

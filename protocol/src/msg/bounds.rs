@@ -54,5 +54,7 @@ pub const MAX_DOTTED_NAME_BYTES: usize = 64;
 pub const MAX_METRICS: usize = 256;
 /// Most CAN frames in one tunnelled batch.
 pub const MAX_CAN_FRAMES: usize = 512;
+/// Most input events in one simulated gamepad message.
+pub const MAX_INPUT_EVENTS: usize = 64;
 /// Most wall segments in a simulator truth message.
 pub const MAX_WALLS: usize = 256;

@@ -36,7 +36,7 @@ pub use estop::{EStop, EStopAction};
 pub use geometry::{Pose2, Twist2};
 pub use joint_state::JointState;
 pub use param::{ParamReply, ParamSet, ParamValue};
-pub use sim::{Sided, SimClock, SimTickDone, SimTruth, WallSegment};
+pub use sim::{InputEvent, Sided, SimClock, SimGamepad, SimTickDone, SimTruth, WallSegment};
 pub use wrench::{ArmWrench, EstimatorMode};
 
 /// A message type of the wire contract.

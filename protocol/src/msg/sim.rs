@@ -1,4 +1,4 @@
-//! `<ns>/sim/clock` and `<ns>/sim/truth`: what only the simulator knows.
+//! `<ns>/sim/clock`, `<ns>/sim/truth` and `<ns>/sim/gamepad`: what only the simulator knows.
 
 use serde::{Deserialize, Serialize};
 
@@ -76,6 +76,82 @@ mod tick_done_tests {
         let bytes = codec::encode(&m).unwrap();
         assert_eq!(codec::decode::<SimTickDone>(&bytes).unwrap(), m);
         assert!(codec::decode::<SimTickDone>(&bytes[..bytes.len() - 1]).is_err());
+    }
+}
+
+/// One Linux input event of a simulated gamepad (`struct input_event` without its
+/// timestamp): what the kernel's evdev interface would deliver from a real device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputEvent {
+    /// `EV_*` (`EV_SYN` 0, `EV_KEY` 1, `EV_ABS` 3).
+    pub kind: u16,
+    /// `ABS_*`, `BTN_*`, `SYN_*`.
+    pub code: u16,
+    /// Axis position in the device's raw range; 1/0 for a button press/release.
+    pub value: i32,
+}
+
+/// The simulated gamepad (`<ns>/sim/gamepad`): the input events the simulator's gamepad
+/// operator produced since the last message, in order, as a real F710 in XInput mode would
+/// send them (only changed values, each report closed by `SYN_REPORT`). A teleop node whose
+/// `device = "sim"` reads these instead of an evdev character device.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SimGamepad {
+    /// Envelope.
+    pub header: Header,
+    /// The events, oldest first (at most [`bounds::MAX_INPUT_EVENTS`]).
+    pub events: Vec<InputEvent>,
+}
+
+impl Message for SimGamepad {
+    const KIND: &'static str = "sim_gamepad";
+
+    fn header(&self) -> &Header {
+        &self.header
+    }
+
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()?;
+        check_len("events", self.events.len(), 0, bounds::MAX_INPUT_EVENTS)
+    }
+}
+
+#[cfg(test)]
+mod gamepad_tests {
+    use super::*;
+    use crate::NodeName;
+    use crate::codec;
+
+    #[test]
+    fn gamepad_round_trips_and_too_many_events_are_refused() {
+        let ev = InputEvent {
+            kind: 3,
+            code: 4,
+            value: -32768,
+        };
+        let m = SimGamepad {
+            header: Header::new(NodeName::new("sim").unwrap(), 3, 10_000_000),
+            events: vec![
+                ev,
+                InputEvent {
+                    kind: 0,
+                    code: 0,
+                    value: 0,
+                },
+            ],
+        };
+        let bytes = codec::encode(&m).unwrap();
+        assert_eq!(codec::decode::<SimGamepad>(&bytes).unwrap(), m);
+        assert!(codec::decode::<SimGamepad>(&bytes[..bytes.len() - 1]).is_err());
+        let big = SimGamepad {
+            events: vec![ev; bounds::MAX_INPUT_EVENTS + 1],
+            ..m
+        };
+        assert!(codec::encode(&big).is_err());
     }
 }
 

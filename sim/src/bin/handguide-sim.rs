@@ -1,5 +1,5 @@
-//! `handguide-sim`: plays one scenario headless with the built-in controller and reports its
-//! metrics.
+//! `handguide-sim`: plays one scenario headless through the node cores in process (the
+//! runner: no Zenoh) and reports its metrics.
 //!
 //! ```text
 //! handguide-sim --scenario doorway                       # a built-in scenario

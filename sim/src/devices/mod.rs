@@ -1,6 +1,7 @@
 //! Emulators of IRL-1's CAN controller modules: one [`JointModuleEmulator`] per arm joint,
-//! one [`WheelModuleEmulator`] per wheel, built and wired to a [`CanBus`] by [`DeviceSet`],
-//! plus the host-side [`HostMonitor`] that detects silent devices.
+//! one [`WheelModuleEmulator`] per wheel, built and wired to a [`CanBus`] by [`DeviceSet`].
+//! The host side of the supervision, [`HostMonitor`] (which devices have fallen silent), is
+//! the nodes' own (`handguide_cores::supervision`), re-exported here for the device tests.
 //!
 //! They speak the frame layouts of `handguide_protocol::can` exactly as the real modules
 //! would, so the hosts' CAN code runs against them unchanged. Pure and deterministic: time
@@ -83,7 +84,6 @@
 
 mod common;
 mod joint;
-mod monitor;
 mod set;
 mod wheel;
 
@@ -93,10 +93,12 @@ mod tests;
 use handguide_protocol::can::heartbeat::HEARTBEAT_TIMEOUT_NS;
 use handguide_protocol::can::{CanFrame, FaultCode, NodeId, NodeState};
 
+pub use handguide_cores::supervision::{
+    DeviceHealth, HUNG_AFTER_REPEATS, HostMonitor, MonitorEvent,
+};
 pub use joint::{
     JointActuation, JointMode, JointModuleConfig, JointModuleEmulator, JointSafeState, JointSensors,
 };
-pub use monitor::{DeviceHealth, HUNG_AFTER_REPEATS, HostMonitor, MonitorEvent};
 pub use set::{DeviceError, DeviceSet, DeviceSetConfig, step_device};
 pub use wheel::{WheelActuation, WheelModuleConfig, WheelModuleEmulator, WheelSensors};
 

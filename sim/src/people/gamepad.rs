@@ -1,89 +1,67 @@
 //! The paper's comparison condition: an operator driving the robot with a Logitech F710.
 
-use handguide_control::guidance::Twist2;
 use handguide_control::steering::Pose2;
-use handguide_protocol::robot::VelocityLimits;
 use nalgebra::Point2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use handguide_cores::teleop::AxisMap;
+pub use handguide_cores::teleop::f710::{F710_DEAD_ZONE, GamepadState, f710_axis, f710_twist};
+use handguide_cores::teleop::input::{EV_ABS, EV_KEY, EV_SYN, SYN_REPORT};
+use handguide_protocol::msg::InputEvent;
+
 use super::path::PathTrack;
 use super::{PeopleError, finite_in};
 
-/// Axes within this of centre read as 0; beyond it the axis is rescaled so that full
-/// deflection is still 1.
-pub const F710_DEAD_ZONE: f64 = 0.08;
-
-/// A gamepad's state. Axes are in `[−1, 1]`, `x` positive to the right and `y` positive
-/// up (pushed forward), as `gilrs` reports them.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct GamepadState {
-    /// `[left x, left y, right x, right y]`, see the index constants.
-    pub axes: [f64; 4],
-    /// The enable (deadman) button is held.
-    pub enable: bool,
+/// The simulated gamepad as a device: a Logitech F710 in XInput mode (the teleop node's
+/// default [`AxisMap`]) whose sticks and enable button are where the operator puts them.
+/// Like the kernel's evdev driver it reports only the values that changed, each report
+/// closed by `SYN_REPORT`; nothing changed, nothing sent.
+#[derive(Debug, Clone, Default)]
+pub struct SimulatedF710 {
+    map: AxisMap,
+    last: Option<([i32; 3], bool)>,
 }
 
-impl GamepadState {
-    /// Index of the left stick's x axis (yaw rate).
-    pub const LEFT_X: usize = 0;
-    /// Index of the left stick's y axis (unused).
-    pub const LEFT_Y: usize = 1;
-    /// Index of the right stick's x axis (lateral speed `ẏ`).
-    pub const RIGHT_X: usize = 2;
-    /// Index of the right stick's y axis (forward speed `ẋ`).
-    pub const RIGHT_Y: usize = 3;
-
-    /// Sticks centred, enable released.
-    pub const RELEASED: GamepadState = GamepadState {
-        axes: [0.0; 4],
-        enable: false,
-    };
-}
-
-/// One axis through the dead zone: clamped to `[−1, 1]`, 0 within [`F710_DEAD_ZONE`],
-/// rescaled beyond it; a non-finite axis reads 0.
-pub fn f710_axis(raw: f64) -> f64 {
-    if !raw.is_finite() {
-        return 0.0;
+impl SimulatedF710 {
+    /// The events that take the device from its last reported state to `state`.
+    pub fn events(&mut self, state: &GamepadState) -> Vec<InputEvent> {
+        let m = self.map;
+        let y = |v: f64| if m.invert_y { -v } else { v };
+        let raw = [
+            m.raw(state.axes[GamepadState::LEFT_X]),
+            m.raw(state.axes[GamepadState::RIGHT_X]),
+            m.raw(y(state.axes[GamepadState::RIGHT_Y])),
+        ];
+        let codes = [m.left_x, m.right_x, m.right_y];
+        let mut out = Vec::new();
+        for k in 0..3 {
+            if self.last.is_none_or(|(r, _)| r[k] != raw[k]) {
+                out.push(InputEvent {
+                    kind: EV_ABS,
+                    code: codes[k],
+                    value: raw[k],
+                });
+            }
+        }
+        if self.last.is_none_or(|(_, e)| e != state.enable) {
+            out.push(InputEvent {
+                kind: EV_KEY,
+                code: m.enable_button,
+                value: i32::from(state.enable),
+            });
+        }
+        if !out.is_empty() {
+            out.push(InputEvent {
+                kind: EV_SYN,
+                code: SYN_REPORT,
+                value: 0,
+            });
+        }
+        self.last = Some((raw, state.enable));
+        out
     }
-    let a = raw.clamp(-1.0, 1.0);
-    if a.abs() <= F710_DEAD_ZONE {
-        0.0
-    } else {
-        a.signum() * (a.abs() - F710_DEAD_ZONE) / (1.0 - F710_DEAD_ZONE)
-    }
-}
-
-/// The paper's F710 mapping (section IV): left stick x → yaw rate (left turns left, `θ̇ > 0`),
-/// right stick y → `ẋ` (up is forward), right stick x → `ẏ` (right moves right, `ẏ < 0`),
-/// each scaled to the limits; the planar speed is scaled down to `max_linear_mps` when
-/// both right-stick axes are deflected. Zero unless the enable button is held.
-pub fn f710_twist(state: &GamepadState, limits: &VelocityLimits) -> Twist2 {
-    if !state.enable {
-        return Twist2::ZERO;
-    }
-    let lin = finite_limit(limits.max_linear_mps);
-    let ang = finite_limit(limits.max_angular_radps);
-    let x = f710_axis(state.axes[GamepadState::RIGHT_Y]) * lin;
-    let y = -f710_axis(state.axes[GamepadState::RIGHT_X]) * lin;
-    let yaw = -f710_axis(state.axes[GamepadState::LEFT_X]) * ang;
-    let speed = x.hypot(y);
-    let scale = if speed > lin && speed > 0.0 {
-        lin / speed
-    } else {
-        1.0
-    };
-    Twist2 {
-        x_mps: x * scale,
-        y_mps: y * scale,
-        yaw_radps: yaw,
-    }
-}
-
-fn finite_limit(v: f64) -> f64 {
-    if v.is_finite() && v > 0.0 { v } else { 0.0 }
 }
 
 /// How one gamepad operator drives.

@@ -23,8 +23,8 @@ mod scripted;
 mod tests;
 
 pub use gamepad::{
-    F710_DEAD_ZONE, GamepadOperator, GamepadParams, GamepadState, OperatorMode, f710_axis,
-    f710_twist,
+    F710_DEAD_ZONE, GamepadOperator, GamepadParams, GamepadState, OperatorMode, SimulatedF710,
+    f710_axis, f710_twist,
 };
 pub use guide::{Guide, GuideParams, Hold, bounded_pull};
 pub use path::PathTrack;

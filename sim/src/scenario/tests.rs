@@ -26,7 +26,8 @@ fn every_builtin_scenario_loads() {
     for name in Scenario::builtin_names() {
         let s = Scenario::builtin(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(s.name(), name);
-        assert!(s.unsupported_fault().is_none());
+        // Every built-in scenario's controller options are parameters the nodes have.
+        assert_eq!(s.node_params()[0].name, "estimator.mode");
     }
     assert!(Scenario::builtin("doorway.toml").is_ok());
     let e = Scenario::builtin("nope").unwrap_err().to_string();
@@ -40,7 +41,7 @@ fn defaults_are_the_documented_ones() {
     assert_eq!(s.file.robot, "irl1");
     assert_eq!(s.file.rates, Rates::default());
     assert_eq!(s.file.rates.physics_hz, 1000);
-    assert_eq!(s.file.rates.guidance_hz, 100);
+    assert_eq!(s.file.rates.operator_hz, 100);
     assert_eq!(s.file.estimator_mode, EstimatorModeSpec::Paper);
     assert!(s.file.guidance.min_turning_radius && s.file.guidance.spin);
     assert!(s.file.end.is_time_only());
@@ -75,17 +76,13 @@ fn invalid_values_name_their_field() {
         (MINIMAL.replace("duration_s = 1.0", "duration_s = 0.0"), "duration_s"),
         (MINIMAL.replace("name = \"t\"", "name = \" \""), "name"),
         (MINIMAL.replace("\"origin\"", "\"nowhere\""), "start_pose"),
-        (format!("{MINIMAL}[rates]\nguidance_hz = 300\n"), "rates.guidance_hz"),
+        (format!("{MINIMAL}[rates]\noperator_hz = 300\n"), "rates.operator_hz"),
         (format!("{MINIMAL}[rates]\nphysics_hz = 3\n"), "rates.physics_hz"),
-        (format!("{MINIMAL}[rates]\nbase_control_hz = 0\n"), "rates.base_control_hz"),
+        (format!("{MINIMAL}[rates]\noperator_hz = 0\n"), "rates.operator_hz"),
         (format!("{MINIMAL}[end]\nin_region = \"goal\"\n"), "end.in_region"),
         (
             format!("{MINIMAL}[guidance]\nk_f_m_per_ns = -1.0\n"),
             "guidance.k_f_m_per_ns",
-        ),
-        (
-            format!("{MINIMAL}[steering]\ncommand_timeout_s = 0.0\n"),
-            "steering.command_timeout_s",
         ),
         (format!("arm_home_rad = [0.0, 0.0]\n{MINIMAL}"), "arm_home_rad"),
         (
@@ -179,14 +176,41 @@ fn relative_world_paths_use_the_scenario_directory() {
 }
 
 #[test]
-fn unsupported_faults_are_reported_not_ignored() {
+fn controller_options_become_node_parameters_and_removed_keys_are_errors() {
     let s = Scenario::from_toml_str(
-        &format!("{MINIMAL}[[faults]]\nkind = \"joint_noise\"\nstd_rad = 0.001\n[[faults]]\nkind = \"can_drop\"\nfraction = 0.1\n"),
+        &format!(
+            "estimator_mode = \"exact\"\n{MINIMAL}[guidance]\nicr_zone = false\nspin = false\nk_f_m_per_ns = 0.05\nmapping = \"admittance\"\n[steering]\ncompensate_steer_rate = true\n"
+        ),
         None,
     )
     .unwrap();
-    let (field, kind, _) = s.unsupported_fault().unwrap();
-    assert_eq!((field.as_str(), kind), ("faults[1]", "can_drop"));
+    let p: Vec<(&str, &str)> = s.node_params().iter().map(|p| (p.node, p.name)).collect();
+    assert_eq!(
+        p,
+        [
+            ("guide", "estimator.mode"),
+            ("guide", "guidance.icr_zone_ratio"),
+            ("base", "limits.icr_zone_ratio"),
+            ("guide", "guidance.spin"),
+            ("guide", "guidance.k_f_m_per_ns"),
+            ("guide", "guidance.admittance.mass_kg"),
+            ("guide", "guidance.admittance.yaw_inertia_kgm2"),
+            ("guide", "guidance.mapping"),
+            ("base", "steering.compensate_steer_rate"),
+        ]
+    );
+    assert_eq!(s.node_params()[0].value, ParamValue::Text("exact".into()));
+    // The built-in runner's own options are gone: the base's watchdog and its handling of
+    // reorientations are the base node's, the controllers' rates the nodes' configs.
+    for removed in [
+        "[steering]\ncommand_timeout_s = 0.25\n",
+        "[steering]\nhold_command_while_reorienting = true\n",
+        "[rates]\nguidance_hz = 100\n",
+        "[rates]\narm_control_hz = 1000\n",
+    ] {
+        let e = Scenario::from_toml_str(&format!("{MINIMAL}{removed}"), None).unwrap_err();
+        assert!(e.to_string().contains("unknown field"), "{removed}: {e}");
+    }
 }
 
 #[test]
@@ -197,13 +221,11 @@ fn with_seed_changes_the_seed() {
 }
 
 #[test]
-fn device_bus_off_is_refused_by_the_builtin_runner_and_cuts_the_device_off_the_bus() {
+fn device_bus_off_cuts_the_device_off_the_bus() {
     let text = format!(
         "{MINIMAL}[[faults]]\nkind = \"device_bus_off\"\ncan_node = 10\nat_s = 0.5\nuntil_s = 0.8\n"
     );
     let s = Scenario::from_toml_str(&text, None).unwrap();
-    let (field, kind, _) = s.unsupported_fault().unwrap();
-    assert_eq!((field.as_str(), kind), ("faults[0]", "device_bus_off"));
     // On the simulated bus: frames from node 10 stop at 0.5 s, come back after 0.8 s.
     let mut hw = crate::hardware::SimHardware::new(&s, &["base"]).unwrap();
     let mut from_10 = [0u32; 3];

@@ -1,6 +1,6 @@
 //! The teleop node's pure core: evdev events → gamepad state → the paper's F710 mapping
-//! (`handguide_sim::people::f710_twist`, the same function the simulator's gamepad operator
-//! drives with: left stick x → yaw, right stick y → `ẋ`, right stick x → `ẏ`, 0.08 dead
+//! ([`f710::f710_twist`], the same function the simulator's gamepad operator drives
+//! with: left stick x → yaw, right stick y → `ẋ`, right stick x → `ẏ`, 0.08 dead
 //! zone rescaled, limits, zero unless the enable button is held).
 //!
 //! The node commands only while a gamepad is attached **and** its enable (deadman) button is
@@ -9,13 +9,19 @@
 //! old command. Publishing nothing hands the base back to the next source (the guide) within
 //! the base's watchdog; publishing zeros would keep teleop, the highest priority, in charge.
 
+mod event_loop;
+pub use event_loop::TeleopLoop;
+
+pub mod f710;
+pub mod input;
+
 use handguide_control::guidance::Twist2;
 use handguide_protocol::msg::ParamValue;
 use handguide_protocol::robot::VelocityLimits;
-use handguide_sim::people::{GamepadState, f710_twist};
 
-use super::evdev::{EV_ABS, EV_KEY, EV_SYN, RawEvent, SYN_DROPPED, SYN_REPORT};
-use crate::io::Counters;
+use self::f710::{GamepadState, f710_twist};
+use self::input::{EV_ABS, EV_KEY, EV_SYN, RawEvent, SYN_DROPPED, SYN_REPORT};
+use crate::inbox::Counters;
 use crate::params::{ParamError, Params, as_f64, check_range};
 
 /// Which evdev codes are which F710 control, and the axes' raw range.
@@ -54,6 +60,15 @@ impl Default for AxisMap {
 }
 
 impl AxisMap {
+    /// A `[−1, 1]` axis position as the raw value a device would report (the inverse of
+    /// [`AxisMap::normalise`] up to the raw resolution; out-of-range or non-finite positions
+    /// are clamped, NaN reads as centre).
+    pub fn raw(&self, v: f64) -> i32 {
+        let (lo, hi) = (f64::from(self.axis_min), f64::from(self.axis_max));
+        let v = if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
+        ((v + 1.0) * 0.5 * (hi - lo) + lo).round().clamp(lo, hi) as i32
+    }
+
     /// A raw axis value as `[−1, 1]`.
     pub fn normalise(&self, raw: i32) -> f64 {
         let (lo, hi) = (f64::from(self.axis_min), f64::from(self.axis_max));

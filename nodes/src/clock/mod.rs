@@ -1,11 +1,30 @@
 //! The node's clock, injected: wall time on the robot, the simulator's time in simulation.
 //! Message stamps, freshness checks and the watchdog all read it, never `Instant::now()`.
+//!
+//! - [`ClockKind`]: which one a node config asks for.
+//! - [`WallClock`], [`SimClockFollower`], [`ManualClock`]: the clocks.
+//! - [`lockstep`]: the simulator-driven clock that takes part in lockstep, and the
+//!   [`Ticker`](lockstep::Ticker) every node loop waits on (wall interval or lockstep).
+
+pub mod lockstep;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use handguide_protocol::msg::SimClock;
+use serde::Deserialize;
+
+/// Which clock the node reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockKind {
+    /// Wall time (the robot).
+    #[default]
+    Wall,
+    /// The simulator's `<ns>/sim/clock`.
+    Sim,
+}
 
 /// A source of time, ns.
 pub trait Clock: Send + Sync + std::fmt::Debug {
@@ -13,8 +32,8 @@ pub trait Clock: Send + Sync + std::fmt::Debug {
     fn now_ns(&self) -> u64;
 
     /// The lockstep tick source of a simulator-driven clock (taken once, by the node's
-    /// [`Ticker`](crate::sim_node::lockstep::Ticker)); `None` for every other clock.
-    fn tick_source(&self) -> Option<crate::sim_node::lockstep::TickSource> {
+    /// [`Ticker`](crate::clock::lockstep::Ticker)); `None` for every other clock.
+    fn tick_source(&self) -> Option<lockstep::TickSource> {
         None
     }
 }

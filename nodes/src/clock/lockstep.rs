@@ -7,9 +7,13 @@
 //! * Participants are ordered (data-flow order, [`DEFAULT_ORDER`]: arm, teleop, guide, base).
 //!   A node whose period divides `t_k` *steps* at `t_k` once it has heard `SimClock(t_k)`,
 //!   the acknowledgement of `t_k` from every live participant before it in the order, and of
-//!   the previous tick from every live participant after it. Its clock reads `t_k` from that
-//!   instant until its next step (so whatever it receives between steps is judged against
-//!   the same time, whatever the arrival order).
+//!   the previous tick from every live participant after it. Its clock moves to `t_k` when
+//!   its loop takes the step ([`Ticker::tick`] returns) and reads `t_k` until its next
+//!   step, so whatever it handles between two steps is judged against its last step's time,
+//!   whatever the arrival order: a message that arrives before the step is released (every
+//!   message published before the acknowledgements that release it) is handled first (the
+//!   node loops poll their subscribers before the ticker) at the previous step's time. The
+//!   in-process runner (`handguide_sim::runner`) delivers by the same rule.
 //! * When the step is over (the node loop asks for the next tick), it publishes
 //!   `SimTickDone(t_next − 1 ns)` on `<ns>/sim/tick_done/<node>`, `t_next` being its next
 //!   step time: an acknowledgement of `x` says "I have published everything I will publish
@@ -38,8 +42,9 @@ use zenoh::sample::SampleKind;
 use crate::clock::{Clock, SimClockFollower};
 use crate::io::{Counters, Publisher, decode_counted};
 
-/// The lockstep order of this stack's nodes (data flow: joints → estimates → commands).
-pub const DEFAULT_ORDER: [&str; 4] = ["arm", "teleop", "guide", "base"];
+/// The lockstep order of this stack's nodes (data flow: joints → gamepad → estimates →
+/// commands): the in-process runner's order.
+pub const DEFAULT_ORDER: [&str; 4] = handguide_sim::runner::LOCKSTEP_ORDER;
 
 enum Ctl {
     Register(u64),
@@ -52,6 +57,8 @@ enum Ctl {
 pub struct TickSource {
     release: mpsc::UnboundedReceiver<u64>,
     ctl: mpsc::UnboundedSender<Ctl>,
+    /// The node's clock, moved to a step's time when the loop takes the step.
+    clock: SimClockFollower,
 }
 
 impl std::fmt::Debug for Ctl {
@@ -164,7 +171,7 @@ impl Participant {
             if !self.ready(t) {
                 return;
             }
-            self.follower.advance_to(t);
+            // The clock moves when the node loop takes the step (`Ticker::tick`).
             self.in_step = Some(t);
             if self.release.send(t).is_err() {
                 return;
@@ -264,10 +271,11 @@ impl LockstepClock {
             }
         });
         Ok(Arc::new(LockstepClock {
-            now: follower,
+            now: follower.clone(),
             source: Mutex::new(Some(TickSource {
                 release: release_rx,
                 ctl: ctl_tx,
+                clock: follower,
             })),
         }))
     }
@@ -320,7 +328,10 @@ impl Ticker {
                     let _ = source.ctl.send(Ctl::Done(t));
                 }
                 match source.release.recv().await {
-                    Some(t) => *in_step = Some(t),
+                    Some(t) => {
+                        source.clock.advance_to(t);
+                        *in_step = Some(t);
+                    }
                     None => std::future::pending::<()>().await,
                 }
             }

@@ -64,7 +64,7 @@ pub enum MonitorEvent {
 ///
 /// ```
 /// use handguide_protocol::can::{DeviceFrame, Heartbeat, NodeId};
-/// use handguide_sim::devices::{HostMonitor, MonitorEvent};
+/// use handguide_cores::supervision::{HostMonitor, MonitorEvent};
 ///
 /// let node = NodeId::new(3).unwrap();
 /// let mut monitor = HostMonitor::new([node], 0);

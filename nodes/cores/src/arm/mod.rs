@@ -34,6 +34,10 @@
 //! restart, a stall) is reset and started again once its feedback is fresh, at most once per
 //! second; any other fault needs a person (the node only reports it).
 
+mod event_loop;
+pub use event_loop::ArmLoop;
+
+use crate::supervision::{HostMonitor, MonitorEvent};
 use handguide_control::impedance::{ImpedanceController, JointGains as ImpedanceGains};
 use handguide_control::kinematics::ArmModel;
 use handguide_protocol::can::heartbeat::HEARTBEAT_RATE_HZ;
@@ -45,9 +49,8 @@ use handguide_protocol::msg::diag::names;
 use handguide_protocol::msg::{ArmSide, EStop, EStopAction, JointState, ParamValue};
 use handguide_protocol::robot::RobotDescription;
 use handguide_protocol::{Header, NodeName};
-use handguide_sim::devices::{HostMonitor, MonitorEvent};
 
-use crate::io::Counters;
+use crate::inbox::Counters;
 use crate::params::{ParamError, Params, as_bool, as_f64, check_range};
 
 const MS: u64 = 1_000_000;

@@ -11,6 +11,11 @@
 //!   restarts from rest. A command is only ever computed from joint states that are fresh at
 //!   that step; nothing old is republished.
 
+mod event_loop;
+pub use event_loop::{GuideLoop, GuideOutput};
+
+pub mod statics;
+
 use handguide_control::estimator::Estimator;
 use handguide_control::estimator::{EstimatorMode, ForceEstimate};
 use handguide_control::guidance::{
@@ -21,7 +26,7 @@ use handguide_protocol::msg::{self, ArmSide, ArmWrench, JointState, ParamValue, 
 use handguide_protocol::robot::{JointRole, RobotDescription, VelocityLimits};
 use handguide_protocol::{Header, NodeName};
 
-use crate::io::Counters;
+use crate::inbox::Counters;
 use crate::params::{ParamError, Params, as_bool, as_f64, as_text, check_range};
 
 /// What the core needs besides the robot description.
@@ -422,7 +427,9 @@ impl Params for GuideCore {
                 c.limits.min_turning_radius_m = (r > 0.0).then_some(r);
             }
             "guidance.icr_zone_ratio" => {
-                c.limits.icr_zone_ratio = Some(check_range(name, as_f64(name, value)?, 0.0, 0.99)?)
+                // 0 turns the zone off (as the base's `limits.icr_zone_ratio`).
+                let r = check_range(name, as_f64(name, value)?, 0.0, 0.99)?;
+                c.limits.icr_zone_ratio = (r > 0.0).then_some(r);
             }
             "guidance.spin" => {
                 c.spin_tilt_threshold_rad = as_bool(name, value)?.then_some(self.spin_threshold_rad)

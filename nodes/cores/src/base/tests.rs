@@ -520,3 +520,66 @@ fn a_run_time_watchdog_keeps_the_stop_bound() {
             .is_err()
     );
 }
+
+/// The velocity each wheel's command asks of its contact point, from the description alone
+/// (contact point = steering axis + offset along the wheel's left normal).
+fn contact_velocities(out: &BaseOutput) -> Vec<([f64; 2], [f64; 2])> {
+    let robot = RobotDescription::irl1();
+    out.commands
+        .iter()
+        .zip(&robot.base.wheels)
+        .map(|(c, w)| {
+            let (s, co) = c.steer_rad.sin_cos();
+            let p = [
+                w.steer_axis_xy_m[0] - s * w.contact_offset_m,
+                w.steer_axis_xy_m[1] + co * w.contact_offset_m,
+            ];
+            (p, [c.drive_mps * co, c.drive_mps * s])
+        })
+        .collect()
+}
+
+#[test]
+fn a_pure_yaw_command_rotates_on_the_spot_and_a_turn_while_moving_keeps_the_radius() {
+    // Pure yaw, 0.3 rad/s, from teleop (the gamepad's turn stick): once the wheels have
+    // steered, every contact point moves as the rigid body turning about its centre,
+    // ω × p, with no translation.
+    let mut c = core();
+    let mut t = 0;
+    let mut last = None;
+    for k in 0..400u64 {
+        c.on_cmd(&cmd(CmdSource::Teleop, k, t, 0.0, 0.3), t);
+        let out = c.step(t);
+        assert_safe(&c, &out);
+        last = Some(out);
+        t += P;
+    }
+    let out = last.unwrap();
+    assert_eq!(out.mode, SteeringMode::Driving, "{out:?}");
+    for (p, v) in contact_velocities(&out) {
+        let rigid = [-0.3 * p[1], 0.3 * p[0]];
+        assert!(
+            (v[0] - rigid[0]).abs() < 1e-6 && (v[1] - rigid[1]).abs() < 1e-6,
+            "contact {p:?} moves {v:?}, rotation on the spot asks {rigid:?}"
+        );
+    }
+    // A turn while translating stays governed by the 0.35 m radius: 0.1 m/s with 0.5 rad/s
+    // asked becomes 0.1 / 0.35 rad/s about an ICR 0.35 m to the left.
+    let mut c = core();
+    let mut t = 0;
+    let mut last = None;
+    for k in 0..400u64 {
+        c.on_cmd(&cmd(CmdSource::Guide, k, t, 0.1, 0.5), t);
+        last = Some(c.step(t));
+        t += P;
+    }
+    let out = last.unwrap();
+    let w = 0.1 / 0.35;
+    for (p, v) in contact_velocities(&out) {
+        let rigid = [0.1 - w * p[1], w * p[0]];
+        assert!(
+            (v[0] - rigid[0]).abs() < 1e-6 && (v[1] - rigid[1]).abs() < 1e-6,
+            "contact {p:?} moves {v:?}, the radius-limited turn asks {rigid:?}"
+        );
+    }
+}

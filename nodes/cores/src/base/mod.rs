@@ -8,9 +8,12 @@
 //!   `now − t_ref ≤ timeout(source)`, with `t_ref = min(receive time, header stamp)` so a
 //!   delayed message cannot extend its own life. The live source with the highest
 //!   [`CmdSource::priority`] is obeyed; the others are ignored, not summed.
-//! - **Limits**: the obeyed command goes through [`TwistLimits`] (speed, yaw rate, ICR zone,
-//!   turning radius), then the [`SteeringController`] (rate and acceleration limits,
-//!   reorientation state machine).
+//! - **Limits**: the obeyed command goes through [`TwistLimits::apply_command`] (speed, yaw
+//!   rate, ICR zone, turning radius), then the [`SteeringController`] (rate and acceleration
+//!   limits, reorientation state machine). A command with no translation and a yaw rate is
+//!   a deliberate rotation on the spot (the spin gesture, the gamepad's turn stick): the
+//!   turning-radius limit governs turns while translating and never applies to it
+//!   (docs/PROTOCOL.md, "Rotation on the spot").
 //! - **Watchdog**: when no source is live, the wheels must be at zero speed quickly. The
 //!   controller's own drive-acceleration limit (0.8 m/s² on IRL-1) would take ~0.6 s from
 //!   full speed, so the watchdog stop bypasses it: headings frozen, every wheel speed scaled
@@ -48,6 +51,9 @@
 //!   before encoding, and encoding refuses what does not fit the frame; on any refusal the
 //!   whole batch is replaced by a stop (zero speed, last sent headings).
 
+mod event_loop;
+pub use event_loop::{BaseLoop, BaseStepOut};
+
 use handguide_control::guidance::{Twist2, TwistLimits};
 use handguide_control::steering::{
     Odometry, Pose2, SteeringConfig, SteeringController, SteeringGeometry, SteeringState,
@@ -65,7 +71,7 @@ use handguide_protocol::msg::{
 use handguide_protocol::robot::RobotDescription;
 use handguide_protocol::{Header, NodeName};
 
-use crate::io::Counters;
+use crate::inbox::Counters;
 use crate::params::{ParamError, Params, as_bool, as_f64, check_range};
 
 const MS: u64 = 1_000_000;
@@ -568,7 +574,7 @@ impl BaseCore {
             }
         } else {
             let cmd = match live {
-                Some((_, twist)) => self.config.limits.apply(twist, false).0,
+                Some((_, twist)) => self.config.limits.apply_command(twist).0,
                 None => Twist2::ZERO,
             };
             if live.is_some() {
