@@ -5,8 +5,8 @@
 //!  Stopped ──────────────────────────────▶ Driving ───────────────────────────────▶ Decelerating
 //!     ▲  │ heading change > threshold        │  ▲ zero command, wheels moving ───────────▶ │
 //!     │  ▼                                   │  │                                          │
-//!     │ Reorienting ◀────────────────────────┘  └── command needs no reorientation ────────┤
-//!     │   │  (wheels stopped, change > threshold)         (and is clear of the range edges)│
+//!     │ Reorienting ◀────────────────────────┘  └── every change ≤ threshold − hysteresis ─┤
+//!     │   │  (wheels stopped, change > threshold)            (and clear of the range edges)│
 //!     │   └── committed headings arrived ──▶ Driving        wheels stopped: Reorienting ◀──┘
 //!     │       (or, if the latest command needs it: a new, counted Reorienting)
 //!     └──────────── zero command (from Reorienting / Decelerating once stopped / Driving)
@@ -30,12 +30,13 @@
 //!
 //! A reorientation is needed when some wheel's target is more than
 //! [`SteeringConfig::reorientation_threshold_rad`] (default 90°) of steering travel away from
-//! its heading: with the nearest-candidate choice that only happens when the continuous
+//! its heading. With the flip-and-reverse policy and rule 4 below that means the wheel has
+//! *no* admissible angle within the threshold, which only happens when the continuous
 //! solution left the steering range (the nearest admissible angle of a line is otherwise
 //! never more than 90° away). Each such event while the wheels turn counts one
 //! reorientation stop.
 //!
-//! ## Committed reorientations and range-edge hysteresis
+//! ## Committed reorientations, range-edge and threshold hysteresis
 //!
 //! A line near ±75° or ±105° sits where the range overlaps itself (±105° spans π + 30°):
 //! just on one side it has two admissible angles π apart, just on the other only one. Jitter
@@ -59,15 +60,48 @@
 //!    lasts at most `(π + edge_margin_rad) / max_steer_rate` (2.2 s on IRL-1).
 //!    [`SteerBranchPolicy::NearestToHome`] is memoryless, so its targets are committed as
 //!    they are (a different branch would only be undone at the next evaluation).
-//! 3. **Edge margin on resuming.** Decelerating for a reorientation returns to Driving only
-//!    for a command that needs no reorientation *and* whose every target is at least the
-//!    margin inside its range; otherwise the stop is carried out (and rule 2 moves the wheel
-//!    off the edge). Without this, the line crossing ±75° every other step counted a new stop
-//!    each time.
+//! 3. **Hysteresis and edge margin on resuming.** Once a reorientation stop is counted, the
+//!    deceleration returns to Driving only for a command that every wheel reaches with at
+//!    most `reorientation_threshold_rad − reorientation_hysteresis_rad` of steering travel
+//!    (90° − 15° = 75° by default, [`SteeringConfig::reorientation_hysteresis_rad`]) *and*
+//!    whose every target is at least the edge margin inside its range; otherwise the stop is
+//!    carried out (and rule 2 moves the wheel off the edge). Without the edge margin the line
+//!    crossing ±75° every other step counted a new stop each time; without the hysteresis a
+//!    command jittering around 90° from the wheels did (a target 91.6° away counts a stop,
+//!    the next sample's 88.3° abandons it, the next counts again: 3 stops in 0.1 s in the
+//!    case CI found). A deceleration for a zero command is not a counted stop and resumes for
+//!    any command that needs no reorientation.
+//! 4. **No continuation beyond the threshold.** The branch hysteresis of
+//!    [`SteerBranchPolicy::Continuous`] keeps the continuation of the previous target while
+//!    it is at most `hysteresis_rad` (10°) farther from the heading than the other
+//!    admissible angle, so it could keep a target 90–100° away when the other angle of the
+//!    same line is within 90°, and force a stop the nearest choice would not need. A wheel
+//!    whose target is beyond the reorientation threshold therefore takes the nearest
+//!    admissible angle instead when that one is within the threshold (flip-and-reverse
+//!    policy only: [`SteerBranchPolicy::NearestToHome`] keeps its home-nearest choice and
+//!    its extra reorientations). The wheel then steers toward that angle, which makes it the
+//!    nearer and so the sticky one.
 //!
-//! Driving itself is unchanged: a wheel may drive on an angle close to its limit, and the
-//! first time jitter pushes its line out of range costs one stop, after which rules 2 and 3
-//! keep it on the clear branch.
+//! Why this bounds the cost of jitter: Decelerating holds the headings, so while a counted
+//! stop decelerates only the command moves. Say it jitters every rolling line by at most
+//! ±j. The wheel that forced the stop had no admissible angle within the threshold `T`
+//! (rule 4). An angle of a branch that was in range then moves with its line, by at most
+//! 2j, so it cannot come within `T − h` if the hysteresis `h > 2j`; an angle that was out of
+//! range and has entered it since is within 2j of its limit, so not clear of the edge if the
+//! edge margin is ≥ 2j. The stop is therefore carried out; rule 2 commits every wheel (or
+//! leaves it) at least the margin inside its range, where its branch survives the jitter,
+//! and on arrival every wheel is within 2j of its line, far from `T`: at most one stop per
+//! change of nominal command. The defaults (`h` = 15°, margin 10°) hold for j up to 5°,
+//! which the property test `jitter_around_the_threshold_costs_one_stop_per_segment_at_most`
+//! checks. (With `NearestToHome` a stop can still be abandoned and counted again where the
+//! home-nearest choice flips between the two angles.)
+//!
+//! Driving itself is unchanged: a wheel may drive on an angle close to its limit or close to
+//! the threshold, and the first time jitter pushes its line out of range or beyond the
+//! threshold costs one stop, after which rules 2 and 3 keep it on the clear branch. The price
+//! of the hysteresis: a command turned more than 90° from the wheels and, before they have
+//! stopped, back to between 75° and 90° from them has its stop carried out (the wheels stop
+//! and reorient at standstill) where they used to drive on while steering.
 
 use super::geometry::{SteeringGeometry, WHEEL_COUNT, WheelGeometry};
 use super::kinematics::{
@@ -130,10 +164,22 @@ pub struct SteeringConfig {
     /// command whose every target is this far inside. See the module docs.
     #[serde(default = "default_edge_margin_rad")]
     pub edge_margin_rad: f64,
+    /// Hysteresis on `reorientation_threshold_rad` (default 15°, must be in `[0, threshold)`):
+    /// a reorientation stop, once counted, is only abandoned for a command every wheel
+    /// reaches with at most `threshold − this` of steering travel (75° by default), so
+    /// command jitter of up to half this around the threshold cannot count a stop, abandon
+    /// it and count the next one. It must exceed the jitter's peak-to-peak swing of a rolling
+    /// line (±5° needs > 10°). See the module docs.
+    #[serde(default = "default_reorientation_hysteresis_rad")]
+    pub reorientation_hysteresis_rad: f64,
 }
 
 fn default_edge_margin_rad() -> f64 {
     10f64.to_radians()
+}
+
+fn default_reorientation_hysteresis_rad() -> f64 {
+    15f64.to_radians()
 }
 
 impl Default for SteeringConfig {
@@ -149,6 +195,7 @@ impl Default for SteeringConfig {
             zero_linear_mps: 1e-4,
             zero_angular_radps: 1e-4,
             edge_margin_rad: default_edge_margin_rad(),
+            reorientation_hysteresis_rad: default_reorientation_hysteresis_rad(),
         }
     }
 }
@@ -210,7 +257,14 @@ impl SteeringConfig {
         let z = self.zero_angular_radps;
         check("zero_angular_radps", z >= 0.0, z, ">= 0")?;
         let m = self.edge_margin_rad;
-        check("edge_margin_rad", m >= 0.0, m, ">= 0")
+        check("edge_margin_rad", m >= 0.0, m, ">= 0")?;
+        let h = self.reorientation_hysteresis_rad;
+        check(
+            "reorientation_hysteresis_rad",
+            h >= 0.0 && h < t,
+            h,
+            "in [0, reorientation_threshold_rad)",
+        )
     }
 }
 
@@ -364,13 +418,15 @@ impl SteeringController {
             self.drive_mps = [0.0; WHEEL_COUNT];
         }
         let targets = (self.state != SteeringState::EStopped && !self.is_zero(&cmd)).then(|| {
-            wheel_targets(
+            let mut t = wheel_targets(
                 &self.geometry,
                 &cmd,
                 &self.steer_rad,
                 &self.previous_target_rad,
                 self.config.branch_policy,
-            )
+            );
+            self.prefer_within_threshold(&cmd, &mut t);
+            t
         });
         self.transition(targets.as_ref());
         // While reorienting the branch memory is the committed targets (set by `commit`).
@@ -476,6 +532,48 @@ impl SteeringController {
         self.previous_target_rad = self.committed_rad;
     }
 
+    /// Rule 4 of the module docs: with the flip-and-reverse policy, a wheel whose target (the
+    /// continuation kept by the branch hysteresis) is more than the reorientation threshold
+    /// away from its heading takes the nearest admissible angle of the same line instead if
+    /// that one is within the threshold. A reorientation is then needed only when some wheel
+    /// has no admissible angle within the threshold at all.
+    fn prefer_within_threshold(&self, cmd: &Twist2, targets: &mut [WheelTarget; WHEEL_COUNT]) {
+        if !matches!(
+            self.config.branch_policy,
+            SteerBranchPolicy::Continuous { .. }
+        ) {
+            return;
+        }
+        let limit = self.config.reorientation_threshold_rad;
+        for ((w, t), s) in self
+            .geometry
+            .wheels()
+            .iter()
+            .zip(targets)
+            .zip(self.steer_rad)
+        {
+            if !t.heading_defined || (t.steer_rad - s).abs() <= limit {
+                continue;
+            }
+            let within = candidate_steer_angles(w, t.steer_rad)
+                .filter(|c| (c - s).abs() <= limit)
+                .min_by(|a, b| (a - s).abs().total_cmp(&(b - s).abs()));
+            if let Some(c) = within {
+                t.steer_rad = c;
+                t.drive_mps = drive_speed_mps(w, cmd, c);
+            }
+        }
+    }
+
+    /// A counted reorientation stop may be abandoned for these targets (rule 3 of the module
+    /// docs): every wheel is within `reorientation_threshold_rad − reorientation_hysteresis_rad`
+    /// of its target and every target is clear of the range edges.
+    fn may_abandon_stop(&self, targets: &[WheelTarget; WHEEL_COUNT]) -> bool {
+        let resume_below =
+            self.config.reorientation_threshold_rad - self.config.reorientation_hysteresis_rad;
+        self.max_error(targets) <= resume_below && self.clear_of_range_edges(targets)
+    }
+
     /// Every wheel's target is at least `edge_margin_rad` inside its range (or undefined):
     /// jitter of the command within that margin cannot force a flip.
     fn clear_of_range_edges(&self, targets: &[WheelTarget; WHEEL_COUNT]) -> bool {
@@ -529,11 +627,10 @@ impl SteeringController {
             }
             (Driving | Decelerating, Some(t)) => {
                 // A deceleration for a reorientation is abandoned only for a command that
-                // jitter at a range edge cannot immediately turn back into one.
+                // jitter cannot immediately turn back into one: well within the threshold
+                // (hysteresis) and clear of the range edges.
                 let resume = !needs_reorientation
-                    && (self.state == Driving
-                        || !self.stop_counted
-                        || self.clear_of_range_edges(t));
+                    && (self.state == Driving || !self.stop_counted || self.may_abandon_stop(t));
                 if resume {
                     self.enter_driving();
                 } else if needs_reorientation && self.moving() {
@@ -1086,11 +1183,172 @@ mod tests {
         assert_at_exact_solution(&c, &cmd);
     }
 
+    /// A translation at 0.3 m/s along `deg`.
+    fn along_deg(deg: f64) -> Twist2 {
+        let d = deg.to_radians();
+        Twist2::new(0.3 * d.cos(), 0.3 * d.sin(), 0.0)
+    }
+
+    #[test]
+    fn a_counted_stop_is_abandoned_only_well_within_the_threshold() {
+        use SteeringState::*;
+        let threshold_deg = SteeringConfig::default()
+            .reorientation_threshold_rad
+            .to_degrees();
+        let resume_deg = threshold_deg
+            - SteeringConfig::default()
+                .reorientation_hysteresis_rad
+                .to_degrees();
+        // Driving along 30°, then along −70°: 100° of travel (110° is out of range), a stop.
+        // Then, still decelerating, along −57° (87°: within the threshold, not within
+        // 90° − 15°) or −40° (70°); both lines are far inside the range.
+        for (back_deg, abandoned) in [(-57.0, false), (-40.0, true)] {
+            let travel = 30.0 - back_deg;
+            assert_eq!(travel <= resume_deg, abandoned);
+            assert!(travel < threshold_deg);
+            let mut c = controller(SteeringConfig::default());
+            run(&mut c, along_deg(30.0), 300);
+            assert_at_exact_solution(&c, &along_deg(30.0));
+            let outs = run(&mut c, along_deg(-70.0), 3);
+            assert!(outs.iter().all(|o| o.state == Decelerating), "{outs:?}");
+            assert_eq!(c.reorientation_stops(), 1);
+            let outs = run(&mut c, along_deg(back_deg), 400);
+            let mut phases: Vec<SteeringState> = outs.iter().map(|o| o.state).collect();
+            phases.dedup();
+            if abandoned {
+                assert_eq!(phases, vec![Driving], "{back_deg}°");
+                assert_eq!(c.reorientations(), 0);
+            } else {
+                // Carried out: the wheels stop, reorient at standstill, drive on.
+                assert_eq!(
+                    phases,
+                    vec![Decelerating, Reorienting, Driving],
+                    "{back_deg}°"
+                );
+                assert_eq!(c.reorientations(), 1);
+            }
+            assert_eq!(c.reorientation_stops(), 1, "{back_deg}°");
+            assert_at_exact_solution(&c, &along_deg(back_deg));
+        }
+    }
+
+    #[test]
+    fn a_continuation_beyond_the_threshold_gives_way_to_an_angle_within_it() {
+        let mut c = controller(SteeringConfig::default());
+        run(&mut c, along_deg(0.0), 300);
+        // One step along 89°: within the threshold, the wheels start steering to +89°.
+        run(&mut c, along_deg(89.0), 1);
+        assert!(c.steer_rad().iter().all(|s| *s > 0.0));
+        // Now along 92°: the continuation +92° is 91.1° away, the other angle −88° 88.9°.
+        // The branch hysteresis alone would keep +92° (within 10° of −88°) and stop; the
+        // wheels take −88° and steer on instead.
+        let cmd = along_deg(92.0);
+        let s = c.steer_rad()[0];
+        let prev = [89f64.to_radians(); 4];
+        let kept = wheel_targets(
+            c.geometry(),
+            &cmd,
+            c.steer_rad(),
+            &prev,
+            c.config().branch_policy,
+        );
+        assert!((kept[0].steer_rad.to_degrees() - 92.0).abs() < 1e-9);
+        assert!(kept[0].steer_rad - s > c.config().reorientation_threshold_rad);
+        let outs = run(&mut c, cmd, 400);
+        assert!(outs.iter().all(|o| o.state == SteeringState::Driving));
+        assert_eq!((c.reorientation_stops(), c.reorientations()), (0, 0));
+        assert!(
+            c.steer_rad()
+                .iter()
+                .all(|s| (s.to_degrees() + 88.0).abs() < 1e-9)
+        );
+        assert_at_exact_solution(&c, &cmd);
+    }
+
+    #[test]
+    fn the_threshold_hysteresis_is_validated() {
+        let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
+        let t = SteeringConfig::default().reorientation_threshold_rad;
+        for (h, ok) in [
+            (0.0, true),
+            (0.5 * t, true),
+            (t, false),
+            (-0.1, false),
+            (f64::NAN, false),
+        ] {
+            let cfg = SteeringConfig {
+                reorientation_hysteresis_rad: h,
+                ..SteeringConfig::default()
+            };
+            assert_eq!(SteeringController::new(g.clone(), cfg).is_ok(), ok, "{h}");
+        }
+        // The threshold cannot be set at or below the hysteresis either.
+        let mut c = controller(SteeringConfig::default());
+        let cfg = SteeringConfig {
+            reorientation_threshold_rad: SteeringConfig::default().reorientation_hysteresis_rad,
+            ..SteeringConfig::default()
+        };
+        assert!(c.set_config(cfg).is_err());
+    }
+
     /// A nominal command: rotation about an ICR, or translation along a direction.
     #[derive(Debug, Clone, Copy)]
     enum Nominal {
-        About { icr: [f64; 2], yaw_radps: f64 },
-        Along { dir_rad: f64, speed_mps: f64 },
+        About {
+            icr: [f64; 2],
+            yaw_radps: f64,
+        },
+        Along {
+            dir_rad: f64,
+            speed_mps: f64,
+        },
+        /// Resolved when the segment starts ([`resolve`]): wheel `wheel`'s rolling line at
+        /// its heading then + 90° + `offset_rad`, i.e. right at the reorientation threshold,
+        /// by a translation at `speed_mps` or, with `about = Some((rho_m, yaw_radps))`, a
+        /// rotation about an ICR `rho_m` from that wheel's axis.
+        Across {
+            wheel: usize,
+            offset_rad: f64,
+            speed_mps: f64,
+            about: Option<(f64, f64)>,
+        },
+    }
+
+    /// Distance from `icr` to the nearest steering axis.
+    fn icr_clearance_m(c: &SteeringController, icr: [f64; 2]) -> f64 {
+        c.geometry()
+            .wheels()
+            .iter()
+            .map(|w| (w.steer_axis_in_base_m - Vector2::new(icr[0], icr[1])).norm())
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// [`Nominal::Across`] made concrete from the controller's headings (a rotation whose ICR
+    /// would come within 0.3 m of a steering axis becomes the translation along the same
+    /// line); the others as they are.
+    fn resolve(n: Nominal, c: &SteeringController) -> Nominal {
+        let Nominal::Across {
+            wheel,
+            offset_rad,
+            speed_mps,
+            about,
+        } = n
+        else {
+            return n;
+        };
+        let line = c.steer_rad()[wheel] + FRAC_PI_2 + offset_rad;
+        if let Some((rho, w)) = about {
+            let a = c.geometry().wheels()[wheel].steer_axis_in_base_m;
+            let k = rho * w.signum();
+            let icr = [a.x - k * line.sin(), a.y + k * line.cos()];
+            if icr_clearance_m(c, icr) >= 0.3 {
+                return Nominal::About { icr, yaw_radps: w };
+            }
+        }
+        Nominal::Along {
+            dir_rad: line,
+            speed_mps,
+        }
     }
 
     /// Lines near the ends of the range overlap (±75°, ±105°), where branches appear and
@@ -1131,7 +1389,7 @@ mod tests {
             "ICR at least 0.3 m from every steering axis",
             move |n| match n {
                 Nominal::About { icr, .. } => far(icr),
-                Nominal::Along { .. } => true,
+                Nominal::Along { .. } | Nominal::Across { .. } => true,
             },
         );
         let translation = (edge_line(), 0.1..0.4f64)
@@ -1139,30 +1397,80 @@ mod tests {
         prop_oneof![3 => rotation, 1 => translation]
     }
 
-    /// The nominal command with seeded jitter: the ICR moved up to 7 mm in each axis (each
-    /// wheel's line by < 2°), the direction by up to 2°, the speeds by up to 10 %.
-    fn jittered(n: Nominal, rng: &mut rand_chacha::ChaCha8Rng) -> Twist2 {
+    /// How the commands of [`check_jittery`] are jittered around the nominal one.
+    #[derive(Debug, Clone, Copy)]
+    enum Jitter {
+        /// The ICR moved up to 7 mm in each axis (each wheel's line by < 2°), the direction
+        /// by up to 2°, the speeds by up to 10 % (the draws the CI case was found with).
+        Legacy,
+        /// Every wheel's rolling line moved by at most `amp_rad` either way: the direction of
+        /// a translation by up to `amp_rad`, the ICR of a rotation anywhere within
+        /// `ρ sin(amp_rad)` of its nominal place (ρ: its distance to the nearest steering
+        /// axis); the speeds by up to 10 %. `extreme`: the translation's direction always
+        /// at ±`amp_rad`, the ICR always on that circle, so the lines swing from one end of
+        /// the band to the other far more often than with uniform draws.
+        Lines { amp_rad: f64, extreme: bool },
+    }
+
+    /// The (resolved) nominal command with seeded jitter (see [`Jitter`]).
+    fn jittered(
+        c: &SteeringController,
+        n: Nominal,
+        jitter: Jitter,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Twist2 {
         use rand::Rng;
         let gain = rng.random_range(0.9..1.1);
-        match n {
-            Nominal::About { icr, yaw_radps } => {
+        match (n, jitter) {
+            (Nominal::About { icr, yaw_radps }, Jitter::Legacy) => {
                 let dx = rng.random_range(-0.007..0.007);
                 let dy = rng.random_range(-0.007..0.007);
                 about([icr[0] + dx, icr[1] + dy], yaw_radps * gain)
             }
-            Nominal::Along { dir_rad, speed_mps } => {
+            (Nominal::Along { dir_rad, speed_mps }, Jitter::Legacy) => {
                 let d = dir_rad + rng.random_range(-2.0..2.0f64).to_radians();
                 Twist2::new(speed_mps * gain * d.cos(), speed_mps * gain * d.sin(), 0.0)
             }
+            (Nominal::About { icr, yaw_radps }, Jitter::Lines { amp_rad, extreme }) => {
+                let r_max = icr_clearance_m(c, icr) * amp_rad.sin();
+                let r = if extreme {
+                    r_max
+                } else {
+                    r_max * rng.random_range(0.0..=1.0f64).sqrt()
+                };
+                let phi = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                about(
+                    [icr[0] + r * phi.cos(), icr[1] + r * phi.sin()],
+                    yaw_radps * gain,
+                )
+            }
+            (Nominal::Along { dir_rad, speed_mps }, Jitter::Lines { amp_rad, extreme }) => {
+                let e = if extreme {
+                    if rng.random_bool(0.5) {
+                        amp_rad
+                    } else {
+                        -amp_rad
+                    }
+                } else {
+                    rng.random_range(-amp_rad..=amp_rad)
+                };
+                let d = dir_rad + e;
+                Twist2::new(speed_mps * gain * d.cos(), speed_mps * gain * d.sin(), 0.0)
+            }
+            (Nominal::Across { .. }, _) => unreachable!("resolved at the segment start"),
         }
     }
 
     /// The body of [`jittery_commands_never_hold_the_wheels_in_reorienting`], shared with
-    /// the regression test of the case CI found.
+    /// [`jitter_around_the_threshold_costs_one_stop_per_segment_at_most`] and the regression
+    /// test of the case CI found. Per segment: no stretch in Reorienting longer than a
+    /// reorientation may take, Driving (and moving) at its end, at most one reorientation
+    /// stop, and every stop counted carried out (a reorientation follows it).
     fn check_jittery(
         start: [f64; 4],
         segments: &[Nominal],
         seed: u64,
+        jitter: Jitter,
     ) -> Result<(), TestCaseError> {
         use rand::SeedableRng;
         let g = SteeringGeometry::from_description(&RobotDescription::irl1().base).unwrap();
@@ -1181,6 +1489,8 @@ mod tests {
         // Steps since the controller last was Driving.
         let mut not_driving = 0usize;
         for (k, n) in segments.iter().enumerate() {
+            let n = &resolve(*n, &c);
+            let (stops0, reorientations0) = (c.reorientation_stops(), c.reorientations());
             // Driving on near a range limit is allowed, and the first jitter sample that
             // pushes the line out of range costs one stop (see the module docs): that may
             // come in the segment's last seconds, too late to finish within it. The stop
@@ -1192,7 +1502,8 @@ mod tests {
                 if i >= 500 && settled {
                     break;
                 }
-                let out = c.step(&jittered(*n, &mut rng), DT);
+                let cmd = jittered(&c, *n, jitter, &mut rng);
+                let out = c.step(&cmd, DT);
                 streak = if out.state == SteeringState::Reorienting {
                     streak + 1
                 } else {
@@ -1217,12 +1528,23 @@ mod tests {
                 n,
                 not_driving
             );
+            prop_assert!(
+                c.drive_mps().iter().any(|u| u.abs() > 1e-3),
+                "segment {k} {n:?}: Driving at {:?} m/s",
+                c.drive_mps()
+            );
             let most = k as u64 + 1;
             prop_assert!(
                 c.reorientation_stops() <= most && c.reorientations() <= most,
                 "segment {k}: {} stops, {} reorientations",
                 c.reorientation_stops(),
                 c.reorientations()
+            );
+            let stops = c.reorientation_stops() - stops0;
+            let reorientations = c.reorientations() - reorientations0;
+            prop_assert!(
+                stops <= 1 && stops <= reorientations,
+                "segment {k} {n:?}: {stops} stops, {reorientations} reorientations"
             );
         }
         Ok(())
@@ -1239,17 +1561,84 @@ mod tests {
             segments in prop::collection::vec(nominal(), 1..4),
             seed in any::<u64>(),
         ) {
-            check_jittery(start, &segments, seed)?;
+            check_jittery(start, &segments, seed, Jitter::Legacy)?;
+        }
+    }
+
+    /// Segments that put some wheel's line right at the reorientation threshold from its
+    /// heading (± 8°), by a translation or a rotation.
+    fn across() -> impl Strategy<Value = Nominal> {
+        let yaw = (0.15..0.5f64, any::<bool>()).prop_map(|(w, neg)| if neg { -w } else { w });
+        (
+            0usize..4,
+            -8.0..8.0f64,
+            0.1..0.4f64,
+            prop::option::of((0.3..2.0f64, yaw)),
+        )
+            .prop_map(|(wheel, o, speed_mps, about)| Nominal::Across {
+                wheel,
+                offset_rad: o.to_radians(),
+                speed_mps,
+                about,
+            })
+    }
+
+    /// Two translations: the first leaves the wheels about 90° (± 6°) from a line at a
+    /// range edge (±75°, ±105°, ± 4°), the second drives along that line: the threshold and
+    /// the range edge at once (the case CI found: −164° then −76°).
+    fn edge_pair() -> impl Strategy<Value = Vec<Nominal>> {
+        let edge = prop_oneof![Just(75.0), Just(-75.0), Just(105.0), Just(-105.0)];
+        (edge, -6.0..6.0f64, -4.0..4.0f64, 0.1..0.4f64, 0.1..0.4f64).prop_map(
+            |(e, o1, o2, v1, v2): (f64, f64, f64, f64, f64)| {
+                vec![
+                    Nominal::Along {
+                        dir_rad: (e - 90.0 + o1).to_radians(),
+                        speed_mps: v1,
+                    },
+                    Nominal::Along {
+                        dir_rad: (e + o2).to_radians(),
+                        speed_mps: v2,
+                    },
+                ]
+            },
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        /// Issue 11, point 4: under any command jitter of up to ±5° of every rolling line
+        /// (uniform, or always at the full amplitude), a segment costs at most one
+        /// reorientation stop, which is carried out (never counted, abandoned and counted
+        /// again), from any headings, with segments anywhere, at the range edges, right at
+        /// the reorientation threshold from the wheels, or both.
+        #[test]
+        fn jitter_around_the_threshold_costs_one_stop_per_segment_at_most(
+            start in prop::array::uniform4(-1.8326..=1.8326f64),
+            segments in prop::collection::vec(
+                prop_oneof![
+                    2 => nominal().prop_map(|n| vec![n]),
+                    2 => across().prop_map(|n| vec![n]),
+                    1 => edge_pair(),
+                ],
+                1..4,
+            ).prop_map(|v| v.concat()),
+            amp_deg in prop_oneof![Just(5.0), 0.5..5.0f64],
+            extreme in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let jitter = Jitter::Lines { amp_rad: amp_deg.to_radians(), extreme };
+            check_jittery(start, &segments, seed, jitter)?;
         }
     }
 
     /// A case the property test found in CI (session 2): driving along −164° then along
-    /// −76° (near the wheels' range overlap) with ±2° jitter costs 3 reorientation stops and
-    /// no reorientation in the second segment: decelerations for a reorientation that the
-    /// next jitter sample abandons, three times. A known defect of the range-edge
-    /// hysteresis, not fixed yet; kept here so it is reproducible (`--ignored`).
+    /// −76° (near the wheels' range overlap) with ±2° jitter cost 3 reorientation stops and
+    /// no reorientation in the second segment. The wheels sat at ~15°, the line's two angles,
+    /// −7x° and 10x°, both about 90° away, the 10x° one appearing and vanishing with the
+    /// jitter at the +105° limit: a sample whose target was 91.6° away counted a stop, the
+    /// next one's 88.3° abandoned it, three times in 0.1 s. Fixed by rules 3 (threshold
+    /// hysteresis) and 4 of the module docs: one stop, carried out.
     #[test]
-    #[ignore = "known defect: range-edge jitter can cost several aborted stops (see the doc comment)"]
     fn regression_range_edge_jitter_costs_one_stop_at_most() {
         let segments = [
             Nominal::Along {
@@ -1261,7 +1650,7 @@ mod tests {
                 speed_mps: 0.1,
             },
         ];
-        check_jittery([0.0; 4], &segments, 11530871345720142518).unwrap();
+        check_jittery([0.0; 4], &segments, 11530871345720142518, Jitter::Legacy).unwrap();
     }
 
     fn wild() -> impl Strategy<Value = f64> {
