@@ -16,10 +16,10 @@ use std::time::Duration;
 use handguide::base::{BaseNodeConfig, run_base_node};
 use handguide::can_backend::LoopbackBackend;
 use handguide::clock::{Clock, WallClock};
-use handguide::guide::statics::pose_under_pull;
 use handguide::guide::{GuideNodeConfig, run_guide_node};
 use handguide::runtime::{NodeContext, ShutdownTrigger, shutdown_pair};
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
+use handguide_cores::guide::statics::pose_under_pull;
 use handguide_protocol::can::{AnyFrame, WheelCommand, decode_any};
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
@@ -433,6 +433,97 @@ async fn base_stops_within_200ms_when_the_guide_is_killed() {
     );
     stop.store(true, Ordering::SeqCst);
     publisher.await.unwrap();
+    base.trigger.trigger();
+    base.task.await.unwrap();
+}
+
+/// The velocity each wheel command asks of its contact point (from the robot description:
+/// contact = steering axis + offset along the wheel's left normal), in `{B}`.
+fn contact_velocities(cmds: &[WheelCommand; 4]) -> Vec<([f64; 2], [f64; 2])> {
+    let robot = RobotDescription::irl1();
+    cmds.iter()
+        .zip(&robot.base.wheels)
+        .map(|(c, w)| {
+            let (s, co) = c.steer_rad.sin_cos();
+            let p = [
+                w.steer_axis_xy_m[0] - s * w.contact_offset_m,
+                w.steer_axis_xy_m[1] + co * w.contact_offset_m,
+            ];
+            (p, [c.drive_mps * co, c.drive_mps * s])
+        })
+        .collect()
+}
+
+/// The spin gesture through the guide and base nodes: the left arm raised above the spin
+/// threshold with its pan joint deflected by a push, the right arm at rest. The guide
+/// commands a pure rotation from the pan torque; the base turns it into wheel commands whose
+/// contact-point velocities are those of the rigid body turning about its centre, in the
+/// direction of the pan torque, with no translation.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_raised_arm_pushed_sideways_turns_the_base_on_the_spot() {
+    let clock = Arc::new(WallClock::new());
+    let hub_port = free_loopback_port().unwrap();
+    let base_port = free_loopback_port().unwrap();
+    let guide_port = free_loopback_port().unwrap();
+    let hub = node_session(hub_port, &[]).await;
+    let cmds = cmd_watch(&hub, clock.clone()).await;
+    let wrenches = wrench_watch(&hub).await;
+    let (base, batches) = start_base(base_port, &[hub_port], clock.clone()).await;
+    let guide = start_guide(guide_port, &[hub_port, base_port], clock.clone()).await;
+    let robot = RobotDescription::irl1();
+    let raised = 1.3;
+    assert!(raised > robot.guidance.spin_tilt_threshold_rad);
+    let rest: Vec<f64> = robot
+        .arms
+        .right
+        .joints
+        .iter()
+        .map(|j| j.impedance.neutral_rad)
+        .collect();
+    let poses: Poses = Arc::new(Mutex::new([
+        Some(pose(ArmSide::Left, raised, [0.0, -10.0, 0.0])),
+        Some(rest),
+    ]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let publisher = arm_publisher(hub.clone(), clock.clone(), poses, stop.clone());
+    wait_until("base turning", Duration::from_secs(10), || {
+        batches
+            .lock()
+            .unwrap()
+            .last()
+            .is_some_and(|b| b.max_speed() > 0.01)
+    })
+    .await;
+    // Let the wheels steer to their tangential headings.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+
+    let cmd = cmds.lock().unwrap().last().unwrap().1.clone();
+    let pan_torque = wrenches
+        .lock()
+        .unwrap()
+        .iter()
+        .rev()
+        .find(|w| w.side == ArmSide::Left)
+        .unwrap()
+        .pan_torque_nm;
+    println!("spin: pan torque {pan_torque:.3} N·m → guide command {cmd:?}");
+    assert_eq!((cmd.x_mps, cmd.y_mps), (0.0, 0.0));
+    assert!(cmd.yaw_radps.abs() > 0.01, "{cmd:?}");
+    assert_eq!(cmd.yaw_radps.signum(), pan_torque.signum());
+    let batch = *batches.lock().unwrap().last().unwrap();
+    let w = cmd.yaw_radps;
+    for (p, v) in contact_velocities(&batch.cmds) {
+        let rigid = [-w * p[1], w * p[0]];
+        // The wheel frames carry the speed to 1 mm/s.
+        assert!(
+            (v[0] - rigid[0]).abs() < 2e-3 && (v[1] - rigid[1]).abs() < 2e-3,
+            "contact {p:?} moves {v:?}; turning on the spot at {w} rad/s asks {rigid:?}"
+        );
+    }
+    stop.store(true, Ordering::SeqCst);
+    publisher.await.unwrap();
+    guide.trigger.trigger();
+    guide.task.await.unwrap();
     base.trigger.trigger();
     base.task.await.unwrap();
 }

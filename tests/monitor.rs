@@ -25,9 +25,8 @@ use handguide_protocol::{Header, NodeName, codec};
 use handguide_sim::runner::Runner;
 use handguide_sim::scenario::Scenario;
 
-#[path = "support/rrd.rs"]
-mod rrd;
-use rrd::{get, read_rrd, temp_rrd};
+mod support;
+use support::rrd::{get, read_rrd, temp_rrd};
 
 fn max(v: &[f64]) -> f64 {
     v.iter().copied().fold(f64::NEG_INFINITY, f64::max)

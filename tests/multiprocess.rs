@@ -9,13 +9,13 @@
 
 #![allow(missing_docs, clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+mod support;
 
 use std::time::{Duration, Instant};
 
-use common::{NodeProc, Robot, differences, read_summary};
 use handguide_protocol::codec;
 use handguide_protocol::msg::{BaseState, CmdSource, CmdVel};
+use support::{NodeProc, Robot, differences, read_summary};
 use zenoh::sample::SampleKind;
 
 const SHORT: &str = "sim/scenarios/mp-pull-left-short.toml";
@@ -51,7 +51,7 @@ fn multiprocess_run(test: &str, ns: &str, scenario: &str, seed: u64) -> serde_js
 
 /// The same run embedded (`handguide sim`, one process).
 fn embedded_run(test: &str, scenario: &str, seed: u64) -> serde_json::Value {
-    let dir = common::scratch(test);
+    let dir = support::scratch(test);
     let summary = dir.join("summary.json");
     let seed = seed.to_string();
     let summary_arg = summary.display().to_string();

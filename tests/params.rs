@@ -9,11 +9,11 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use handguide::clock::{Clock, WallClock};
-use handguide::guide::statics::pose_under_pull;
 use handguide::guide::{GuideNodeConfig, run_guide_node};
 use handguide::params::set_request;
 use handguide::runtime::{NodeContext, shutdown_pair};
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
+use handguide_cores::guide::statics::pose_under_pull;
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::{ArmSide, CmdSource, CmdVel, JointState, ParamReply, ParamValue};

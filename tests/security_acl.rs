@@ -1,4 +1,4 @@
-//! DESIGN §9: "only the torso's identity may publish motion commands to the base; tests prove
+//! docs/DESIGN.md §9: "only the torso's identity may publish motion commands to the base; tests prove
 //! an unauthorised peer is refused". Real Zenoh sessions over TLS with mutual authentication
 //! on 127.0.0.1, the deployment configs of `deploy/zenoh/secure/`, certificates made at test
 //! time by `deploy/pki/gen-certs.sh`.

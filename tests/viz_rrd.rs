@@ -10,9 +10,8 @@ use handguide::viz::{self, VizConfig, paths};
 use handguide_sim::runner::RunSummary;
 use handguide_sim::scenario::Scenario;
 
-#[path = "support/rrd.rs"]
-mod rrd;
-use rrd::{Entity, read_rrd, temp_rrd};
+mod support;
+use support::rrd::{Entity, read_rrd, temp_rrd};
 
 fn record(scenario: &Scenario, name: &str, config: &VizConfig) -> (RunSummary, PathBuf, u64) {
     let path = temp_rrd(name);
@@ -179,11 +178,10 @@ fn snapshot_rate_sets_the_number_of_poses() {
     let _ = std::fs::remove_file(&path);
 }
 
-/// The whole doorway run (about 31 s simulated), kept for the viewer and for the screenshot
-/// in docs/VISUALISATION.md:
-/// `HANDGUIDE_RRD=doorway.rrd cargo test --release --test viz_rrd -- --ignored`.
+/// The whole doorway run (about 31 s simulated, through the node cores in process) recorded
+/// and read back; also what the screenshot in docs/VISUALISATION.md is made from:
+/// `HANDGUIDE_RRD=doorway.rrd cargo test --test viz_rrd full_doorway_run` keeps the file.
 #[test]
-#[ignore = "a full doorway run; writes $HANDGUIDE_RRD (default: the target tmp dir)"]
 fn full_doorway_run() {
     let scenario = Scenario::builtin("doorway").unwrap();
     let path =

@@ -340,3 +340,74 @@ pub async fn run_embedded_with(
         monitor,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use handguide_cores::inbox::FreshnessWindow;
+    use handguide_protocol::robot::RobotDescription;
+    use handguide_sim::runner::StackConfig;
+
+    const MS: u64 = 1_000_000;
+
+    fn window(max_age_ms: u64, max_future_ms: u64) -> FreshnessWindow {
+        FreshnessWindow {
+            max_age_ns: max_age_ms * MS,
+            max_future_ns: max_future_ms * MS,
+        }
+    }
+
+    /// The in-process runner's cores are configured as the nodes are by default (what
+    /// `handguide sim` runs) and by the simulation configs (`deploy/nodes/*-sim.toml`, what
+    /// the multi-process run starts): one stack, whichever way it runs.
+    #[test]
+    fn the_runners_cores_are_configured_as_the_nodes() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        std::env::set_current_dir(root).unwrap();
+        let robot = RobotDescription::irl1();
+        let s = StackConfig::default();
+        let d = |f: &str| root.join("deploy/nodes").join(f);
+        for arm in [
+            ArmNodeConfig::default(),
+            ArmNodeConfig::load(&d("arm-sim.toml")).unwrap(),
+        ] {
+            assert_eq!(arm.core_config().unwrap(), s.arm);
+            assert_eq!(
+                window(arm.max_age_ms, arm.max_future_ms),
+                s.arm_estop_window
+            );
+        }
+        for guide in [
+            GuideNodeConfig::default(),
+            GuideNodeConfig::load(&d("guide-sim.toml")).unwrap(),
+        ] {
+            assert_eq!(guide.core_config().unwrap(), s.guide);
+            assert_eq!(guide.max_future_ms * MS, s.guide_max_future_ns);
+        }
+        for base in [
+            BaseNodeConfig::default(),
+            BaseNodeConfig::load(&d("base-sim.toml")).unwrap(),
+        ] {
+            assert_eq!(
+                base.core_config(&robot).unwrap(),
+                handguide_cores::base::BaseCoreConfig::for_robot(&robot).unwrap()
+            );
+            assert_eq!(window(base.max_age_ms, base.max_future_ms), s.base_window);
+            assert_eq!(base.robot().unwrap(), robot);
+        }
+        for teleop in [
+            TeleopNodeConfig::default(),
+            TeleopNodeConfig::load(&d("teleop-sim.toml")).unwrap(),
+        ] {
+            assert_eq!(teleop.period_ns().unwrap(), s.teleop_period_ns);
+            assert_eq!(teleop.idle_timeout_ms, 0);
+            assert_eq!(teleop.axes, handguide_cores::teleop::AxisMap::default());
+        }
+        assert_eq!(
+            TeleopNodeConfig::load(&d("teleop-sim.toml"))
+                .unwrap()
+                .device,
+            "sim"
+        );
+    }
+}

@@ -44,7 +44,7 @@ impl std::fmt::Display for ArmSide {
     }
 }
 
-/// What a joint does in the force estimator (paper section II, DESIGN §4).
+/// What a joint does in the force estimator (paper section II, docs/DESIGN.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum JointRole {

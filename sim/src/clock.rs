@@ -1,15 +1,14 @@
 //! Simulated time.
 //!
-//! The simulator owns time: [`SimClock`] counts integer nanoseconds and is advanced by the
+//! The simulator owns time: [`StepClock`] counts integer nanoseconds and is advanced by the
 //! runner in fixed steps (1 ms at the default 1 kHz physics rate), never by the wall clock,
 //! so a run is reproducible bit for bit and can go as fast as the host allows. Integer
 //! nanoseconds keep every rate divider exact (no accumulated floating-point drift: step
 //! 1 000 000 is at exactly 1000 s).
 //!
-//! Code that needs "now" takes a [`Clock`]: the runner's [`SimClock`] in simulation,
-//! [`WallClock`] on the robot. When the nodes run against the simulator, they will be driven
-//! by the simulated time the simulator publishes (over Zenoh, with the nodes); this module
-//! only defines the clock and the trait they will read it through.
+//! The nodes have clocks of their own (`handguide::clock`: wall time on the robot, the
+//! simulator's time in simulation, taken from the `SimClock` messages this clock's time is
+//! published in, or handed over by the in-process runner).
 
 /// A source of the current time in nanoseconds since an arbitrary, fixed epoch.
 pub trait Clock {
@@ -25,9 +24,9 @@ pub trait Clock {
 /// The simulator's clock: integer nanoseconds from 0, advanced in fixed steps.
 ///
 /// ```
-/// use handguide_sim::clock::{Clock, SimClock};
+/// use handguide_sim::clock::{Clock, StepClock};
 ///
-/// let mut clock = SimClock::new(1_000_000).unwrap(); // 1 kHz
+/// let mut clock = StepClock::new(1_000_000).unwrap(); // 1 kHz
 /// assert_eq!(clock.now_ns(), 0);
 /// for _ in 0..1500 {
 ///     clock.advance();
@@ -37,7 +36,7 @@ pub trait Clock {
 /// assert_eq!(clock.now_s(), 1.5);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct SimClock {
+pub struct StepClock {
     now_ns: u64,
     step_ns: u64,
     steps: u64,
@@ -48,13 +47,13 @@ pub struct SimClock {
 #[error("the clock step must be at least 1 ns")]
 pub struct ZeroStep;
 
-impl SimClock {
-    /// A clock at 0 that advances by `step_ns` per [`SimClock::advance`].
+impl StepClock {
+    /// A clock at 0 that advances by `step_ns` per [`StepClock::advance`].
     pub fn new(step_ns: u64) -> Result<Self, ZeroStep> {
         if step_ns == 0 {
             return Err(ZeroStep);
         }
-        Ok(SimClock {
+        Ok(StepClock {
             now_ns: 0,
             step_ns,
             steps: 0,
@@ -93,36 +92,9 @@ impl SimClock {
     }
 }
 
-impl Clock for SimClock {
+impl Clock for StepClock {
     fn now_ns(&self) -> u64 {
         self.now_ns
-    }
-}
-
-/// The host's monotonic clock, for code shared between the robot and the simulator.
-#[derive(Debug, Clone, Copy)]
-pub struct WallClock {
-    epoch: std::time::Instant,
-}
-
-impl WallClock {
-    /// A clock whose epoch is now.
-    pub fn new() -> Self {
-        WallClock {
-            epoch: std::time::Instant::now(),
-        }
-    }
-}
-
-impl Default for WallClock {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Clock for WallClock {
-    fn now_ns(&self) -> u64 {
-        u64::try_from(self.epoch.elapsed().as_nanos()).unwrap_or(u64::MAX)
     }
 }
 
@@ -132,30 +104,23 @@ mod tests {
 
     #[test]
     fn zero_step_is_refused() {
-        assert_eq!(SimClock::new(0), Err(ZeroStep));
-        assert_eq!(SimClock::with_rate_hz(0), Err(ZeroStep));
+        assert_eq!(StepClock::new(0), Err(ZeroStep));
+        assert_eq!(StepClock::with_rate_hz(0), Err(ZeroStep));
     }
 
     #[test]
     fn rates_become_integer_steps() {
-        assert_eq!(SimClock::with_rate_hz(1000).unwrap().step_ns(), 1_000_000);
-        assert_eq!(SimClock::with_rate_hz(3).unwrap().step_ns(), 333_333_333);
+        assert_eq!(StepClock::with_rate_hz(1000).unwrap().step_ns(), 1_000_000);
+        assert_eq!(StepClock::with_rate_hz(3).unwrap().step_ns(), 333_333_333);
     }
 
     #[test]
     fn a_million_steps_land_exactly() {
-        let mut c = SimClock::with_rate_hz(1000).unwrap();
+        let mut c = StepClock::with_rate_hz(1000).unwrap();
         for _ in 0..1_000_000 {
             c.advance();
         }
         assert_eq!(c.now_ns(), 1_000_000_000_000);
         assert_eq!(c.now_s(), 1000.0);
-    }
-
-    #[test]
-    fn wall_clock_is_monotonic() {
-        let c = WallClock::new();
-        let a = c.now_ns();
-        assert!(c.now_ns() >= a);
     }
 }

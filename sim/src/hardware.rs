@@ -42,10 +42,10 @@ use rand_chacha::ChaCha8Rng;
 use crate::arm_plant::{ArmPlant, ArmPlantParams, ExternalForce};
 use crate::base_plant::{BasePlant, WheelActual, WheelCommand};
 use crate::canbus::{BusConfig, BusStats, CanBus, FaultConfig, NodeId as BusNode, StampedFrame};
-use crate::clock::{Clock, SimClock};
+use crate::clock::{Clock, StepClock};
 use crate::devices::{DeviceSet, DeviceSetConfig, JointSensors, WheelSensors};
 use crate::people::{GamepadOperator, GamepadState, Guide, ScriptedForces, SimulatedF710};
-use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario};
+use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario, StickSegment};
 use crate::summary::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
 use crate::world::{BodyCircle, Clearance, Pose2, World};
 
@@ -63,7 +63,14 @@ pub(crate) struct ArmBody {
 pub(crate) enum OperatorState {
     Guide(Box<Guide>),
     Gamepad(Box<GamepadOperator>),
-    Scripted { forces: ScriptedForces, end_s: f64 },
+    Scripted {
+        forces: ScriptedForces,
+        end_s: f64,
+    },
+    Sticks {
+        segments: Vec<StickSegment>,
+        end_s: f64,
+    },
 }
 
 #[derive(Default)]
@@ -118,7 +125,7 @@ pub(crate) struct Physics {
     pub(crate) dt_s: f64,
     pub(crate) duration_ns: u64,
     pub(crate) operator_div: u64,
-    pub(crate) clock: SimClock,
+    pub(crate) clock: StepClock,
     pub(crate) world: World,
     pub(crate) footprint: Footprint,
     pub(crate) arms: [ArmBody; 2],
@@ -142,7 +149,7 @@ impl Physics {
         let robot = &scenario.robot;
         let file = &scenario.file;
         let rates = file.rates;
-        let clock = SimClock::with_rate_hz(rates.physics_hz).map_err(|e| RunError::Setup {
+        let clock = StepClock::with_rate_hz(rates.physics_hz).map_err(|e| RunError::Setup {
             what: "clock".into(),
             message: e.to_string(),
         })?;
@@ -180,6 +187,10 @@ impl Physics {
                 GamepadOperator::new(*params, path_points(path)?, scenario.seed)
                     .map_err(|e| setup("gamepad operator")(e.to_string()))?,
             )),
+            Operator::Sticks { segments } => OperatorState::Sticks {
+                end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
+                segments: segments.clone(),
+            },
             Operator::Scripted { segments } => OperatorState::Scripted {
                 end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
                 forces: ScriptedForces::new(segments.clone())
@@ -246,6 +257,12 @@ impl Physics {
             OperatorState::Scripted { forces, .. } => {
                 self.force_world = forces.forces_at(t_s, &pose);
             }
+            OperatorState::Sticks { segments, .. } => {
+                self.force_world = [None; 2];
+                if k.is_multiple_of(self.operator_div) {
+                    gamepad = Some(StickSegment::state_at(segments, t_s));
+                }
+            }
             OperatorState::Gamepad(op) => {
                 self.force_world = [None; 2];
                 if k.is_multiple_of(self.operator_div) {
@@ -277,7 +294,7 @@ impl Physics {
         match &self.operator {
             OperatorState::Guide(g) => g.progress(),
             OperatorState::Gamepad(op) => op.progress(),
-            OperatorState::Scripted { end_s, .. } => {
+            OperatorState::Scripted { end_s, .. } | OperatorState::Sticks { end_s, .. } => {
                 if *end_s > 0.0 {
                     (self.clock.now_s() / end_s).min(1.0)
                 } else {
@@ -291,7 +308,9 @@ impl Physics {
         match &self.operator {
             OperatorState::Guide(g) => g.finished(),
             OperatorState::Gamepad(op) => op.finished(),
-            OperatorState::Scripted { end_s, .. } => self.clock.now_s() >= *end_s,
+            OperatorState::Scripted { end_s, .. } | OperatorState::Sticks { end_s, .. } => {
+                self.clock.now_s() >= *end_s
+            }
         }
     }
 
@@ -815,7 +834,7 @@ impl SimHardware {
     }
 
     /// The simulator's clock.
-    pub fn clock(&self) -> &SimClock {
+    pub fn clock(&self) -> &StepClock {
         &self.phys.clock
     }
 

@@ -51,7 +51,7 @@ use handguide_protocol::{Header, NodeName};
 use nalgebra::Vector3;
 
 use crate::base_plant::{BasePlant, WheelActual};
-use crate::clock::SimClock;
+use crate::clock::StepClock;
 use crate::hardware::SimHardware;
 use crate::scenario::Scenario;
 use crate::world::{Clearance, Pose2, World};
@@ -104,7 +104,7 @@ impl Default for StackConfig {
             guide_max_future_ns: 20 * MS,
             base_window: window,
             teleop_period_ns: 20 * MS,
-            teleop_window: window,
+            teleop_window: handguide_cores::teleop::SIM_GAMEPAD_WINDOW,
         }
     }
 }
@@ -321,7 +321,7 @@ impl Runner {
     }
 
     /// The simulator's clock.
-    pub fn clock(&self) -> &SimClock {
+    pub fn clock(&self) -> &StepClock {
         self.hw.clock()
     }
 

@@ -78,6 +78,10 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         "pull-sideways",
         include_str!("../scenarios/pull-sideways.toml"),
     ),
+    (
+        "turn-in-place-stick",
+        include_str!("../scenarios/turn-in-place-stick.toml"),
+    ),
 ];
 
 /// The worlds that can be named instead of given as a path: `doorway` (the paper's,
@@ -437,6 +441,53 @@ pub enum OperatorSpec {
         /// The force segments.
         segments: Vec<ForceSegment>,
     },
+    /// The simulated gamepad's sticks from a script, the enable button held during each
+    /// segment and released between them (through the teleop node like the gamepad).
+    Sticks {
+        /// The stick segments.
+        segments: Vec<StickSegment>,
+    },
+}
+
+/// The sticks of the simulated gamepad over `[start_s, end_s)`, each axis in `[−1, 1]`
+/// (x positive to the right, y positive pushed forward), the enable button held.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StickSegment {
+    /// Start, s.
+    pub start_s: f64,
+    /// End, s.
+    pub end_s: f64,
+    /// Left stick x (the paper's mapping: yaw rate, left turns left).
+    #[serde(default)]
+    pub left_x: f64,
+    /// Right stick x (lateral speed, right moves right).
+    #[serde(default)]
+    pub right_x: f64,
+    /// Right stick y (forward speed).
+    #[serde(default)]
+    pub right_y: f64,
+}
+
+impl StickSegment {
+    /// The gamepad state of a script at `t_s`: the active segment's sticks with enable
+    /// held, or everything released.
+    pub fn state_at(segments: &[StickSegment], t_s: f64) -> crate::people::GamepadState {
+        use crate::people::GamepadState;
+        match segments.iter().find(|s| t_s >= s.start_s && t_s < s.end_s) {
+            Some(s) => {
+                let mut g = GamepadState {
+                    enable: true,
+                    ..GamepadState::RELEASED
+                };
+                g.axes[GamepadState::LEFT_X] = s.left_x;
+                g.axes[GamepadState::RIGHT_X] = s.right_x;
+                g.axes[GamepadState::RIGHT_Y] = s.right_y;
+                g
+            }
+            None => GamepadState::RELEASED,
+        }
+    }
 }
 
 fn default_path() -> String {
@@ -657,15 +708,21 @@ pub enum Operator {
         /// The segments.
         segments: Vec<ForceSegment>,
     },
+    /// Scripted gamepad sticks.
+    Sticks {
+        /// The segments.
+        segments: Vec<StickSegment>,
+    },
 }
 
 impl Operator {
-    /// `guide`, `gamepad` or `scripted`.
+    /// `guide`, `gamepad`, `scripted` or `sticks`.
     pub fn kind(&self) -> &'static str {
         match self {
             Operator::Guide { .. } => "guide",
             Operator::Gamepad { .. } => "gamepad",
             Operator::Scripted { .. } => "scripted",
+            Operator::Sticks { .. } => "sticks",
         }
     }
 }
@@ -898,6 +955,9 @@ impl Scenario {
                     params,
                 }
             }
+            OperatorSpec::Sticks { segments } => Operator::Sticks {
+                segments: segments.clone(),
+            },
             OperatorSpec::Scripted { segments } => {
                 for (i, s) in segments.iter().enumerate() {
                     let f = format!("operator.segments[{i}]");
@@ -911,6 +971,25 @@ impl Scenario {
                 }
             }
         };
+        if let OperatorSpec::Sticks { segments } = &file.operator {
+            for (i, s) in segments.iter().enumerate() {
+                let f = format!("operator.segments[{i}]");
+                window(&f, s.start_s, s.end_s)?;
+                for (name, v) in [
+                    ("left_x", s.left_x),
+                    ("right_x", s.right_x),
+                    ("right_y", s.right_y),
+                ] {
+                    finite(&format!("{f}.{name}"), v)?;
+                    if !(-1.0..=1.0).contains(&v) {
+                        return Err(invalid(
+                            format!("{f}.{name}"),
+                            format!("must be in [-1, 1], is {v}"),
+                        ));
+                    }
+                }
+            }
+        }
         if let Operator::Scripted { segments } = &operator {
             ScriptedForces::new(segments.clone()).map_err(people_error("operator.segments"))?;
         }
@@ -965,18 +1044,22 @@ impl Scenario {
     }
 
     /// The run-time parameters this scenario's controller options set, in order (see
-    /// [`NodeParam`]): the estimator mode always; the guidance and steering options where
-    /// they differ from the nodes' defaults. The ICR zone and the minimum turning radius are
-    /// mitigations both guidance and the base apply, so turning one off sets both nodes.
+    /// [`NodeParam`]): each option that differs from the nodes' defaults (an option at its
+    /// default sets nothing, so a scenario of defaults runs against any node configuration,
+    /// secured ones included). The ICR zone and the minimum turning radius are mitigations
+    /// both guidance and the base apply, so turning one off sets both nodes.
     pub fn node_params(&self) -> Vec<NodeParam> {
         let f = &self.file;
         let g = &f.guidance;
-        let mut v = vec![NodeParam {
-            node: "guide",
-            name: "estimator.mode",
-            value: ParamValue::Text(f.estimator_mode.param_word().into()),
-        }];
+        let mut v = Vec::new();
         let mut p = |node, name, value| v.push(NodeParam { node, name, value });
+        if f.estimator_mode != EstimatorModeSpec::Paper {
+            p(
+                "guide",
+                "estimator.mode",
+                ParamValue::Text(f.estimator_mode.param_word().into()),
+            );
+        }
         if !g.min_turning_radius {
             p(
                 "guide",

@@ -2,8 +2,6 @@
 //! tests/monitor.rs: per entity path, static and temporal rows, `sim_time` values, timelines,
 //! component descriptors, texts, translations and scalars.
 
-#![allow(dead_code)]
-
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::BufReader;

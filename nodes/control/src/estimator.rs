@@ -1,5 +1,5 @@
 //! Force estimation from the deflections of a compliant arm's joint springs (paper section
-//! II, with the corrections of DESIGN §4 and those for IRL-1's compliant shoulder roll).
+//! II, with the corrections of docs/DESIGN.md §4 and those for IRL-1's compliant shoulder roll).
 //! `docs/ESTIMATOR.md` has the derivations, the measured errors of every mode and the
 //! validity rules.
 //!
@@ -41,7 +41,7 @@
 //! # Modes
 //!
 //! - [`EstimatorMode::Paper`] (default): the paper's virtual spring (eqs. 3-4) for `a`, eq. 6
-//!   (signed and divided by its moment arm, DESIGN §4.3) for `s`. On the 4-DOF arm the roll
+//!   (signed and divided by its moment arm, docs/DESIGN.md §4.3) for `s`. On the 4-DOF arm the roll
 //!   joint enters through the geometry (the measured pose) and one correction: with the roll
 //!   deflected the side force bends the elbow too (`e_S ≠ 0`), which the printed method reads
 //!   as a stretch of the arm (a 10 N side pull came out as (−4.2, 7.0) N); the virtual spring

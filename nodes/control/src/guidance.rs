@@ -20,7 +20,7 @@
 //!    mappings below are linear, so summing wrenches equals summing per-arm commands.
 //! 4. **Deadband** on the summed force magnitude and torque magnitude ([`DeadbandShape`]).
 //! 5. **Mapping** ([`VelocityMapping`]):
-//!    - linear, eq. 9 with the typo corrected (DESIGN §4.5):
+//!    - linear, eq. 9 with the typo corrected (docs/DESIGN.md §4.5):
 //!      `ẋ = k_f f_Bx`, `ẏ = k_f f_By`, `θ̇ = k_τ τ_Bz`;
 //!    - admittance, per axis `M v̇ + D v = F`, discretised exactly for a force held over the
 //!      step (zero-order hold): `v ← a v + (1 − a) F / D`, `a = exp(−D dt / M)`. Its steady
@@ -715,7 +715,7 @@ fn classify(a: &ArmGuidanceInput, c: &GuidanceConfig) -> ArmStatus {
     }
 }
 
-/// Eq. 9 corrected (DESIGN §4.5): `ẋ = k_f f_Bx`, `ẏ = k_f f_By`, `θ̇ = k_τ τ_Bz`.
+/// Eq. 9 corrected (docs/DESIGN.md §4.5): `ẋ = k_f f_Bx`, `ẏ = k_f f_By`, `θ̇ = k_τ τ_Bz`.
 pub fn linear_law(w: &PlanarWrench, k_f_m_per_ns: f64, k_tau_rad_per_nms: f64) -> Twist2 {
     Twist2::new(
         k_f_m_per_ns * w.fx_n,
@@ -821,7 +821,7 @@ mod tests {
         assert!(close(out.twist.x_mps, 0.24));
         assert_eq!(out.twist.yaw_radps, 0.0);
         assert_eq!(out.arms, [ArmStatus::Guiding, ArmStatus::Guiding]);
-        // One arm alone: forward and clockwise (DESIGN §4.7).
+        // One arm alone: forward and clockwise (docs/DESIGN.md §4.7).
         let out = g.step(&[arm(4.0, 0.0, -1.2), ArmGuidanceInput::INVALID], 0.01);
         assert!(out.twist.x_mps > 0.0 && out.twist.yaw_radps < 0.0);
     }

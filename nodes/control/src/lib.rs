@@ -7,7 +7,7 @@
 //! - [`kinematics`]: modified-DH forward kinematics, geometric Jacobian.
 //! - [`dynamics`]: gravity torques from link masses.
 //! - [`impedance`]: the joint-space impedance law with gravity compensation.
-//! - [`estimator`]: virtual-spring and exact force estimation (paper section II, DESIGN §4).
+//! - [`estimator`]: virtual-spring and exact force estimation (paper section II, docs/DESIGN.md §4).
 //! - [`guidance`]: wrench to base velocity (eq. 9 corrected, admittance), limits, ICR zone.
 //! - [`steering`]: AZIMUT-3 four-wheel steering, reorientation state machine, odometry.
 

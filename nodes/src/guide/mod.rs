@@ -4,13 +4,10 @@
 //! - [`core`]: the pure logic ([`GuideCore`]): staleness, estimation, guidance, parameters.
 //! - [`config`]: the node's config file.
 //! - [`node`]: the thin async shell over Zenoh.
-//! - [`statics`]: the pose of an arm under a steady pull (ground truth for tests and tools).
 
 pub mod config;
 pub mod node;
 
 pub use config::GuideNodeConfig;
-pub use handguide_cores::guide::{
-    GuideCore, GuideCoreConfig, GuideLoop, GuideOutput, GuideStep, statics,
-};
+pub use handguide_cores::guide::{GuideCore, GuideCoreConfig, GuideLoop, GuideOutput, GuideStep};
 pub use node::{GuideExit, run_guide_node};

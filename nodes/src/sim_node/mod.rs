@@ -169,10 +169,13 @@ async fn set_node_params(
             .timeout(Duration::from_secs(5))
             .await
             .map_err(NodeError::zenoh)?;
-        let reply = replies
-            .recv_async()
-            .await
-            .map_err(|_| NodeError::Config(format!("{}: no answer", what())))?;
+        let reply = replies.recv_async().await.map_err(|_| {
+            NodeError::Config(format!(
+                "{}: no answer (is the node running in this namespace, and does its \
+                     access control let the simulator set its parameters?)",
+                what()
+            ))
+        })?;
         match reply.result() {
             Ok(sample) => {
                 let r: ParamReply = codec::decode(&sample.payload().to_bytes())

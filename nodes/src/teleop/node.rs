@@ -4,8 +4,7 @@
 
 use std::time::Duration;
 
-use handguide_cores::inbox::FreshnessWindow;
-use handguide_cores::teleop::{TeleopCore, TeleopLoop};
+use handguide_cores::teleop::{SIM_GAMEPAD_WINDOW, TeleopCore, TeleopLoop};
 use handguide_protocol::msg::{CmdSource, CmdVel};
 use tokio::sync::mpsc;
 
@@ -99,10 +98,7 @@ pub async fn run_teleop_node(
     let idle = (config.idle_timeout_ms > 0).then(|| config.idle_timeout_ms * MS);
     let mut teleop = TeleopLoop::new(
         TeleopCore::new(config.axes, robot.limits, idle),
-        FreshnessWindow {
-            max_age_ns: 100 * MS,
-            max_future_ns: 20 * MS,
-        },
+        SIM_GAMEPAD_WINDOW,
     );
     let clock = ctx.clock.clone();
     let mut shell = NodeShell::open(

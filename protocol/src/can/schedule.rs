@@ -42,7 +42,7 @@ use super::timing;
 use super::wheel::{WheelCommand, WheelFeedback};
 use crate::robot::RobotDescription;
 
-/// The load the schedule must stay under (DESIGN §6).
+/// The load the schedule must stay under (docs/DESIGN.md §6).
 pub const MAX_LOAD_FRACTION: f64 = 0.70;
 /// The chosen command/feedback exchange rate, Hz (see the module docs).
 pub const DEFAULT_EXCHANGE_RATE_HZ: f64 = 200.0;

@@ -110,7 +110,7 @@ mod tests {
 
     #[test]
     fn design_brief_figures() {
-        // DESIGN §6: 111 bits, 135 with worst-case stuffing, ~7,400 frames/s at 1 Mbps.
+        // docs/DESIGN.md §6: 111 bits, 135 with worst-case stuffing, ~7,400 frames/s at 1 Mbps.
         assert_eq!(unstuffed_frame_bits(8), 111);
         assert_eq!(worst_case_frame_bits(8), 135);
         assert_eq!(1_000_000 / worst_case_frame_bits(8), 7407);

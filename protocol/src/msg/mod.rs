@@ -1,4 +1,4 @@
-//! Every message handguide publishes on Zenoh (DESIGN §3), one file per concept.
+//! Every message handguide publishes on Zenoh (docs/DESIGN.md §3), one file per concept.
 //!
 //! All values are SI with the unit in the field name; frames are named where they matter
 //! (`force_base_n` is in `{B}`). Every message starts with a [`Header`] and implements

@@ -1,5 +1,5 @@
 //! `<ns>/torso/arm/<side>/wrench`: the force a person applies at one arm's gripper, as the
-//! guide node estimates it (paper section II, DESIGN §4).
+//! guide node estimates it (paper section II, docs/DESIGN.md §4).
 
 use serde::{Deserialize, Serialize};
 

@@ -36,7 +36,7 @@
 //! `Operational` with an enabled command drives the actuator; every other case is the safe
 //! state. Leaving `Fault` always takes an explicit reset **and** start: commands that resume
 //! after a timeout are counted in [`ModuleCounters::rx_ignored`] and do nothing, so a host
-//! that comes back must re-enable deliberately (DESIGN §9: a node comes back stopped). The
+//! that comes back must re-enable deliberately (docs/DESIGN.md §9: a node comes back stopped). The
 //! command watchdog is armed by the first command after entering `Operational` (a host's
 //! heartbeat may precede its first command by a heartbeat period).
 //!
@@ -53,7 +53,7 @@
 //!
 //! * Command timeout **50 ms** (both kinds, [`DEFAULT_COMMAND_TIMEOUT_NS`]): ten exchange
 //!   periods at 200 Hz, so a few lost or retransmitted frames never trip it, and it leaves
-//!   150 ms of DESIGN §9's 200 ms "zero wheel speed commanded" budget to the hosts' own
+//!   150 ms of docs/DESIGN.md §9's 200 ms "zero wheel speed commanded" budget to the hosts' own
 //!   watchdogs. A wheel module then commands zero drive speed and holds its steering at the
 //!   measured angle it had when it stopped following commands (the headings are kept, and a
 //!   stopped base never starts steering on its own).

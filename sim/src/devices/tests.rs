@@ -454,7 +454,7 @@ fn wheel_module_stops_driving_when_its_host_falls_silent_and_keeps_its_steer() {
     );
     assert!(
         stopped_at - last_arrival < 200 * MS,
-        "DESIGN §9: within 200 ms"
+        "docs/DESIGN.md §9: within 200 ms"
     );
     let held = held.unwrap();
     assert!((held - 0.6).abs() < 1e-9, "the heading is kept: {held}");

@@ -26,8 +26,6 @@ fn every_builtin_scenario_loads() {
     for name in Scenario::builtin_names() {
         let s = Scenario::builtin(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(s.name(), name);
-        // Every built-in scenario's controller options are parameters the nodes have.
-        assert_eq!(s.node_params()[0].name, "estimator.mode");
     }
     assert!(Scenario::builtin("doorway.toml").is_ok());
     let e = Scenario::builtin("nope").unwrap_err().to_string();

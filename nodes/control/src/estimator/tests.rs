@@ -374,7 +374,7 @@ const MODES: [EstimatorMode; 3] = [
 
 #[test]
 fn pulling_one_gripper_forward_yaws_the_base_toward_that_side() {
-    // DESIGN §4.7: like a cart on castors; left hand pulled forward → forward and clockwise.
+    // docs/DESIGN.md §4.7: like a cart on castors; left hand pulled forward → forward and clockwise.
     for mode in MODES {
         let mut taus = [0.0; 2];
         for (k, left) in [true, false].into_iter().enumerate() {

@@ -75,7 +75,7 @@ use crate::inbox::Counters;
 use crate::params::{ParamError, Params, as_bool, as_f64, check_range};
 
 const MS: u64 = 1_000_000;
-/// DESIGN §9: zero wheel speed commanded within this of the last valid command.
+/// docs/DESIGN.md §9: zero wheel speed commanded within this of the last valid command.
 pub const STOP_BOUND_NS: u64 = 200 * MS;
 /// Scheduling jitter kept in reserve below [`STOP_BOUND_NS`].
 pub const JITTER_ALLOWANCE_NS: u64 = 10 * MS;

@@ -1,5 +1,5 @@
 //! The guide node's pure core: both arms' joint states → force estimates → one base velocity
-//! command (paper section II, DESIGN §4), with the staleness rules that keep a dead upstream
+//! command (paper section II, docs/DESIGN.md §4), with the staleness rules that keep a dead upstream
 //! from ever looking alive.
 //!
 //! - Each arm's latest joint state is kept with `t_ref = min(receive time, stamp)` (a delayed
@@ -14,6 +14,7 @@
 mod event_loop;
 pub use event_loop::{GuideLoop, GuideOutput};
 
+#[cfg(any(test, feature = "test-support"))]
 pub mod statics;
 
 use handguide_control::estimator::Estimator;

@@ -51,7 +51,7 @@ fn both_pulled_forward_go_straight_one_arm_yaws_toward_it() {
     let both = c.step(t).cmd.unwrap();
     assert!(both.x_mps > 0.1, "{both:?}");
     assert!(both.yaw_radps.abs() < 1e-6, "{both:?}");
-    // Left alone: forward and clockwise (DESIGN §4.7).
+    // Left alone: forward and clockwise (docs/DESIGN.md §4.7).
     c.on_joint_state(&js(ArmSide::Right, rest(ArmSide::Right), t), t);
     let left = c.step(t + MS).cmd.unwrap();
     assert!(left.x_mps > 0.03 && left.yaw_radps < -0.01, "{left:?}");

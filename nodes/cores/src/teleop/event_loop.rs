@@ -10,6 +10,15 @@ use super::TeleopCore;
 use super::input::RawEvent;
 use crate::inbox::{Counters, FreshnessWindow, Inbox};
 
+const MS: u64 = 1_000_000;
+
+/// Freshness of the simulated gamepad's messages at the teleop node: stamped at most 100 ms
+/// behind or 20 ms ahead of the node's clock (as every other command path).
+pub const SIM_GAMEPAD_WINDOW: FreshnessWindow = FreshnessWindow {
+    max_age_ns: 100 * MS,
+    max_future_ns: 20 * MS,
+};
+
 /// The teleop node without its I/O.
 #[derive(Debug, Clone)]
 pub struct TeleopLoop {

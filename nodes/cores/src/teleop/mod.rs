@@ -10,7 +10,7 @@
 //! the base's watchdog; publishing zeros would keep teleop, the highest priority, in charge.
 
 mod event_loop;
-pub use event_loop::TeleopLoop;
+pub use event_loop::{SIM_GAMEPAD_WINDOW, TeleopLoop};
 
 pub mod f710;
 pub mod input;

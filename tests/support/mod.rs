@@ -1,6 +1,7 @@
-//! Shared helpers of the multi-process tests: the real `handguide` binary started as
-//! separate node processes on loopback (free ports, a namespace of the test's own), killed
-//! when dropped.
+//! The integration tests' one support module (`mod support;` in each test file):
+//! the real `handguide` binary started as separate node processes on loopback (free ports,
+//! a namespace of the test's own, killed when dropped), summary comparison, and
+//! [`rrd`]: `.rrd` recordings read back with rerun's own decoder (feature `viz`).
 
 #![allow(dead_code, missing_docs, clippy::unwrap_used, clippy::expect_used)]
 
@@ -9,6 +10,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use handguide::zenoh_config::free_loopback_port;
+
+#[cfg(feature = "viz")]
+pub mod rrd;
 
 /// The binary under test.
 pub fn bin() -> &'static str {
@@ -109,7 +113,7 @@ impl Drop for NodeProc {
     }
 }
 
-/// The four processes of a simulated robot: sim, arm, guide, base, each listening on its own
+/// The five processes of a simulated robot: sim, arm, teleop, guide, base, each listening on its own
 /// loopback port and connected to every other one (a full mesh, as lockstep needs).
 pub struct Robot {
     pub dir: PathBuf,
@@ -119,7 +123,7 @@ pub struct Robot {
 }
 
 /// The node processes, in start order.
-pub const NODES: [&str; 4] = ["sim", "arm", "guide", "base"];
+pub const NODES: [&str; 5] = ["sim", "arm", "teleop", "guide", "base"];
 
 impl Robot {
     /// Ports and configs for namespace `ns`; nothing started yet.
@@ -171,7 +175,7 @@ impl Robot {
         self.procs.push(NodeProc::spawn(&self.dir, "sim", &args));
     }
 
-    /// Starts node `name` (`arm`, `guide`, `base`) with `deploy/nodes/<name>-sim.toml`.
+    /// Starts node `name` (`arm`, `teleop`, `guide`, `base`) with `deploy/nodes/<name>-sim.toml`.
     pub fn start_node(&mut self, name: &str) {
         let config = node_config(&self.dir, &format!("{name}-sim.toml"), &self.ns);
         let mut args: Vec<String> = vec!["node".into(), name.into(), "--config".into()];
@@ -180,7 +184,7 @@ impl Robot {
         self.procs.push(NodeProc::spawn(&self.dir, name, &args));
     }
 
-    /// Starts the sim then arm, guide and base.
+    /// Starts the sim then arm, teleop, guide and base.
     pub fn start_all(&mut self, sim_extra: &[&str]) {
         self.start_sim(sim_extra);
         for n in &NODES[1..] {
