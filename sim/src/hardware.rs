@@ -46,6 +46,7 @@ use crate::clock::{Clock, StepClock};
 use crate::devices::{DeviceSet, DeviceSetConfig, JointSensors, WheelSensors};
 use crate::people::{GamepadOperator, GamepadState, Guide, ScriptedForces, SimulatedF710};
 use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario, StickSegment};
+use crate::smoothness::{SAMPLE_PERIOD_S, TwistSamples};
 use crate::summary::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
 use crate::world::{BodyCircle, Clearance, Pose2, World};
 
@@ -96,6 +97,8 @@ pub(crate) struct Metrics {
     pub(crate) reorienting_steps: u64,
     /// The guide's latest valid estimate at each gripper, N.
     pub(crate) estimated_force_n: [Option<f64>; 2],
+    /// The executed twist at 100 Hz, for the smoothness metrics.
+    pub(crate) twist_samples: TwistSamples,
 }
 
 /// Hand point of one arm in the world.
@@ -220,6 +223,7 @@ impl Physics {
             metrics: Metrics {
                 min_clearance_m: f64::INFINITY,
                 min_clearance_with_arms_m: f64::INFINITY,
+                twist_samples: TwistSamples::new((SAMPLE_PERIOD_S / dt_s).round() as u64),
                 ..Metrics::default()
             },
             last_footprint_clearance: NO_CLEARANCE,
@@ -373,9 +377,14 @@ impl Physics {
         if m.reorienting {
             m.reorienting_steps += 1;
         }
-        m.peak_speed_mps = m
-            .peak_speed_mps
-            .max(self.base.body_twist().linear_speed_mps());
+        let twist = self.base.body_twist();
+        m.peak_speed_mps = m.peak_speed_mps.max(twist.linear_speed_mps());
+        m.twist_samples.observe(
+            self.clock.steps(),
+            twist.x_mps,
+            twist.y_mps,
+            twist.yaw_radps,
+        );
         self.last_footprint_clearance = fc;
         self.last_robot_clearance = rc;
 
@@ -423,6 +432,7 @@ impl Physics {
         let duration_s = self.clock.now_s();
         let path_length_m = self.base.path_length_m();
         let steps = self.clock.steps();
+        let (jerk_rms_mps3, yaw_jerk_rms_radps3) = m.twist_samples.metrics(self.dt_s);
         RunSummary {
             scenario: self.name.clone(),
             seed: self.seed,
@@ -456,6 +466,8 @@ impl Physics {
             estimator_invalid_count: m.estimator_invalid_count,
             commands_lost: m.commands_lost,
             slip_rms_mps: self.base.slip_rms_mps(),
+            jerk_rms_mps3,
+            yaw_jerk_rms_radps3,
             visits: self.visits.clone(),
             operator_progress: self.operator_progress(),
         }

@@ -13,5 +13,6 @@ pub mod hardware;
 pub mod people;
 pub mod runner;
 pub mod scenario;
+pub mod smoothness;
 pub mod summary;
 pub mod world;

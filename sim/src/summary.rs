@@ -139,6 +139,12 @@ pub struct RunSummary {
     pub commands_lost: u64,
     /// RMS wheel slip of the base plant over the run.
     pub slip_rms_mps: f64,
+    /// RMS jerk of the executed planar velocity of the base, sampled at 100 Hz
+    /// ([`crate::smoothness`]): each reversal of the acceleration adds to it, so a limit
+    /// cycle between person and robot reads high, m/s³.
+    pub jerk_rms_mps3: f64,
+    /// RMS jerk of the executed yaw rate, the same way, rad/s³.
+    pub yaw_jerk_rms_radps3: f64,
     /// Regions of the end conditions, when first entered.
     pub visits: Vec<Visit>,
     /// Operator progress at the end (fraction of its path or script, 0..1).
@@ -167,7 +173,8 @@ impl RunSummary {
              peak force:           {:.1} N applied, {:.1} N estimated (mean {:.1} N)\n\
              path length:          {:.2} m, mean speed {:.3} m/s, peak {:.3} m/s\n\
              final pose:           x {:.3} m, y {:.3} m, yaw {:.3} rad\n\
-             estimator invalid:    {}   commands lost: {}   slip rms: {:.4} m/s",
+             estimator invalid:    {}   commands lost: {}   slip rms: {:.4} m/s\n\
+             smoothness:           jerk rms {:.2} m/s^3, yaw {:.2} rad/s^3",
             self.scenario,
             self.seed,
             self.operator,
@@ -197,6 +204,8 @@ impl RunSummary {
             self.estimator_invalid_count,
             self.commands_lost,
             self.slip_rms_mps,
+            self.jerk_rms_mps3,
+            self.yaw_jerk_rms_radps3,
         )
     }
 }
