@@ -78,12 +78,13 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
         assert!(s.final_pose.x_m > 0.2, "{}", s.to_text());
         assert!(s.final_pose.y_m.abs() < 0.01 && s.final_pose.yaw_rad.abs() < 0.01);
         // 8 N on each gripper during [0.5, 4.5) s of 5 s: F(t) = 8 N for 4000 of the 5000
-        // steps: peak 8 N, mean 6.4 N (± one step); the guide's estimate is well below
-        // (the paper's virtual spring reads an axial pull at about a third).
+        // steps: peak 8 N, mean 6.4 N (± one step); the guide's (exact) estimate reads the
+        // pull at its size, a little above while the arm moves (measured 8.3 N: the static
+        // model reads the arm's damping and inertia as force).
         assert!((s.peak_force_n - 8.0).abs() < 1e-9, "{}", s.to_text());
         assert!((s.mean_force_n - 6.4).abs() <= 8.0 / 5000.0 + 1e-9);
         let ratio = s.peak_estimated_force_n / s.peak_force_n;
-        assert!((0.2..=0.45).contains(&ratio), "{ratio}\n{}", s.to_text());
+        assert!((0.95..=1.15).contains(&ratio), "{ratio}\n{}", s.to_text());
 
         let left = both_ways("pull-left-forward", seed, "hgone3").await;
         let right = both_ways("pull-right-forward", seed, "hgone3").await;

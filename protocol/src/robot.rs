@@ -265,11 +265,14 @@ pub struct VelocityLimits {
     pub max_angular_radps: f64,
 }
 
-/// Parameters of force estimation and force-to-velocity mapping (paper Table II).
+/// Parameters of force estimation and force-to-velocity mapping: the gains in force (the
+/// default set) and what no gain set changes. The paper's Table II values are the gain set
+/// `paper` ([`RobotDescription::gain_sets`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GuidanceParams {
-    /// Virtual spring constant `k_A` between shoulder tilt joint and hand.
+    /// Virtual spring constant `k_A` between shoulder tilt joint and hand (the paper
+    /// estimator's only parameter).
     pub k_a_n_per_m: f64,
     /// Force to linear velocity gain `k_f`.
     pub k_f_m_per_ns: f64,
@@ -279,11 +282,94 @@ pub struct GuidanceParams {
     pub deadband_force_n: f64,
     /// Torques below this magnitude are ignored.
     pub deadband_torque_nm: f64,
+    /// The mass-damper mapping with the linear law's steady state; absent: the linear law
+    /// (eq. 9).
+    #[serde(default)]
+    pub admittance: Option<AdmittanceGains>,
     /// Minimum turning radius when moving (0 disables), paper section VI: 0.35 m.
     pub min_turning_radius_m: f64,
     /// Shoulder tilt above which an arm commands on-the-spot rotation (section VI).
     pub spin_tilt_threshold_rad: f64,
 }
+
+impl GuidanceParams {
+    /// The gains in force, as a set.
+    pub fn gains(&self) -> GainSet {
+        GainSet {
+            k_f_m_per_ns: self.k_f_m_per_ns,
+            k_tau_rad_per_nms: self.k_tau_rad_per_nms,
+            deadband_force_n: self.deadband_force_n,
+            deadband_torque_nm: self.deadband_torque_nm,
+            admittance: self.admittance,
+        }
+    }
+
+    /// These parameters with the gains of `set` (everything else kept).
+    pub fn with_gains(&self, set: &GainSet) -> GuidanceParams {
+        GuidanceParams {
+            k_f_m_per_ns: set.k_f_m_per_ns,
+            k_tau_rad_per_nms: set.k_tau_rad_per_nms,
+            deadband_force_n: set.deadband_force_n,
+            deadband_torque_nm: set.deadband_torque_nm,
+            admittance: set.admittance,
+            ..*self
+        }
+    }
+}
+
+/// The virtual body of the admittance mapping, `M v̇ + D v = F` per axis, whose damping is
+/// `1 / k_f` (`1 / k_tau` in yaw): the steady state is the linear law, reached with the time
+/// constants `M k_f` and `I k_tau`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdmittanceGains {
+    /// Virtual mass `M` of both linear axes.
+    pub mass_kg: f64,
+    /// Virtual yaw inertia `I`.
+    pub yaw_inertia_kgm2: f64,
+}
+
+/// A named set of guidance gains (`[gain_sets.<name>]`): what the guide's
+/// `guidance.gain_set` parameter and a scenario's `gain_set` select instead of the
+/// description's `[guidance]` gains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainSet {
+    /// `k_f`, m/(N·s).
+    pub k_f_m_per_ns: f64,
+    /// `k_tau`, rad/(N·m·s).
+    pub k_tau_rad_per_nms: f64,
+    /// Force deadband, N.
+    pub deadband_force_n: f64,
+    /// Torque deadband, N·m.
+    pub deadband_torque_nm: f64,
+    /// The admittance mapping; absent: the linear law.
+    #[serde(default)]
+    pub admittance: Option<AdmittanceGains>,
+}
+
+impl GainSet {
+    fn validate(&self, at: &str) -> Result<(), DescriptionError> {
+        non_negative(&format!("{at}.k_f_m_per_ns"), self.k_f_m_per_ns)?;
+        non_negative(&format!("{at}.k_tau_rad_per_nms"), self.k_tau_rad_per_nms)?;
+        non_negative(&format!("{at}.deadband_force_n"), self.deadband_force_n)?;
+        non_negative(&format!("{at}.deadband_torque_nm"), self.deadband_torque_nm)?;
+        if let Some(a) = &self.admittance {
+            positive(&format!("{at}.admittance.mass_kg"), a.mass_kg)?;
+            positive(
+                &format!("{at}.admittance.yaw_inertia_kgm2"),
+                a.yaw_inertia_kgm2,
+            )?;
+            // The admittance's damping is 1 / k: a zero gain has none.
+            positive(&format!("{at}.k_f_m_per_ns"), self.k_f_m_per_ns)?;
+            positive(&format!("{at}.k_tau_rad_per_nms"), self.k_tau_rad_per_nms)?;
+        }
+        Ok(())
+    }
+}
+
+/// The name that selects the description's own `[guidance]` gains (no set may take it).
+pub const DEFAULT_GAIN_SET: &str = "default";
 
 /// A whole robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -301,6 +387,9 @@ pub struct RobotDescription {
     pub limits: VelocityLimits,
     /// Estimation and mapping parameters.
     pub guidance: GuidanceParams,
+    /// Alternative guidance gains by name (`paper`: Table II), selected at run time.
+    #[serde(default)]
+    pub gain_sets: std::collections::BTreeMap<String, GainSet>,
 }
 
 /// A robot description that could not be read or is not valid.
@@ -400,6 +489,16 @@ impl RobotDescription {
         Self::from_toml_str(IRL1_TOML).expect("deploy/robots/irl1.toml is valid")
     }
 
+    /// The gains named `name`: [`DEFAULT_GAIN_SET`] is the description's `[guidance]`, any
+    /// other a `[gain_sets.<name>]`; `None` if there is no such set.
+    pub fn gain_set(&self, name: &str) -> Option<GainSet> {
+        if name == DEFAULT_GAIN_SET {
+            Some(self.guidance.gains())
+        } else {
+            self.gain_sets.get(name).copied()
+        }
+    }
+
     /// Checks every field for values that cannot be right. Called by the loaders.
     pub fn validate(&self) -> Result<(), DescriptionError> {
         if self.name.is_empty()
@@ -425,10 +524,24 @@ impl RobotDescription {
         positive("limits.max_angular_radps", self.limits.max_angular_radps)?;
         let g = &self.guidance;
         positive("guidance.k_a_n_per_m", g.k_a_n_per_m)?;
-        non_negative("guidance.k_f_m_per_ns", g.k_f_m_per_ns)?;
-        non_negative("guidance.k_tau_rad_per_nms", g.k_tau_rad_per_nms)?;
-        non_negative("guidance.deadband_force_n", g.deadband_force_n)?;
-        non_negative("guidance.deadband_torque_nm", g.deadband_torque_nm)?;
+        g.gains().validate("guidance")?;
+        for (name, set) in &self.gain_sets {
+            let at = format!("gain_sets.{name}");
+            if name == DEFAULT_GAIN_SET
+                || name.is_empty()
+                || !name
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+            {
+                return Err(invalid(
+                    at,
+                    format!(
+                        "a gain set's name must be lower-case letters, digits or '_' and not {DEFAULT_GAIN_SET:?}"
+                    ),
+                ));
+            }
+            set.validate(&at)?;
+        }
         non_negative("guidance.min_turning_radius_m", g.min_turning_radius_m)?;
         finite(
             "guidance.spin_tilt_threshold_rad",
@@ -637,8 +750,18 @@ mod tests {
     fn shipped_irl1_is_valid_and_matches_table_ii() {
         let d = RobotDescription::from_toml_str(IRL1_TOML).unwrap();
         assert_eq!(d.guidance.k_a_n_per_m, 150.0);
-        assert_eq!(d.guidance.k_f_m_per_ns, 0.03);
-        assert_eq!(d.guidance.k_tau_rad_per_nms, 0.08);
+        // Table II's k_f, k_r with the linear law: the gain set `paper`.
+        let paper = d.gain_set("paper").unwrap();
+        assert_eq!(paper.k_f_m_per_ns, 0.03);
+        assert_eq!(paper.k_tau_rad_per_nms, 0.08);
+        assert_eq!(paper.admittance, None);
+        assert_eq!(d.gain_set(DEFAULT_GAIN_SET), Some(d.guidance.gains()));
+        assert_eq!(d.gain_set("nope"), None);
+        // Applying a set changes the gains only.
+        let g = d.guidance.with_gains(&paper);
+        assert_eq!(g.gains(), paper);
+        assert_eq!(g.k_a_n_per_m, d.guidance.k_a_n_per_m);
+        assert_eq!(g.min_turning_radius_m, d.guidance.min_turning_radius_m);
         assert_eq!(d.limits.max_linear_mps, 0.45);
         assert_eq!(d.limits.max_angular_radps, 0.50);
         for side in ArmSide::BOTH {
@@ -743,5 +866,28 @@ mod tests {
     fn missing_file_is_an_io_error_with_the_path() {
         let e = RobotDescription::load("/nonexistent/robot.toml").unwrap_err();
         assert!(e.to_string().contains("/nonexistent/robot.toml"));
+    }
+
+    #[test]
+    fn gain_sets_are_validated_naming_the_field() {
+        let bad = |from: &str, to: &str| {
+            assert!(IRL1_TOML.contains(from), "{from}");
+            RobotDescription::from_toml_str(&IRL1_TOML.replace(from, to))
+                .unwrap_err()
+                .to_string()
+        };
+        let e = bad("[gain_sets.paper]", "[gain_sets.default]");
+        assert!(e.contains("gain_sets.default"), "{e}");
+        let e = bad("[gain_sets.paper]", "[gain_sets.Paper]");
+        assert!(e.contains("gain_sets.Paper"), "{e}");
+        let e = bad("k_f_m_per_ns = 0.03", "k_f_m_per_ns = -0.03");
+        assert!(e.contains("gain_sets.paper.k_f_m_per_ns"), "{e}");
+        let e = bad("mass_kg = 30.0", "mass_kg = 0.0");
+        assert!(e.contains("guidance.admittance.mass_kg"), "{e}");
+        let e = bad(
+            "deadband_torque_nm = 0.3\n\n",
+            "deadband_torque_nm = 0.3\nextra = 1\n\n",
+        );
+        assert!(e.contains("extra"), "{e}");
     }
 }

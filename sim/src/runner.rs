@@ -79,7 +79,7 @@ pub struct StackConfig {
     pub arm: ArmCoreConfig,
     /// Freshness of the arm's e-stop resets.
     pub arm_estop_window: FreshnessWindow,
-    /// The guide core (100 Hz, 50 ms staleness, the paper's estimator).
+    /// The guide core (100 Hz, 50 ms staleness, the exact least-squares estimator).
     pub guide: GuideCoreConfig,
     /// How far ahead of the guide's clock a joint state may be stamped.
     pub guide_max_future_ns: u64,

@@ -11,7 +11,8 @@
 //! robot = "irl1"                    # default: the built-in IRL-1 description, or a path
 //! start_pose = "start"              # a named pose of the world, default "start"
 //! duration_s = 150.0                # required: the longest the run may take
-//! estimator_mode = "paper"          # paper (default) | exact | exact_axial
+//! estimator_mode = "exact"          # exact (default) | paper | exact_axial
+//! gain_set = "default"              # the robot description's gains: default | paper
 //!
 //! [end]                             # all given conditions must hold at once
 //! operator_finished = true          #   the operator reached the end of its path
@@ -49,7 +50,7 @@ use std::path::{Path, PathBuf};
 
 use handguide_control::estimator::EstimatorMode;
 use handguide_protocol::msg::ParamValue;
-use handguide_protocol::robot::{ArmSide, DescriptionError, RobotDescription};
+use handguide_protocol::robot::{ArmSide, DEFAULT_GAIN_SET, DescriptionError, RobotDescription};
 use serde::{Deserialize, Serialize};
 
 use crate::people::{ForceSegment, GamepadParams, GuideParams, Hold, PeopleError, ScriptedForces};
@@ -280,10 +281,11 @@ impl Rates {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatorModeSpec {
-    /// The paper's virtual spring `k_A` (default).
-    #[default]
+    /// The paper's virtual spring `k_A`.
     Paper,
-    /// The general constrained least squares over every stiff joint (exact in statics).
+    /// The general constrained least squares over every stiff joint (exact in statics; the
+    /// guide node's default).
+    #[default]
     Exact,
     /// The 3-DOF closed forms (exact axial part from the elbow torque, roll ignored).
     ExactAxial,
@@ -310,11 +312,10 @@ impl EstimatorModeSpec {
 }
 
 /// How the summed wrench becomes a velocity.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MappingSpec {
-    /// Eq. 9 corrected, `v = k_f f`, `θ̇ = k_τ τ` (default).
-    #[default]
+    /// Eq. 9 corrected, `v = k_f f`, `θ̇ = k_τ τ`.
     Linear,
     /// Mass-damper with the same steady state (`D = 1/k_f`).
     Admittance,
@@ -330,16 +331,20 @@ pub struct GuidanceOptions {
     pub spin: bool,
     /// The ICR zone `|ẏ| < |ẋ|` (paper section III).
     pub icr_zone: bool,
-    /// Overrides the description's `k_f` (m/(N·s)).
+    /// Overrides the gain set's `k_f` (m/(N·s)).
     pub k_f_m_per_ns: Option<f64>,
-    /// Overrides the description's `k_τ` (rad/(N·m·s)).
+    /// Overrides the gain set's `k_τ` (rad/(N·m·s)).
     pub k_tau_rad_per_nms: Option<f64>,
-    /// Linear law or admittance.
-    pub mapping: MappingSpec,
-    /// Virtual mass of the admittance (both linear axes).
-    pub admittance_mass_kg: f64,
-    /// Virtual yaw inertia of the admittance.
-    pub admittance_yaw_inertia_kgm2: f64,
+    /// Overrides the gain set's force deadband (N).
+    pub deadband_force_n: Option<f64>,
+    /// Overrides the gain set's torque deadband (N·m).
+    pub deadband_torque_nm: Option<f64>,
+    /// Linear law or admittance; absent: the gain set's.
+    pub mapping: Option<MappingSpec>,
+    /// Virtual mass of the admittance (both linear axes); absent: the gain set's.
+    pub admittance_mass_kg: Option<f64>,
+    /// Virtual yaw inertia of the admittance; absent: the gain set's.
+    pub admittance_yaw_inertia_kgm2: Option<f64>,
 }
 
 impl Default for GuidanceOptions {
@@ -350,25 +355,46 @@ impl Default for GuidanceOptions {
             icr_zone: true,
             k_f_m_per_ns: None,
             k_tau_rad_per_nms: None,
-            mapping: MappingSpec::Linear,
-            admittance_mass_kg: 10.0,
-            admittance_yaw_inertia_kgm2: 2.0,
+            deadband_force_n: None,
+            deadband_torque_nm: None,
+            mapping: None,
+            admittance_mass_kg: None,
+            admittance_yaw_inertia_kgm2: None,
         }
     }
 }
 
 impl GuidanceOptions {
     fn validate(&self) -> Result<(), ScenarioError> {
-        if let Some(k) = self.k_f_m_per_ns {
-            positive("guidance.k_f_m_per_ns", k)?;
-        }
-        if let Some(k) = self.k_tau_rad_per_nms {
-            positive("guidance.k_tau_rad_per_nms", k)?;
-        }
-        positive("guidance.admittance_mass_kg", self.admittance_mass_kg)?;
-        positive(
+        let opt =
+            |field: &str, v: Option<f64>, check: fn(&str, f64) -> Result<(), ScenarioError>| {
+                v.map_or(Ok(()), |v| check(field, v))
+            };
+        opt("guidance.k_f_m_per_ns", self.k_f_m_per_ns, positive)?;
+        opt(
+            "guidance.k_tau_rad_per_nms",
+            self.k_tau_rad_per_nms,
+            positive,
+        )?;
+        opt(
+            "guidance.deadband_force_n",
+            self.deadband_force_n,
+            non_negative,
+        )?;
+        opt(
+            "guidance.deadband_torque_nm",
+            self.deadband_torque_nm,
+            non_negative,
+        )?;
+        opt(
+            "guidance.admittance_mass_kg",
+            self.admittance_mass_kg,
+            positive,
+        )?;
+        opt(
             "guidance.admittance_yaw_inertia_kgm2",
             self.admittance_yaw_inertia_kgm2,
+            positive,
         )
     }
 }
@@ -660,6 +686,10 @@ pub struct ScenarioFile {
     /// Force estimator mode.
     #[serde(default)]
     pub estimator_mode: EstimatorModeSpec,
+    /// The robot description's gain set the guide uses (`guidance.gain_set`): `default`
+    /// (its `[guidance]`, also when absent) or a `[gain_sets.<name>]`, e.g. `paper`.
+    #[serde(default)]
+    pub gain_set: Option<String>,
     /// Guidance options.
     #[serde(default)]
     pub guidance: GuidanceOptions,
@@ -849,6 +879,20 @@ impl Scenario {
         positive("duration_s", file.duration_s)?;
         file.rates.validate()?;
         file.guidance.validate()?;
+        if let Some(set) = &file.gain_set
+            && robot.gain_set(set).is_none()
+        {
+            let mut known = vec![DEFAULT_GAIN_SET.to_owned()];
+            known.extend(robot.gain_sets.keys().cloned());
+            return Err(invalid(
+                "gain_set",
+                format!(
+                    "is {set:?}, not a gain set of robot {:?} ({})",
+                    robot.name,
+                    known.join(", ")
+                ),
+            ));
+        }
         let region = |field: String, name: &str| -> Result<(), ScenarioError> {
             if world.region(name).is_some() {
                 Ok(())
@@ -1053,12 +1097,18 @@ impl Scenario {
         let g = &f.guidance;
         let mut v = Vec::new();
         let mut p = |node, name, value| v.push(NodeParam { node, name, value });
-        if f.estimator_mode != EstimatorModeSpec::Paper {
+        if f.estimator_mode != EstimatorModeSpec::default() {
             p(
                 "guide",
                 "estimator.mode",
                 ParamValue::Text(f.estimator_mode.param_word().into()),
             );
+        }
+        // The set first: the individual overrides below apply on top of it.
+        if let Some(set) = &f.gain_set
+            && set != DEFAULT_GAIN_SET
+        {
+            p("guide", "guidance.gain_set", ParamValue::Text(set.clone()));
         }
         if !g.min_turning_radius {
             p(
@@ -1075,30 +1125,28 @@ impl Scenario {
         if !g.spin {
             p("guide", "guidance.spin", ParamValue::Bool(false));
         }
-        if let Some(k) = g.k_f_m_per_ns {
-            p("guide", "guidance.k_f_m_per_ns", ParamValue::F64(k));
-        }
-        if let Some(k) = g.k_tau_rad_per_nms {
-            p("guide", "guidance.k_tau_rad_per_nms", ParamValue::F64(k));
-        }
-        if g.mapping == MappingSpec::Admittance {
-            let mass = g.admittance_mass_kg;
-            let inertia = g.admittance_yaw_inertia_kgm2;
-            p(
-                "guide",
-                "guidance.admittance.mass_kg",
-                ParamValue::F64(mass),
-            );
-            p(
-                "guide",
+        let f64s = [
+            ("guidance.k_f_m_per_ns", g.k_f_m_per_ns),
+            ("guidance.k_tau_rad_per_nms", g.k_tau_rad_per_nms),
+            ("guidance.deadband_force_n", g.deadband_force_n),
+            ("guidance.deadband_torque_nm", g.deadband_torque_nm),
+            ("guidance.admittance.mass_kg", g.admittance_mass_kg),
+            (
                 "guidance.admittance.yaw_inertia_kgm2",
-                ParamValue::F64(inertia),
-            );
-            p(
-                "guide",
-                "guidance.mapping",
-                ParamValue::Text("admittance".into()),
-            );
+                g.admittance_yaw_inertia_kgm2,
+            ),
+        ];
+        for (name, v) in f64s {
+            if let Some(v) = v {
+                p("guide", name, ParamValue::F64(v));
+            }
+        }
+        if let Some(m) = g.mapping {
+            let word = match m {
+                MappingSpec::Linear => "linear",
+                MappingSpec::Admittance => "admittance",
+            };
+            p("guide", "guidance.mapping", ParamValue::Text(word.into()));
         }
         if !f.steering.slow_until_aligned {
             p(

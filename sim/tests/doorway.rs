@@ -41,7 +41,128 @@ fn doorway_with_the_guide_goes_through_the_door_and_back() {
     let s = run("doorway");
     assert_doorway_done(&s);
     assert!(s.peak_force_n > 0.0 && s.peak_force_n <= 40.0 + 1e-9);
-    assert_eq!(s.estimator_invalid_count, 0);
+    // No slower than the gamepad condition (the paper's reference), with no stop.
+    let pad = run("doorway-gamepad");
+    assert!(
+        s.duration_s <= pad.duration_s,
+        "{}\n{}",
+        s.to_text(),
+        pad.to_text()
+    );
+    assert_eq!(s.reorientation_stops, 0, "{}", s.to_text());
+}
+
+/// The doorway with the paper's condition: its estimator and Table II's gains.
+fn paper_condition(text: &str) -> String {
+    text.replacen(
+        "duration_s =",
+        "estimator_mode = \"paper\"\ngain_set = \"paper\"\nduration_s =",
+        1,
+    )
+}
+
+/// The doorway with a guide who walks at `mps` (the default participant walks at 0.7 m/s,
+/// faster than the robot's 0.45 m/s limit).
+fn paced(text: &str, mps: f64) -> String {
+    format!("{text}\n[operator.params]\nwalking_speed_mps = {mps}\n")
+}
+
+/// RMS yaw jerk (`RunSummary::yaw_jerk_rms_radps3`) below which the doorway shows no limit
+/// cycle: the default set measures 6.1 rad/s³ (release build, seed 1), the paper's
+/// condition, sawing at about 1 Hz through the room, 37.6 rad/s³.
+const SMOOTH_YAW_JERK_RADPS3: f64 = 12.0;
+/// The same for the planar jerk: default 3.1 m/s³, paper 8.9 m/s³.
+const SMOOTH_JERK_MPS3: f64 = 5.0;
+
+#[test]
+fn the_default_set_walks_the_doorway_smoothly_and_the_papers_saws() {
+    let text = Scenario::builtin_text("doorway").unwrap();
+    let ours = run_text(text);
+    let paper = run_text(&paper_condition(text));
+    assert_doorway_done(&ours);
+    assert_doorway_done(&paper);
+    assert!(
+        ours.yaw_jerk_rms_radps3 < SMOOTH_YAW_JERK_RADPS3 && ours.jerk_rms_mps3 < SMOOTH_JERK_MPS3,
+        "{}",
+        ours.to_text()
+    );
+    // The bound tells the two apart: the paper's condition is well above it.
+    assert!(
+        paper.yaw_jerk_rms_radps3 > 2.0 * SMOOTH_YAW_JERK_RADPS3
+            && paper.jerk_rms_mps3 > SMOOTH_JERK_MPS3,
+        "{}",
+        paper.to_text()
+    );
+    // And the paper's estimator reads a 40 N pull at a quarter of its size.
+    assert!(paper.peak_estimated_force_n < 0.3 * paper.peak_force_n);
+    assert!(paper.duration_s > ours.duration_s);
+}
+
+#[test]
+fn a_guide_at_the_robots_pace_pulls_lightly_and_the_paper_condition_needs_four_times_more() {
+    // Walking at 0.4 m/s (within the robot's 0.45 m/s), the pull is what the robot needs:
+    // measured 9.5 N per gripper with the default set, 39.3 N (the force limit) with the
+    // paper's, which saturates its estimate near 7.5 N per arm.
+    let text = paced(Scenario::builtin_text("doorway").unwrap(), 0.4);
+    let ours = run_text(&text);
+    let paper = run_text(&paper_condition(&text));
+    let pad = run("doorway-gamepad");
+    assert_doorway_done(&ours);
+    assert!(ours.mean_force_n <= 15.0, "{}", ours.to_text());
+    assert!(ours.duration_s <= pad.duration_s, "{}", ours.to_text());
+    assert!(
+        ours.yaw_jerk_rms_radps3 < SMOOTH_YAW_JERK_RADPS3,
+        "{}",
+        ours.to_text()
+    );
+    assert!(paper.mean_force_n > 30.0, "{}", paper.to_text());
+}
+
+#[test]
+fn sampled_participants_all_walk_the_doorway() {
+    let text = Scenario::builtin_text("doorway").unwrap().replace(
+        "path = \"guide\"\n",
+        "path = \"guide\"\nsample_params = true\n",
+    );
+    for seed in 1..=8 {
+        let scenario = Scenario::from_toml_str(&text, None)
+            .unwrap()
+            .with_seed(seed)
+            .unwrap();
+        let s = Runner::new(&scenario).unwrap().run();
+        assert_doorway_done(&s);
+        assert!(s.duration_s < 30.0, "seed {seed}\n{}", s.to_text());
+        assert!(
+            s.yaw_jerk_rms_radps3 < SMOOTH_YAW_JERK_RADPS3,
+            "seed {seed}\n{}",
+            s.to_text()
+        );
+    }
+}
+
+#[test]
+fn letting_go_stops_the_robot_within_a_second_and_a_half() {
+    // 8 N on each gripper until 4.5 s, then nothing: the admittance brakes (release time
+    // constant 0.3 s) instead of coasting on its own 1.2 s (0.57 m); measured: still
+    // (< 1 cm/s) 1.26 s and 0.20 m after letting go (the linear law: 0.6 s, 0.14 m).
+    let text = Scenario::builtin_text("pull-both-forward")
+        .unwrap()
+        .replace("duration_s = 5.0", "duration_s = 8.0");
+    let scenario = Scenario::from_toml_str(&text, None).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let (mut x_release, mut stopped_at) = (None, None);
+    let summary = runner.run_with(&mut |s: &Snapshot| {
+        if s.t_s >= 4.5 && x_release.is_none() {
+            assert!(s.body_twist.x_mps > 0.4, "{:?}", s.body_twist);
+            x_release = Some(s.pose.x_m);
+        }
+        if s.t_s > 4.5 && stopped_at.is_none() && s.body_twist.x_mps.abs() < 0.01 {
+            stopped_at = Some((s.t_s, s.pose.x_m));
+        }
+    });
+    let (t, x) = stopped_at.unwrap();
+    assert!(t < 4.5 + 1.5, "stopped at {t} s");
+    assert!(x - x_release.unwrap() < 0.25, "{}", summary.to_text());
 }
 
 #[test]

@@ -40,7 +40,8 @@
 //!
 //! # Modes
 //!
-//! - [`EstimatorMode::Paper`] (default): the paper's virtual spring (eqs. 3-4) for `a`, eq. 6
+//! - [`EstimatorMode::Paper`] (`EstimatorMode::default()`, an `Estimator`'s initial mode; the guide
+//!   node starts in `ExactLeastSquares`): the paper's virtual spring (eqs. 3-4) for `a`, eq. 6
 //!   (signed and divided by its moment arm, docs/DESIGN.md §4.3) for `s`. On the 4-DOF arm the roll
 //!   joint enters through the geometry (the measured pose) and one correction: with the roll
 //!   deflected the side force bends the elbow too (`e_S ≠ 0`), which the printed method reads

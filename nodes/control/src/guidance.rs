@@ -25,7 +25,9 @@
 //!    - admittance, per axis `M v̇ + D v = F`, discretised exactly for a force held over the
 //!      step (zero-order hold): `v ← a v + (1 − a) F / D`, `a = exp(−D dt / M)`. Its steady
 //!      state `v = F / D` equals the linear law when `D = 1 / k_f` (and `D_θ = 1 / k_τ`), see
-//!      [`AdmittanceParams::matching_linear`].
+//!      [`AdmittanceParams::matching_linear`]. Let go (the force, or the torque, zero after
+//!      the deadband), an axis brakes with [`RELEASE_TIME_CONSTANT_S`] instead of coasting
+//!      on `M / D`: letting go stops the robot.
 //! 6. **Limits** ([`TwistLimits::apply`]), in this order: ICR zone, planar speed, yaw rate,
 //!    minimum turning radius. The admittance state is then set to the limited output
 //!    (anti-windup: the virtual body moves exactly as commanded).
@@ -235,7 +237,18 @@ pub struct AdmittanceParams {
     pub yaw_inertia_kgm2: f64,
     /// Yaw damping `D_θ`; steady state `θ̇ = τ / D_θ`.
     pub yaw_damping_nms_per_rad: f64,
+    /// Time constant of an axis once nobody pulls on it (its force or torque within the
+    /// deadband): the virtual body brakes instead of coasting on its own time constant
+    /// (`M / D`, about a second), so letting go stops the robot as the linear law does.
+    pub release_time_constant_s: f64,
 }
+
+/// [`AdmittanceParams::release_time_constant_s`] of [`AdmittanceParams::matching_linear`]:
+/// 0.3 s, so letting go at 0.45 m/s commands 0.016 m/s after 1 s (IRL-1 stops 0.20 m after
+/// letting go, against 0.14 m with the linear law and 0.57 m coasting on `M k_f` = 1.2 s).
+/// Shorter (0.1 s) brakes so hard that a slow walker's pull, dipping into the deadband,
+/// sets off a brake-and-pull cycle (docs/SCENARIOS.md, "Tuning").
+pub const RELEASE_TIME_CONSTANT_S: f64 = 0.3;
 
 impl AdmittanceParams {
     /// Parameters whose steady state is the linear law: `D = 1 / k_f`, `D_θ = 1 / k_τ`. The
@@ -253,6 +266,7 @@ impl AdmittanceParams {
             damping_ns_per_m: 1.0 / k_f_m_per_ns,
             yaw_inertia_kgm2,
             yaw_damping_nms_per_rad: 1.0 / k_tau_rad_per_nms,
+            release_time_constant_s: RELEASE_TIME_CONSTANT_S,
         };
         p.validate()?;
         Ok(p)
@@ -265,6 +279,10 @@ impl AdmittanceParams {
         positive(
             "admittance.yaw_damping_nms_per_rad",
             self.yaw_damping_nms_per_rad,
+        )?;
+        positive(
+            "admittance.release_time_constant_s",
+            self.release_time_constant_s,
         )
     }
 }
@@ -453,19 +471,29 @@ pub struct GuidanceConfig {
 }
 
 impl GuidanceConfig {
-    /// The paper's configuration from the robot description: linear mapping, hard deadband,
-    /// ICR zone on, minimum turning radius and spin mode as the description says.
+    /// The configuration of the robot description's gains: hard deadband, ICR zone on, the
+    /// description's mapping (the admittance when it has one, else the linear law),
+    /// minimum turning radius and spin mode as it says.
     pub fn from_description(
         params: &GuidanceParams,
         limits: &VelocityLimits,
     ) -> Result<Self, GuidanceConfigError> {
+        let mapping = match params.admittance {
+            Some(a) => VelocityMapping::Admittance(AdmittanceParams::matching_linear(
+                a.mass_kg,
+                a.yaw_inertia_kgm2,
+                params.k_f_m_per_ns,
+                params.k_tau_rad_per_nms,
+            )?),
+            None => VelocityMapping::Linear,
+        };
         let c = GuidanceConfig {
             k_f_m_per_ns: params.k_f_m_per_ns,
             k_tau_rad_per_nms: params.k_tau_rad_per_nms,
             deadband_force_n: params.deadband_force_n,
             deadband_torque_nm: params.deadband_torque_nm,
             deadband_shape: DeadbandShape::Hard,
-            mapping: VelocityMapping::Linear,
+            mapping,
             limits: TwistLimits::from_description(limits, params)?,
             spin_tilt_threshold_rad: Some(params.spin_tilt_threshold_rad),
             max_plausible_force_n: DEFAULT_MAX_PLAUSIBLE_FORCE_N,
@@ -725,25 +753,37 @@ pub fn linear_law(w: &PlanarWrench, k_f_m_per_ns: f64, k_tau_rad_per_nms: f64) -
 }
 
 /// One exact (zero-order-hold) step of `M v̇ + D v = F` per axis:
-/// `v(t+dt) = a v(t) + (1 − a) F / D` with `a = exp(−D dt / M)`.
+/// `v(t+dt) = a v(t) + (1 − a) F / D` with `a = exp(−D dt / M)`; an axis with nothing to
+/// map (the planar force, or the torque, zero after the deadband) is released and decays
+/// with `a = exp(−dt / τ_r)`, `τ_r` = [`AdmittanceParams::release_time_constant_s`] (when
+/// shorter than `M / D`).
 pub fn admittance_step(
     p: &AdmittanceParams,
     velocity: Twist2,
     w: &PlanarWrench,
     dt_s: f64,
 ) -> Twist2 {
-    let axis = |v: f64, f: f64, m: f64, d: f64| {
-        let a = (-d * dt_s / m).exp();
+    let axis = |v: f64, f: f64, m: f64, d: f64, released: bool| {
+        // Released (nothing left after the deadband): brake towards rest.
+        let tau_s = if released {
+            p.release_time_constant_s.min(m / d)
+        } else {
+            m / d
+        };
+        let a = (-dt_s / tau_s).exp();
         a * v + (1.0 - a) * (f / d)
     };
+    let force_released = w.fx_n == 0.0 && w.fy_n == 0.0;
+    let (m, d) = (p.mass_kg, p.damping_ns_per_m);
     Twist2::new(
-        axis(velocity.x_mps, w.fx_n, p.mass_kg, p.damping_ns_per_m),
-        axis(velocity.y_mps, w.fy_n, p.mass_kg, p.damping_ns_per_m),
+        axis(velocity.x_mps, w.fx_n, m, d, force_released),
+        axis(velocity.y_mps, w.fy_n, m, d, force_released),
         axis(
             velocity.yaw_radps,
             w.tau_z_nm,
             p.yaw_inertia_kgm2,
             p.yaw_damping_nms_per_rad,
+            w.tau_z_nm == 0.0,
         ),
     )
 }
@@ -788,9 +828,43 @@ mod tests {
     use handguide_protocol::robot::RobotDescription;
     use proptest::prelude::*;
 
+    /// IRL-1 with the paper's gain set (Table II, the linear law of eq. 9).
     fn irl1() -> Guidance {
         let d = RobotDescription::irl1();
-        Guidance::from_description(&d.guidance, &d.limits).unwrap()
+        let paper = d.gain_set("paper").unwrap();
+        Guidance::from_description(&d.guidance.with_gains(&paper), &d.limits).unwrap()
+    }
+
+    #[test]
+    fn the_descriptions_default_gains_are_an_admittance_with_their_steady_state() {
+        let d = RobotDescription::irl1();
+        let a = d.guidance.admittance.unwrap();
+        let (kf, kt) = (d.guidance.k_f_m_per_ns, d.guidance.k_tau_rad_per_nms);
+        let mut g = Guidance::from_description(&d.guidance, &d.limits).unwrap();
+        // Without the turning-radius limit, so that the yaw follows its own law.
+        let limits = TwistLimits {
+            min_turning_radius_m: None,
+            ..g.config().limits
+        };
+        g.set_limits(limits).unwrap();
+        // 4 N forward and 1 N·m held: after one step the virtual body has covered
+        // 1 − exp(−dt / (M k_f)) of the way to k_f F (and the same in yaw).
+        let held = [arm(4.0, 0.0, 1.0), ArmGuidanceInput::INVALID];
+        let out = g.step(&held, 0.01);
+        let want_x = 4.0 * kf * (1.0 - (-0.01 / (a.mass_kg * kf)).exp());
+        let want_w = 1.0 * kt * (1.0 - (-0.01 / (a.yaw_inertia_kgm2 * kt)).exp());
+        assert!(close(out.twist.x_mps, want_x), "{out:?}");
+        assert!(close(out.twist.yaw_radps, want_w), "{out:?}");
+        // Held for 20 time constants: the linear law (within exp(−20)).
+        for _ in 0..(20.0 * a.mass_kg * kf / 0.01) as usize {
+            g.step(&held, 0.01);
+        }
+        let out = g.step(&held, 0.01);
+        assert!(
+            (out.twist.x_mps - 4.0 * kf).abs() < 1e-8 * 4.0 * kf,
+            "{out:?}"
+        );
+        assert!((out.twist.yaw_radps - kt).abs() < 1e-8, "{out:?}");
     }
 
     fn arm(fx: f64, fy: f64, tau: f64) -> ArmGuidanceInput {

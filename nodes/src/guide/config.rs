@@ -31,8 +31,9 @@ pub struct GuideNodeConfig {
     pub stale_ms: u64,
     /// Joint states stamped further ahead than this are refused, ms.
     pub max_future_ms: u64,
-    /// Initial estimator mode: `paper`, `exact_axial` or `exact` (run-time parameter
-    /// `estimator.mode`).
+    /// Initial estimator mode: `exact` (the default), `paper` (the paper's condition, with
+    /// the gain set `paper`: run-time parameter `guidance.gain_set`) or `exact_axial`
+    /// (run-time parameter `estimator.mode`).
     pub estimator_mode: String,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
@@ -49,7 +50,7 @@ impl Default for GuideNodeConfig {
             rate_hz: 100.0,
             stale_ms: 50,
             max_future_ms: 20,
-            estimator_mode: "paper".into(),
+            estimator_mode: "exact".into(),
             diag_period_ms: 1000,
         }
     }

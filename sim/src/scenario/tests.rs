@@ -40,8 +40,11 @@ fn defaults_are_the_documented_ones() {
     assert_eq!(s.file.rates, Rates::default());
     assert_eq!(s.file.rates.physics_hz, 1000);
     assert_eq!(s.file.rates.operator_hz, 100);
-    assert_eq!(s.file.estimator_mode, EstimatorModeSpec::Paper);
+    assert_eq!(s.file.estimator_mode, EstimatorModeSpec::Exact);
+    assert_eq!(s.file.gain_set, None);
     assert!(s.file.guidance.min_turning_radius && s.file.guidance.spin);
+    // Defaults set no node parameter: a scenario of defaults runs against any node.
+    assert!(s.node_params().is_empty());
     assert!(s.file.end.is_time_only());
     assert_eq!(s.arm_home_rad, DEFAULT_ARM_HOME_RAD.to_vec());
     assert_eq!(s.start, Pose2::ORIGIN);
@@ -177,7 +180,7 @@ fn relative_world_paths_use_the_scenario_directory() {
 fn controller_options_become_node_parameters_and_removed_keys_are_errors() {
     let s = Scenario::from_toml_str(
         &format!(
-            "estimator_mode = \"exact\"\n{MINIMAL}[guidance]\nicr_zone = false\nspin = false\nk_f_m_per_ns = 0.05\nmapping = \"admittance\"\n[steering]\ncompensate_steer_rate = true\n"
+            "estimator_mode = \"paper\"\ngain_set = \"paper\"\n{MINIMAL}[guidance]\nicr_zone = false\nspin = false\nk_f_m_per_ns = 0.05\ndeadband_force_n = 2.0\nmapping = \"admittance\"\nadmittance_mass_kg = 12.0\n[steering]\ncompensate_steer_rate = true\n"
         ),
         None,
     )
@@ -187,17 +190,35 @@ fn controller_options_become_node_parameters_and_removed_keys_are_errors() {
         p,
         [
             ("guide", "estimator.mode"),
+            ("guide", "guidance.gain_set"),
             ("guide", "guidance.icr_zone_ratio"),
             ("base", "limits.icr_zone_ratio"),
             ("guide", "guidance.spin"),
             ("guide", "guidance.k_f_m_per_ns"),
+            ("guide", "guidance.deadband_force_n"),
             ("guide", "guidance.admittance.mass_kg"),
-            ("guide", "guidance.admittance.yaw_inertia_kgm2"),
             ("guide", "guidance.mapping"),
             ("base", "steering.compensate_steer_rate"),
         ]
     );
-    assert_eq!(s.node_params()[0].value, ParamValue::Text("exact".into()));
+    assert_eq!(s.node_params()[0].value, ParamValue::Text("paper".into()));
+    assert_eq!(s.node_params()[1].value, ParamValue::Text("paper".into()));
+    // The description's own gains set nothing; a set the robot does not have is an error
+    // naming the field and the sets it has.
+    let d = Scenario::from_toml_str(&format!("gain_set = \"default\"\n{MINIMAL}"), None).unwrap();
+    assert!(d.node_params().is_empty());
+    let e = Scenario::from_toml_str(&format!("gain_set = \"fast\"\n{MINIMAL}"), None).unwrap_err();
+    let e = e.to_string();
+    assert!(
+        e.contains("gain_set") && e.contains("default, paper"),
+        "{e}"
+    );
+    let e = Scenario::from_toml_str(
+        &format!("{MINIMAL}[guidance]\ndeadband_force_n = -1.0\n"),
+        None,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("guidance.deadband_force_n"), "{e}");
     // The built-in runner's own options are gone: the base's watchdog and its handling of
     // reorientations are the base node's, the controllers' rates the nodes' configs.
     for removed in [

@@ -24,7 +24,9 @@ use handguide_control::guidance::{
     VelocityMapping,
 };
 use handguide_protocol::msg::{self, ArmSide, ArmWrench, JointState, ParamValue, bounds};
-use handguide_protocol::robot::{JointRole, RobotDescription, VelocityLimits};
+use handguide_protocol::robot::{
+    AdmittanceGains, DEFAULT_GAIN_SET, GainSet, JointRole, RobotDescription, VelocityLimits,
+};
 use handguide_protocol::{Header, NodeName};
 
 use crate::inbox::Counters;
@@ -42,11 +44,13 @@ pub struct GuideCoreConfig {
 }
 
 impl Default for GuideCoreConfig {
+    /// 100 Hz, 50 ms staleness, the least-squares estimator (exact in statics on IRL-1's
+    /// arm, docs/ESTIMATOR.md); the paper's is `estimator_mode = "paper"`.
     fn default() -> Self {
         GuideCoreConfig {
             period_ns: 10_000_000,
             stale_ns: 50_000_000,
-            estimator_mode: EstimatorMode::Paper,
+            estimator_mode: EstimatorMode::ExactLeastSquares,
         }
     }
 }
@@ -97,6 +101,26 @@ struct Mapping {
     yaw_inertia_kgm2: f64,
 }
 
+/// The admittance's virtual body when the description has none (used once
+/// `guidance.mapping` is set to `admittance`).
+const FALLBACK_ADMITTANCE: AdmittanceGains = AdmittanceGains {
+    mass_kg: 20.0,
+    yaw_inertia_kgm2: 2.0,
+};
+
+impl Mapping {
+    /// The mapping of a gain set: its admittance, or the linear law keeping the virtual
+    /// body `keep` for a later switch.
+    fn of(set: &GainSet, keep: AdmittanceGains) -> Mapping {
+        let a = set.admittance.unwrap_or(keep);
+        Mapping {
+            admittance: set.admittance.is_some(),
+            mass_kg: a.mass_kg,
+            yaw_inertia_kgm2: a.yaw_inertia_kgm2,
+        }
+    }
+}
+
 /// Joint-state → command logic of the guide node.
 #[derive(Debug, Clone)]
 pub struct GuideCore {
@@ -106,6 +130,10 @@ pub struct GuideCore {
     mapping: Mapping,
     spin_threshold_rad: f64,
     robot_limits: VelocityLimits,
+    /// The description's gain sets (`guidance.gain_set`), `default` included.
+    gain_sets: Vec<(String, GainSet)>,
+    /// The set last applied.
+    gain_set: String,
     latest: [Option<Latest>; 2],
     last_step_ns: Option<u64>,
     counters: Counters,
@@ -123,7 +151,8 @@ fn refused(e: impl std::fmt::Display) -> ParamError {
 }
 
 impl GuideCore {
-    /// A core for `robot` with the paper's guidance parameters from its description.
+    /// A core for `robot` with the guidance gains of its description's `[guidance]` (the
+    /// gain set `default`).
     pub fn new(robot: &RobotDescription, config: GuideCoreConfig) -> Result<Self, String> {
         let est = |side| {
             Estimator::new(robot.arms.get(side), robot.gravity_mps2, &robot.guidance)
@@ -139,13 +168,13 @@ impl GuideCore {
             config,
             estimators: [est(ArmSide::Left)?, est(ArmSide::Right)?],
             guidance,
-            mapping: Mapping {
-                admittance: false,
-                mass_kg: 20.0,
-                yaw_inertia_kgm2: 2.0,
-            },
+            mapping: Mapping::of(&robot.guidance.gains(), FALLBACK_ADMITTANCE),
             spin_threshold_rad: robot.guidance.spin_tilt_threshold_rad,
             robot_limits: robot.limits,
+            gain_sets: std::iter::once((DEFAULT_GAIN_SET.to_owned(), robot.guidance.gains()))
+                .chain(robot.gain_sets.iter().map(|(n, g)| (n.clone(), *g)))
+                .collect(),
+            gain_set: DEFAULT_GAIN_SET.to_owned(),
             latest: [None, None],
             last_step_ns: None,
             counters: Counters::default(),
@@ -344,6 +373,7 @@ impl Params for GuideCore {
             [
                 "guidance.spin",
                 "guidance.spin_tilt_threshold_rad",
+                "guidance.gain_set",
                 "guidance.mapping",
                 "guidance.admittance.mass_kg",
                 "guidance.admittance.yaw_inertia_kgm2",
@@ -380,6 +410,7 @@ impl Params for GuideCore {
             "guidance.icr_zone_ratio" => f(c.limits.icr_zone_ratio.unwrap_or(0.0)),
             "guidance.spin" => ParamValue::Bool(c.spin_tilt_threshold_rad.is_some()),
             "guidance.spin_tilt_threshold_rad" => f(self.spin_threshold_rad),
+            "guidance.gain_set" => ParamValue::Text(self.gain_set.clone()),
             "guidance.mapping" => ParamValue::Text(
                 if self.mapping.admittance {
                     "admittance"
@@ -442,6 +473,28 @@ impl Params for GuideCore {
                 }
                 self.rebuild(c, m)?;
                 self.spin_threshold_rad = t;
+                return Ok(());
+            }
+            "guidance.gain_set" => {
+                let want = as_text(name, value)?;
+                let Some((set_name, set)) = self.gain_sets.iter().find(|(n, _)| n == want) else {
+                    let known: Vec<&str> = self.gain_sets.iter().map(|(n, _)| n.as_str()).collect();
+                    return Err(ParamError::Refused(format!(
+                        "`{name}` = {want:?}: the robot description has the gain sets {}",
+                        known.join(", ")
+                    )));
+                };
+                let (set_name, set) = (set_name.clone(), *set);
+                c.k_f_m_per_ns = set.k_f_m_per_ns;
+                c.k_tau_rad_per_nms = set.k_tau_rad_per_nms;
+                c.deadband_force_n = set.deadband_force_n;
+                c.deadband_torque_nm = set.deadband_torque_nm;
+                let keep = AdmittanceGains {
+                    mass_kg: m.mass_kg,
+                    yaw_inertia_kgm2: m.yaw_inertia_kgm2,
+                };
+                self.rebuild(c, Mapping::of(&set, keep))?;
+                self.gain_set = set_name;
                 return Ok(());
             }
             "guidance.mapping" => {

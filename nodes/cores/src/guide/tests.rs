@@ -6,8 +6,13 @@ use nalgebra::Vector3;
 const MS: u64 = 1_000_000;
 const LEVEL: f64 = -0.45;
 
+/// The default core with the linear law, so that each step's command is that step's
+/// estimate (the admittance's dynamics are `handguide_control::guidance`'s tests).
 fn core() -> GuideCore {
-    GuideCore::new(&RobotDescription::irl1(), GuideCoreConfig::default()).unwrap()
+    let mut c = GuideCore::new(&RobotDescription::irl1(), GuideCoreConfig::default()).unwrap();
+    c.set_param("guidance.mapping", &ParamValue::Text("linear".into()))
+        .unwrap();
+    c
 }
 
 fn js(side: ArmSide, q: Vec<f64>, stamp: u64) -> JointState {
@@ -133,6 +138,7 @@ fn tilting_the_arm_up_fades_the_command() {
 #[test]
 fn parameters_go_through_the_setters() {
     let mut c = core();
+    let kf = RobotDescription::irl1().guidance.k_f_m_per_ns;
     let get = |c: &mut GuideCore, n: &str| match answer(c, &ParamRequest::Get(Some(n.into()))) {
         ParamAnswer::Replies(r) => r[0].clone(),
         ParamAnswer::Error(e) => panic!("{e}"),
@@ -146,7 +152,7 @@ fn parameters_go_through_the_setters() {
     };
     assert_eq!(
         get(&mut c, "guidance.k_f_m_per_ns").1,
-        Some(ParamValue::F64(0.03))
+        Some(ParamValue::F64(kf))
     );
     // Every listed name reads back.
     for n in c.param_names() {
@@ -162,7 +168,7 @@ fn parameters_go_through_the_setters() {
             .is_none()
     );
     let r = set(&mut c, "guidance.k_f_m_per_ns", ParamValue::F64(-1.0));
-    assert_eq!((r.1, r.2.is_some()), (Some(ParamValue::F64(0.03)), true));
+    assert_eq!((r.1, r.2.is_some()), (Some(ParamValue::F64(kf)), true));
     let r = set(&mut c, "estimator.mode", ParamValue::Text("exact".into()));
     assert_eq!(r.2, None);
     assert_eq!(
@@ -218,7 +224,7 @@ fn parameters_go_through_the_setters() {
             .2
             .is_some()
     );
-    assert_eq!(c.guidance_config().k_f_m_per_ns, 0.03);
+    assert_eq!(c.guidance_config().k_f_m_per_ns, kf);
     let r = set(
         &mut c,
         "estimator.right.elbow.stiffness_nm_per_rad",
@@ -230,4 +236,72 @@ fn parameters_go_through_the_setters() {
             .2
             .is_some()
     );
+}
+
+#[test]
+fn a_gain_set_switches_gains_deadbands_and_mapping_at_once() {
+    let robot = RobotDescription::irl1();
+    let paper = robot.gain_set("paper").unwrap();
+    let mut c = GuideCore::new(&robot, GuideCoreConfig::default()).unwrap();
+    let set =
+        |c: &mut GuideCore, v: &str| c.set_param("guidance.gain_set", &ParamValue::Text(v.into()));
+    // The default: the description's [guidance], an admittance.
+    assert_eq!(
+        c.get_param("guidance.gain_set"),
+        Some(ParamValue::Text("default".into()))
+    );
+    assert!(matches!(
+        c.guidance_config().mapping,
+        VelocityMapping::Admittance(_)
+    ));
+    // The paper's: Table II, the linear law.
+    set(&mut c, "paper").unwrap();
+    let g = *c.guidance_config();
+    assert_eq!(
+        (
+            g.k_f_m_per_ns,
+            g.k_tau_rad_per_nms,
+            g.deadband_force_n,
+            g.deadband_torque_nm
+        ),
+        (0.03, 0.08, paper.deadband_force_n, paper.deadband_torque_nm)
+    );
+    assert_eq!(g.mapping, VelocityMapping::Linear);
+    assert_eq!(
+        c.get_param("guidance.gain_set"),
+        Some(ParamValue::Text("paper".into()))
+    );
+    // A pull now maps by eq. 9: both arms 15 N forward at the level pose.
+    let t = 1_000 * MS;
+    for side in ArmSide::BOTH {
+        c.on_joint_state(&js(side, pulled(side, LEVEL, fwd(5.0)), t), t);
+    }
+    let step = c.step(t);
+    let fx: f64 = step
+        .wrenches
+        .iter()
+        .flatten()
+        .map(|w| w.force_base_n[0])
+        .sum();
+    assert!(
+        (step.cmd.unwrap().x_mps - 0.03 * fx).abs() < 1e-9,
+        "{step:?}"
+    );
+    // An unknown set is refused, naming the sets; nothing changes.
+    let e = set(&mut c, "fast").unwrap_err().to_string();
+    assert!(e.contains("default, paper"), "{e}");
+    assert_eq!(c.guidance_config().k_f_m_per_ns, 0.03);
+    // Back to the default, the admittance with the description's virtual body.
+    set(&mut c, "default").unwrap();
+    let g = *c.guidance_config();
+    assert_eq!(g.k_f_m_per_ns, robot.guidance.k_f_m_per_ns);
+    let a = robot.guidance.admittance.unwrap();
+    match g.mapping {
+        VelocityMapping::Admittance(p) => {
+            assert_eq!(p.mass_kg, a.mass_kg);
+            assert_eq!(p.yaw_inertia_kgm2, a.yaw_inertia_kgm2);
+            assert!((p.damping_ns_per_m - 1.0 / g.k_f_m_per_ns).abs() < 1e-12);
+        }
+        VelocityMapping::Linear => panic!("{g:?}"),
+    }
 }
