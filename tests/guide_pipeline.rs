@@ -58,8 +58,13 @@ async fn node_session(listen: u16, connect: &[u16]) -> zenoh::Session {
 
 async fn start_guide(listen: u16, connect: &[u16], clock: Arc<WallClock>) -> Node {
     let session = node_session(listen, connect).await;
+    // The paper's condition (Table II gains, the linear law, the paper's estimator): these
+    // tests check the pipeline over Zenoh pose by pose, and the linear law settles within a
+    // step where the default admittance takes seconds.
     let config = GuideNodeConfig {
         namespace: keys().namespace().to_owned(),
+        estimator_mode: "paper".into(),
+        gain_set: "paper".into(),
         ..GuideNodeConfig::default()
     };
     let (trigger, shutdown) = shutdown_pair();

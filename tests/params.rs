@@ -141,8 +141,13 @@ async fn guide_parameters_are_read_and_set_live() {
         .await
         .unwrap();
     let (trigger, shutdown) = shutdown_pair();
+    // The paper's condition from the config file's keys (Table II gains with the linear law,
+    // the paper's estimator): its steady state follows a gain change within one step, so the
+    // ratios below are exact.
     let config = GuideNodeConfig {
         namespace: keys().namespace().to_owned(),
+        estimator_mode: "paper".into(),
+        gain_set: "paper".into(),
         ..GuideNodeConfig::default()
     };
     let ctx = NodeContext {
@@ -399,4 +404,32 @@ async fn base_parameters_are_read_set_and_refused_live() {
     task.await.unwrap();
     base_session.close().await.unwrap();
     hub.close().await.unwrap();
+}
+
+/// A guide node configured with a gain set its robot description lacks does not start: the
+/// error names the key, the value and the sets there are.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_guide_with_an_unknown_gain_set_refuses_to_start() {
+    let port = free_loopback_port().unwrap();
+    let session = zenoh::open(loopback_config(Some(port), &[]).unwrap())
+        .await
+        .unwrap();
+    let (_trigger, shutdown) = shutdown_pair();
+    let config = GuideNodeConfig {
+        namespace: keys().namespace().to_owned(),
+        gain_set: "featherweight".into(),
+        ..GuideNodeConfig::default()
+    };
+    let ctx = NodeContext {
+        clock: Arc::new(WallClock::new()),
+        shutdown,
+    };
+    let Err(err) = run_guide_node(config, session, ctx).await else {
+        panic!("an unknown gain set must refuse to start");
+    };
+    let err = err.to_string();
+    println!("{err}");
+    for want in ["gain_set", "featherweight", "default", "paper"] {
+        assert!(err.contains(want), "{err:?} lacks {want:?}");
+    }
 }

@@ -145,7 +145,11 @@ fn doorway_recording_reads_back_with_the_documented_layout() {
 /// Decimation is configurable: a scripted pull at 20 Hz gives 20 poses per simulated second.
 #[test]
 fn snapshot_rate_sets_the_number_of_poses() {
-    let scenario = Scenario::builtin("pull-sideways").unwrap();
+    // With the paper's gain set (the linear law) the sideways pull asks the moving base for
+    // new headings twice, so the recording has reorientation events to check; the default
+    // admittance rises slowly enough that the wheels steer on the way (no stop).
+    let mut scenario = Scenario::builtin("pull-sideways").unwrap();
+    scenario.file.gain_set = Some("paper".into());
     let config = VizConfig {
         snapshot_rate_hz: 20.0,
         ..VizConfig::default()
@@ -162,7 +166,6 @@ fn snapshot_rate_sets_the_number_of_poses() {
         n >= 0.8 * expected && n <= expected + 1.0,
         "{n} vs {expected}"
     );
-    // A sideways pull from standstill: the wheels turn 90° in place before the base moves.
     let events = &entities[paths::EVENTS].texts;
     eprintln!("events: {events:#?}");
     let start = events

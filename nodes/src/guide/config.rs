@@ -8,6 +8,7 @@ use crate::clock::ClockKind;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
 use handguide_cores::guide::{GuideCoreConfig, parse_mode};
+use handguide_protocol::robot::DEFAULT_GAIN_SET;
 
 const MS: u64 = 1_000_000;
 
@@ -35,6 +36,11 @@ pub struct GuideNodeConfig {
     /// the gain set `paper`: run-time parameter `guidance.gain_set`) or `exact_axial`
     /// (run-time parameter `estimator.mode`).
     pub estimator_mode: String,
+    /// Initial gain set of the robot description: `default` (its `[guidance]`) or one of
+    /// its `[gain_sets.<name>]` (IRL-1: `paper`, Table II with the linear law); run-time
+    /// parameter `guidance.gain_set`. A name the description lacks stops the node at
+    /// start-up with the names it has.
+    pub gain_set: String,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
 }
@@ -51,6 +57,7 @@ impl Default for GuideNodeConfig {
             stale_ms: 50,
             max_future_ms: 20,
             estimator_mode: "exact".into(),
+            gain_set: DEFAULT_GAIN_SET.into(),
             diag_period_ms: 1000,
         }
     }

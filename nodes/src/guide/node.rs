@@ -5,7 +5,10 @@
 use std::time::Duration;
 
 use handguide_cores::guide::{GuideCore, GuideLoop, mode_name};
+use handguide_cores::params::Params;
+use handguide_protocol::msg::ParamValue;
 use handguide_protocol::msg::{ArmSide, ArmWrench, CmdSource, CmdVel};
+use handguide_protocol::robot::DEFAULT_GAIN_SET;
 
 use super::config::GuideNodeConfig;
 use crate::clock::lockstep::Ticker;
@@ -38,7 +41,14 @@ pub async fn run_guide_node(
 ) -> Result<GuideExit, NodeError> {
     let robot = load_robot(config.robot.as_deref())?;
     let core_config = config.core_config()?;
-    let core = GuideCore::new(&robot, core_config).map_err(NodeError::Config)?;
+    let mut core = GuideCore::new(&robot, core_config).map_err(NodeError::Config)?;
+    if config.gain_set != DEFAULT_GAIN_SET {
+        core.set_param(
+            "guidance.gain_set",
+            &ParamValue::Text(config.gain_set.clone()),
+        )
+        .map_err(|e| NodeError::Config(format!("`gain_set`: {e}")))?;
+    }
     // A joint state older than the staleness limit is useless: the loop refuses it at the
     // door.
     let mut guide = GuideLoop::new(core, config.max_future_ms.saturating_mul(MS));
