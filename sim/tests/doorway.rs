@@ -200,11 +200,20 @@ fn one_arm_pulled_forward_turns_the_robot_toward_that_arm_like_a_cart() {
 /// Runs a scenario and checks the ICR zone on every step: `|ẏ| ≤ |ẋ|` for the command and
 /// (with a little slack for the wheels' transients) for the actual motion; returns the
 /// summary and the lateral distance travelled in the body frame.
-fn sideways(text: &str) -> (RunSummary, f64) {
+/// What a sideways pull did: the summary, the lateral and the forward displacement of the
+/// body (integrated body-frame velocities), and the lowest forward velocity on the way.
+struct Sideways {
+    summary: RunSummary,
+    lateral_m: f64,
+    forward_m: f64,
+    min_forward_mps: f64,
+}
+
+fn sideways(text: &str) -> Sideways {
     let scenario = Scenario::from_toml_str(text, None).unwrap();
     let mut runner = Runner::new(&scenario).unwrap();
     let dt = runner.dt_s();
-    let mut lateral = 0.0;
+    let (mut lateral_m, mut forward_m, mut min_forward_mps) = (0.0, 0.0, f64::INFINITY);
     let summary = runner.run_with(&mut |s: &Snapshot| {
         assert!(
             s.twist_cmd.y_mps.abs() <= s.twist_cmd.x_mps.abs() + 1e-12,
@@ -218,21 +227,50 @@ fn sideways(text: &str) -> (RunSummary, f64) {
             s.t_s,
             s.body_twist
         );
-        lateral += s.body_twist.y_mps * dt;
+        lateral_m += s.body_twist.y_mps * dt;
+        forward_m += s.body_twist.x_mps * dt;
+        min_forward_mps = min_forward_mps.min(s.body_twist.x_mps);
     });
-    (summary, lateral)
+    Sideways {
+        summary,
+        lateral_m,
+        forward_m,
+        min_forward_mps,
+    }
 }
 
+/// Both grippers pulled 10 N left and 5 N forward. With the default estimator (exact on
+/// the 4-DOF arm) the robot moves left and forward, never backward. The paper's condition
+/// (its virtual spring, Table II) reads the same pull with a backward component: the robot
+/// backs off, stops to reorient and hardly moves, still inside the ICR zone; the defect the
+/// default removes.
 #[test]
 fn a_sideways_pull_moves_the_robot_sideways_only_within_the_icr_zone() {
     let text = Scenario::builtin_text("pull-sideways").unwrap();
-    let (s, lateral) = sideways(text);
-    assert!(lateral > 0.2, "lateral {lateral} m\n{}", s.to_text());
-    // With the paper's estimator (virtual spring k_A) the axial part of a sideways pull is
-    // read at about a third of its size, so the estimate swings toward the arm's normal;
-    // the ICR zone still holds.
-    let (_, _) =
-        sideways(&text.replace("estimator_mode = \"exact\"", "estimator_mode = \"paper\""));
+    let d = sideways(text);
+    println!(
+        "default: lateral {:.3} m, forward {:.3} m, min forward velocity {:.4} m/s",
+        d.lateral_m, d.forward_m, d.min_forward_mps
+    );
+    assert!(d.lateral_m > 0.2, "{}", d.summary.to_text());
+    assert!(d.forward_m > 0.0, "{}", d.summary.to_text());
+    assert!(d.min_forward_mps > -0.005, "{}", d.summary.to_text());
+    let paper = sideways(&text.replace(
+        "estimator_mode = \"exact\"",
+        "estimator_mode = \"paper\"\ngain_set = \"paper\"",
+    ));
+    println!(
+        "paper: lateral {:.3} m, forward {:.3} m, min forward velocity {:.4} m/s",
+        paper.lateral_m, paper.forward_m, paper.min_forward_mps
+    );
+    // Measured: the paper's condition hardly moves (lateral −0.007 m, 2 reorientation stops
+    // taking 3.9 s of the 4 s pull) and backs off at up to 0.033 m/s on the way.
+    assert!(
+        d.lateral_m > 10.0 * paper.lateral_m.abs(),
+        "{}",
+        paper.summary.to_text()
+    );
+    assert!(paper.min_forward_mps < -0.01, "{}", paper.summary.to_text());
 }
 
 fn trace_hash(name: &str, seed: u64, steps: u64) -> u64 {
