@@ -331,7 +331,7 @@ impl ImpedanceController {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::gravity_torques;
+    use crate::dynamics::potential_energy_j;
     use handguide_protocol::robot::RobotDescription;
     use proptest::prelude::*;
 
@@ -340,15 +340,30 @@ mod tests {
         ImpedanceController::new(ArmModel::new(&robot.arms.left, robot.gravity_mps2).unwrap())
     }
 
+    /// Gravity's joint torques as the gradient of the arm's potential energy (central
+    /// differences of `Σ m g z_com` over the forward kinematics): ground truth independent of
+    /// the Jacobian-transpose path the controller uses.
+    fn gravity_from_energy(ctl: &ImpedanceController, q: &[f64; 4]) -> [f64; 4] {
+        let v = |q: &[f64; 4]| potential_energy_j(ctl.model(), &ctl.model().forward(q).unwrap());
+        let h = 1e-6;
+        std::array::from_fn(|i| {
+            let (mut qp, mut qm) = (*q, *q);
+            qp[i] += h;
+            qm[i] -= h;
+            (v(&qp) - v(&qm)) / (2.0 * h)
+        })
+    }
+
     #[test]
     fn at_rest_on_reference_the_command_is_pure_gravity_compensation() {
         let ctl = controller();
         let q = [0.0, -0.45, 0.0, 0.9];
         let mut tau = [0.0; 4];
         ctl.torques_into(&q, &[0.0; 4], &mut tau).unwrap();
-        let g = gravity_torques(ctl.model(), &q).unwrap();
+        let g = gravity_from_energy(&ctl, &q);
+        assert!(g.iter().any(|t| t.abs() > 0.1), "{g:?}");
         for i in 0..4 {
-            assert!((tau[i] - g[i]).abs() < 1e-12);
+            assert!((tau[i] - g[i]).abs() < 1e-6, "joint {i}: {tau:?} vs {g:?}");
         }
     }
 
@@ -360,9 +375,12 @@ mod tests {
             let mut tau = [0.0; 4];
             ctl.torques_into(&q, &[0.0, 2.0, 0.0, 0.0], &mut tau)
                 .unwrap();
-            let g = gravity_torques(ctl.model(), &q).unwrap();
+            let g = gravity_from_energy(&ctl, &q);
             // k_tilt = 0: no spring toward any angle, only damping b = 0.15 on its velocity.
-            assert!((tau[1] - (g[1] - 0.15 * 2.0)).abs() < 1e-12);
+            assert!(
+                (tau[1] - (g[1] - 0.15 * 2.0)).abs() < 1e-6,
+                "{tau:?} vs {g:?}"
+            );
         }
     }
 
