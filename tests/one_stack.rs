@@ -19,6 +19,31 @@ mod support;
 /// The seeds every scenario runs at.
 const SEEDS: [u64; 2] = [1, 2];
 
+/// The built-in scenarios the tests below run both ways.
+const COVERED: [&str; 8] = [
+    "doorway",
+    "doorway-gamepad",
+    "pull-both-forward",
+    "pull-left-forward",
+    "pull-right-forward",
+    "pull-sideways",
+    "pull-diagonal",
+    "turn-in-place-stick",
+];
+
+/// A new built-in scenario gets its equality run here, or this fails.
+#[test]
+fn every_builtin_scenario_runs_both_ways() {
+    let mut builtin: Vec<&str> = handguide_sim::scenario::BUILTIN_SCENARIOS
+        .iter()
+        .map(|(n, _)| *n)
+        .collect();
+    let mut covered = COVERED.to_vec();
+    builtin.sort_unstable();
+    covered.sort_unstable();
+    assert_eq!(builtin, covered);
+}
+
 /// `name` at `seed` both ways; panics naming every differing field.
 async fn both_ways(name: &str, seed: u64, ns: &str) -> RunSummary {
     let scenario = Scenario::builtin(name).unwrap().with_seed(seed).unwrap();
@@ -97,6 +122,17 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
         // in the body frame is checked step by step in sim/tests/doorway.rs).
         let side = both_ways("pull-sideways", seed, "hgone3").await;
         assert!(side.final_pose.y_m > 0.2, "{}", side.to_text());
+
+        // Pulled diagonally inside the ICR zone: forward, left and turning left (the
+        // direction and speed step by step: sim/tests/doorway.rs).
+        let diag = both_ways("pull-diagonal", seed, "hgone3").await;
+        let p = &diag.final_pose;
+        assert!(
+            p.x_m > 0.3 && p.y_m > 0.3 && p.yaw_rad > 0.3,
+            "{}",
+            diag.to_text()
+        );
+        assert_eq!(diag.reorientation_stops, 0, "{}", diag.to_text());
     }
 }
 

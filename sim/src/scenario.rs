@@ -80,6 +80,10 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         include_str!("../scenarios/pull-sideways.toml"),
     ),
     (
+        "pull-diagonal",
+        include_str!("../scenarios/pull-diagonal.toml"),
+    ),
+    (
         "turn-in-place-stick",
         include_str!("../scenarios/turn-in-place-stick.toml"),
     ),

@@ -197,9 +197,6 @@ fn one_arm_pulled_forward_turns_the_robot_toward_that_arm_like_a_cart() {
     assert!((left.final_pose.x_m - right.final_pose.x_m).abs() < 1e-3);
 }
 
-/// Runs a scenario and checks the ICR zone on every step: `|ẏ| ≤ |ẋ|` for the command and
-/// (with a little slack for the wheels' transients) for the actual motion; returns the
-/// summary and the lateral distance travelled in the body frame.
 /// What a sideways pull did: the summary, the lateral and the forward displacement of the
 /// body (integrated body-frame velocities), and the lowest forward velocity on the way.
 struct Sideways {
@@ -209,6 +206,8 @@ struct Sideways {
     min_forward_mps: f64,
 }
 
+/// Runs a scenario and checks the ICR zone on every step: `|ẏ| ≤ |ẋ|` for the command and
+/// (with a little slack for the wheels' transients) for the actual motion.
 fn sideways(text: &str) -> Sideways {
     let scenario = Scenario::from_toml_str(text, None).unwrap();
     let mut runner = Runner::new(&scenario).unwrap();
@@ -271,6 +270,46 @@ fn a_sideways_pull_moves_the_robot_sideways_only_within_the_icr_zone() {
         paper.summary.to_text()
     );
     assert!(paper.min_forward_mps < -0.01, "{}", paper.summary.to_text());
+}
+
+/// Both grippers pulled 6 N forward and 3 N left (27° from the body x axis, inside the ICR
+/// zone): once the admittance has risen the robot moves along the pull's direction in its
+/// own frame (not clamped) at the speed limit (k_f · |F| = 0.54 m/s > 0.45 m/s), and turns
+/// left: the grippers are ahead of the centre, so the sideways part has a moment about it.
+#[test]
+fn a_diagonal_pull_inside_the_icr_zone_moves_along_it_and_turns_towards_it() {
+    let scenario = Scenario::builtin("pull-diagonal").unwrap();
+    let robot = handguide_protocol::robot::RobotDescription::irl1();
+    let want_deg = 3f64.atan2(6.0).to_degrees();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let mut held = Vec::new();
+    let summary = runner.run_with(&mut |s: &Snapshot| {
+        if (3.0..4.5).contains(&s.t_s) {
+            held.push(s.body_twist);
+        }
+    });
+    assert!(
+        summary.completed && summary.reorientation_stops == 0,
+        "{}",
+        summary.to_text()
+    );
+    assert!(!held.is_empty());
+    for t in &held {
+        let dir_deg = t.y_mps.atan2(t.x_mps).to_degrees();
+        assert!(
+            (dir_deg - want_deg).abs() < 1.0,
+            "{dir_deg}° vs {want_deg}°: {t:?}"
+        );
+        let v = t.linear_speed_mps();
+        assert!(
+            (v - robot.limits.max_linear_mps).abs() < 0.01 * robot.limits.max_linear_mps,
+            "{t:?}"
+        );
+        assert!(
+            t.yaw_radps > 0.1 && t.yaw_radps < robot.limits.max_angular_radps,
+            "{t:?}"
+        );
+    }
 }
 
 fn trace_hash(name: &str, seed: u64, steps: u64) -> u64 {
