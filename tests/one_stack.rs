@@ -20,7 +20,7 @@ mod support;
 const SEEDS: [u64; 2] = [1, 2];
 
 /// The built-in scenarios the tests below run both ways.
-const COVERED: [&str; 8] = [
+const COVERED: [&str; 9] = [
     "doorway",
     "doorway-gamepad",
     "pull-both-forward",
@@ -28,6 +28,7 @@ const COVERED: [&str; 8] = [
     "pull-right-forward",
     "pull-sideways",
     "pull-diagonal",
+    "push-both-back",
     "turn-in-place-stick",
 ];
 
@@ -133,6 +134,12 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
             diag.to_text()
         );
         assert_eq!(diag.reorientation_stops, 0, "{}", diag.to_text());
+
+        // Pushed back, the hands holding the grippers' height: straight back.
+        let back = both_ways("push-both-back", seed, "hgone3").await;
+        let p = &back.final_pose;
+        assert!(p.x_m < -0.8 && p.y_m.abs() < 1e-3 && p.yaw_rad.abs() < 1e-3);
+        assert_eq!(back.reorientation_stops, 0, "{}", back.to_text());
     }
 }
 

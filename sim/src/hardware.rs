@@ -44,7 +44,7 @@ use crate::base_plant::{BasePlant, WheelActual, WheelCommand};
 use crate::canbus::{BusConfig, BusStats, CanBus, FaultConfig, NodeId as BusNode, StampedFrame};
 use crate::clock::{Clock, StepClock};
 use crate::devices::{DeviceSet, DeviceSetConfig, JointSensors, WheelSensors};
-use crate::people::{GamepadOperator, GamepadState, Guide, ScriptedForces, SimulatedF710};
+use crate::people::{GamepadOperator, GamepadState, Grip, Guide, ScriptedForces, SimulatedF710};
 use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario, StickSegment};
 use crate::smoothness::{SAMPLE_PERIOD_S, TwistSamples};
 use crate::summary::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
@@ -67,6 +67,9 @@ pub(crate) enum OperatorState {
     Scripted {
         forces: ScriptedForces,
         end_s: f64,
+        /// The hand's grip, and the height in `{B}` at which each hand took its gripper
+        /// (while a segment acts on it), m.
+        grip: Option<(Grip, [Option<f64>; 2])>,
     },
     Sticks {
         segments: Vec<StickSegment>,
@@ -194,7 +197,8 @@ impl Physics {
                 end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
                 segments: segments.clone(),
             },
-            Operator::Scripted { segments } => OperatorState::Scripted {
+            Operator::Scripted { segments, grip } => OperatorState::Scripted {
+                grip: grip.map(|g| (g, [None; 2])),
                 end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
                 forces: ScriptedForces::new(segments.clone())
                     .map_err(|e| setup("scripted forces")(e.to_string()))?,
@@ -258,8 +262,26 @@ impl Physics {
                 }
                 self.force_world = guide.step(t_s, self.dt_s, &pose, pos, vel);
             }
-            OperatorState::Scripted { forces, .. } => {
+            OperatorState::Scripted { forces, grip, .. } => {
                 self.force_world = forces.forces_at(t_s, &pose);
+                if let Some((grip, taken_z_m)) = grip {
+                    for (i, arm) in self.arms.iter().enumerate() {
+                        let z_m = arm.plant.hand_in_base_m().z;
+                        match &mut self.force_world[i] {
+                            Some(f) => {
+                                // Held where the hand took it; {B} and the world share the
+                                // vertical.
+                                let z_ref_m = *taken_z_m[i].get_or_insert(z_m);
+                                f.z += grip.force_z_n(
+                                    z_m,
+                                    z_ref_m,
+                                    arm.plant.hand_velocity_base_mps().z,
+                                );
+                            }
+                            None => taken_z_m[i] = None,
+                        }
+                    }
+                }
             }
             OperatorState::Sticks { segments, .. } => {
                 self.force_world = [None; 2];

@@ -53,7 +53,9 @@ use handguide_protocol::msg::ParamValue;
 use handguide_protocol::robot::{ArmSide, DEFAULT_GAIN_SET, DescriptionError, RobotDescription};
 use serde::{Deserialize, Serialize};
 
-use crate::people::{ForceSegment, GamepadParams, GuideParams, Hold, PeopleError, ScriptedForces};
+use crate::people::{
+    ForceSegment, GamepadParams, Grip, GuideParams, Hold, PeopleError, ScriptedForces,
+};
 use crate::world::{Pose2, World, WorldError};
 
 /// The scenarios shipped in `sim/scenarios/`, by name.
@@ -82,6 +84,10 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
     (
         "pull-diagonal",
         include_str!("../scenarios/pull-diagonal.toml"),
+    ),
+    (
+        "push-both-back",
+        include_str!("../scenarios/push-both-back.toml"),
     ),
     (
         "turn-in-place-stick",
@@ -470,6 +476,10 @@ pub enum OperatorSpec {
     Scripted {
         /// The force segments.
         segments: Vec<ForceSegment>,
+        /// The hand's grip on a gripper while a segment acts on it (`crate::people::Grip`);
+        /// absent: bare forces.
+        #[serde(default)]
+        grip: Option<Grip>,
     },
     /// The simulated gamepad's sticks from a script, the enable button held during each
     /// segment and released between them (through the teleop node like the gamepad).
@@ -741,6 +751,8 @@ pub enum Operator {
     Scripted {
         /// The segments.
         segments: Vec<ForceSegment>,
+        /// The hand's grip while a segment acts (none: bare forces).
+        grip: Option<Grip>,
     },
     /// Scripted gamepad sticks.
     Sticks {
@@ -1006,7 +1018,11 @@ impl Scenario {
             OperatorSpec::Sticks { segments } => Operator::Sticks {
                 segments: segments.clone(),
             },
-            OperatorSpec::Scripted { segments } => {
+            OperatorSpec::Scripted { segments, grip } => {
+                if let Some(g) = grip {
+                    g.validate("grip")
+                        .map_err(people_error("operator"))?;
+                }
                 for (i, s) in segments.iter().enumerate() {
                     let f = format!("operator.segments[{i}]");
                     window(&f, s.start_s, s.end_s)?;
@@ -1016,6 +1032,7 @@ impl Scenario {
                 }
                 Operator::Scripted {
                     segments: segments.clone(),
+                    grip: *grip,
                 }
             }
         };
@@ -1038,7 +1055,7 @@ impl Scenario {
                 }
             }
         }
-        if let Operator::Scripted { segments } = &operator {
+        if let Operator::Scripted { segments, .. } = &operator {
             ScriptedForces::new(segments.clone()).map_err(people_error("operator.segments"))?;
         }
         for (i, f) in file.faults.iter().enumerate() {

@@ -312,6 +312,51 @@ fn a_diagonal_pull_inside_the_icr_zone_moves_along_it_and_turns_towards_it() {
     }
 }
 
+/// Both grippers pushed 4 N back, the hands holding their height: straight back at the
+/// admittance's step response to `k_f` times the push (`v(t) = k_f F (1 − e^{−t/(M k_f)})`,
+/// the gains from the robot description), no yaw, no stop, and still soon after letting go.
+/// The same push with bare forces (no grip) buckles the arms about their free shoulder tilt
+/// onto the stops: the estimate goes invalid and the robot hardly moves.
+#[test]
+fn both_grippers_pushed_back_back_the_robot_up_straight_at_the_gain() {
+    let robot = handguide_protocol::robot::RobotDescription::irl1();
+    let k_f = robot.guidance.k_f_m_per_ns;
+    let mass_kg = robot.guidance.admittance.unwrap().mass_kg;
+    let push_n = 8.0;
+    let text = Scenario::builtin_text("push-both-back").unwrap();
+    let scenario = Scenario::from_toml_str(text, None).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let mut worst = 0.0f64;
+    let mut last = None;
+    let summary = runner.run_with(&mut |s: &Snapshot| {
+        assert!(s.body_twist.y_mps.abs() < 1e-3 && s.body_twist.yaw_radps.abs() < 1e-3);
+        // From 1.5 s into the push (the base's own acceleration limit and the arms' motion
+        // lag the virtual body at first: 6.6 % at 1 s in).
+        if (2.0..4.5).contains(&s.t_s) {
+            let want = -k_f * push_n * (1.0 - (-(s.t_s - 0.5) / (mass_kg * k_f)).exp());
+            worst = worst.max((s.body_twist.x_mps - want).abs() / want.abs());
+        }
+        last = Some(s.body_twist);
+    });
+    println!(
+        "push back: worst speed error {:.1} % of the gain's",
+        100.0 * worst
+    );
+    assert!(worst < 0.05, "{worst}\n{}", summary.to_text());
+    assert_eq!(summary.reorientation_stops, 0);
+    assert_eq!(summary.estimator_invalid_count, 0);
+    assert!(summary.final_pose.x_m < -0.8, "{}", summary.to_text());
+    assert!(last.unwrap().x_mps.abs() < 0.01, "{:?}", last);
+
+    let bare = run_text(&text.replace(
+        "grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }\n",
+        "",
+    ));
+    println!("bare push: {}", bare.to_text());
+    assert!(bare.estimator_invalid_count > 0, "{}", bare.to_text());
+    assert!(bare.final_pose.x_m > -0.5, "{}", bare.to_text());
+}
+
 fn trace_hash(name: &str, seed: u64, steps: u64) -> u64 {
     let scenario = Scenario::builtin(name).unwrap().with_seed(seed).unwrap();
     let mut runner = Runner::new(&scenario).unwrap();

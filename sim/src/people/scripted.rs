@@ -82,6 +82,51 @@ impl ForceSegment {
     }
 }
 
+/// A person's grip on a gripper while a script pushes or pulls it: the hand holds the
+/// gripper's height, a spring-damper along the vertical toward the height at which the hand
+/// took the gripper (when a segment started acting on it). A bare scripted force leaves the gripper free to swing about the arm's
+/// free shoulder tilt joint (zero stiffness): a pull along the arm is stable, but a push
+/// buckles the arm onto its tilt stops, as pushing a hinged stick does. A hand does not let
+/// that happen.
+///
+/// ```toml
+/// [operator]
+/// kind = "scripted"
+/// grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grip {
+    /// Vertical stiffness of the hand, N/m (≥ 0).
+    pub stiffness_n_per_m: f64,
+    /// Vertical damping of the hand, N·s/m (≥ 0).
+    pub damping_ns_per_m: f64,
+}
+
+impl Grip {
+    /// Checks the gains; `at` prefixes the field names in errors.
+    pub fn validate(&self, at: &str) -> Result<(), PeopleError> {
+        for (name, v) in [
+            ("stiffness_n_per_m", self.stiffness_n_per_m),
+            ("damping_ns_per_m", self.damping_ns_per_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(
+                    format!("{at}.{name}"),
+                    format!("must be finite and >= 0, is {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The vertical force the hand adds with the gripper at height `z_m` moving at
+    /// `vz_mps`, holding it at `z_ref_m`.
+    pub fn force_z_n(&self, z_m: f64, z_ref_m: f64, vz_mps: f64) -> f64 {
+        -self.stiffness_n_per_m * (z_m - z_ref_m) - self.damping_ns_per_m * vz_mps
+    }
+}
+
 /// A validated list of [`ForceSegment`]s. Deserialises from a list of segments (validating
 /// it), so a scenario can hold one as `forces = [...]` or `[[forces]]` tables.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

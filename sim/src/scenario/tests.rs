@@ -121,6 +121,20 @@ fn invalid_values_name_their_field() {
             ),
             "operator.segments[0].end_s",
         ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "segments = []\ngrip = { stiffness_n_per_m = -300.0, damping_ns_per_m = 30.0 }",
+            ),
+            "operator.grip.stiffness_n_per_m",
+        ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "segments = []\ngrip = { stiffness_n_per_m = 300.0, damping_ns_per_m = nan }",
+            ),
+            "operator.grip.damping_ns_per_m",
+        ),
     ];
     for (text, field) in cases {
         assert_eq!(field_of(&text), field, "{text}");
