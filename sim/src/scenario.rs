@@ -1020,8 +1020,7 @@ impl Scenario {
             },
             OperatorSpec::Scripted { segments, grip } => {
                 if let Some(g) = grip {
-                    g.validate("grip")
-                        .map_err(people_error("operator"))?;
+                    g.validate("grip").map_err(people_error("operator"))?;
                 }
                 for (i, s) in segments.iter().enumerate() {
                     let f = format!("operator.segments[{i}]");
