@@ -47,9 +47,24 @@ pub struct GuideParams {
     pub damping_ns_per_m: f64,
     /// Time between the person seeing the robot and their hands acting on it.
     pub reaction_delay_s: f64,
-    /// How far ahead of the robot's projection on the path the person's lead frame (and with
-    /// it their hands and body) goes: the person waits for the robot beyond that.
+    /// The furthest ahead of the robot's projection on the path the person's lead frame (and
+    /// with it their hands and body) goes: the person waits for the robot beyond that. Within
+    /// it, the lead is whatever gives the pull the person wants (see [`Guide`]).
     pub lead_m: f64,
+    /// The pull the person settles on while the robot keeps up: the component of the force
+    /// along their heading, per held gripper.
+    pub comfortable_pull_n: f64,
+    /// The person pulls harder once the robot has advanced along the path slower than this
+    /// fraction of their walking speed for `patience_s`, and eases back to the comfortable
+    /// pull once it does not.
+    pub sluggish_fraction: f64,
+    /// How long the person lets the robot be sluggish before pulling harder.
+    pub patience_s: f64,
+    /// Time the person takes to go from the comfortable pull to `max_force_n` while the robot
+    /// is sluggish (and back once it follows).
+    pub effort_time_s: f64,
+    /// Time constant with which the person corrects their lead towards the pull they want.
+    pub pull_adjust_time_s: f64,
     /// The run is over once the person is at the end and the robot's centre within this.
     pub finish_radius_m: f64,
     /// Relative variation of the walking speed from one path segment to the next (seeded).
@@ -67,6 +82,11 @@ impl Default for GuideParams {
             damping_ns_per_m: 30.0,
             reaction_delay_s: 0.2,
             lead_m: 0.25,
+            comfortable_pull_n: 10.0,
+            sluggish_fraction: 0.5,
+            patience_s: 1.0,
+            effort_time_s: 2.0,
+            pull_adjust_time_s: 0.5,
             finish_radius_m: 0.3,
             speed_jitter: 0.15,
             turn_rate_radps: 1.2,
@@ -80,8 +100,8 @@ impl GuideParams {
 
     /// One simulated participant: every behavioural parameter drawn uniformly around the
     /// default (walking speed 0.5–0.9 m/s, force limit 30–50 N, stiffness 200–400 N/m,
-    /// damping 20–40 N·s/m, reaction delay 0.12–0.28 s, lead 0.17–0.33 m). Same seed, same
-    /// participant.
+    /// damping 20–40 N·s/m, reaction delay 0.12–0.28 s, lead 0.17–0.33 m, comfortable pull
+    /// 6–14 N, effort time 1–3 s). Same seed, same participant.
     pub fn sample(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let d = GuideParams::default();
@@ -93,6 +113,8 @@ impl GuideParams {
             damping_ns_per_m: around(d.damping_ns_per_m, 10.0),
             reaction_delay_s: around(d.reaction_delay_s, 0.08),
             lead_m: around(d.lead_m, 0.08),
+            comfortable_pull_n: around(d.comfortable_pull_n, 4.0),
+            effort_time_s: around(d.effort_time_s, 1.0),
             ..d
         }
     }
@@ -116,6 +138,16 @@ impl GuideParams {
         finite_in("reaction_delay_s", self.reaction_delay_s, 0.0, 2.0)?;
         finite_in("lead_m", self.lead_m, f64::MIN_POSITIVE, 5.0)?;
         finite_in(
+            "comfortable_pull_n",
+            self.comfortable_pull_n,
+            0.0,
+            self.max_force_n,
+        )?;
+        finite_in("sluggish_fraction", self.sluggish_fraction, 0.0, 1.0)?;
+        finite_in("patience_s", self.patience_s, 0.0, 60.0)?;
+        finite_in("effort_time_s", self.effort_time_s, 0.01, 60.0)?;
+        finite_in("pull_adjust_time_s", self.pull_adjust_time_s, 0.01, 10.0)?;
+        finite_in(
             "finish_radius_m",
             self.finish_radius_m,
             f64::MIN_POSITIVE,
@@ -138,6 +170,17 @@ const HEADING_CHORD_HALF_M: f64 = 0.3;
 const PROJECTION_WINDOW_M: (f64, f64) = (0.3, 0.8);
 /// Where the person's body stands: this far ahead of their hands.
 const BODY_AHEAD_OF_HANDS_M: f64 = 0.35;
+/// The least the person expects of the robot, as a fraction of their walking speed: slower
+/// than half of that and they pull harder, however long it has lasted.
+const LEAST_EXPECTED_FRACTION: f64 = 0.2;
+/// Time constant with which the person's hand, with its own mass, follows the gripper's
+/// velocity (the damping acts on that): about 10 Hz.
+const HAND_VELOCITY_TIME_CONSTANT_S: f64 = 0.016;
+/// How fast a person speeds up walking (gait initiation takes about a second to a normal
+/// pace).
+const WALKING_ACCELERATION_MPS2: f64 = 1.0;
+/// Time constant with which the person judges how fast the robot advances along the path.
+const PROGRESS_RATE_TIME_CONSTANT_S: f64 = 0.3;
 
 /// One hand-target sample, kept for the reaction delay.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -176,12 +219,24 @@ pub fn bounded_pull(
 /// The model, each step:
 ///
 /// 1. The robot's centre is projected on the path near where it was last (`s_robot`).
-/// 2. The person's lead point `s_p` moves at walking speed towards `s_robot + lead_m` (never
-///    further, so they wait for a robot that does not follow; they step back with one that
-///    backs off), and their lead heading turns (rate-limited) to the path's heading there.
+/// 2. The person's lead point `s_p` moves at up to their walking speed towards
+///    `s_robot + lead`, speeding up at 1 m/s², never further (they wait for a robot that does
+///    not follow; they step back with one that backs off), and their lead heading turns
+///    (rate-limited) to the path's heading there.
 ///    `s_robot` here is the further of the centre's projection and the held grippers'
 ///    (see `held_progress_m`): with one hand, the person walks on while the robot's hand
 ///    follows, even if its centre lags.
+///
+///    The lead is how hard the person pulls, and they choose it by feel (the paper, section
+///    V: the speed limit "is clearly felt when an operator pulls the arms harder than
+///    necessary"). They want the pull `F* = comfortable_pull_n + effort (max_force_n −
+///    comfortable_pull_n)` along their heading (in the hand that pulls hardest), and correct the
+///    lead towards it, `d lead/dt = (F* − F_along) / (k pull_adjust_time_s)` within
+///    `[0, lead_m]`: a robot that keeps up sets the pace, the person walks with it at the
+///    comfortable pull. `effort` (0..1) rises over `effort_time_s` once the robot has
+///    advanced along the path (filtered over 0.3 s) slower than `sluggish_fraction` of the
+///    walking speed for longer than `patience_s`, and falls back as fast once it does not:
+///    a robot that lags, stops or is stuck is pulled harder, up to the force limit.
 /// 3. Their hand targets are where the grippers would be if the robot stood at that lead
 ///    pose: the grippers' positions in `{B}` latched at the first step (laterally spaced like
 ///    the grippers), at the grippers' current height.
@@ -198,8 +253,17 @@ pub struct Guide {
     segment_speed: Vec<f64>,
     started: bool,
     s_person_m: f64,
+    walk_mps: f64,
+    felt_gripper_vel: [Vector3<f64>; 2],
+    t_start_s: f64,
     s_robot_m: f64,
     heading_rad: f64,
+    lead_now_m: f64,
+    effort: f64,
+    expected_mps: f64,
+    sluggish_for_s: f64,
+    progress_rate_mps: f64,
+    s_ref_m: f64,
     robot_xy: Point2<f64>,
     offsets_base: [Vector2<f64>; 2],
     last_hands_xy: Option<[Point2<f64>; 2]>,
@@ -241,8 +305,17 @@ impl Guide {
             segment_speed,
             started: false,
             s_person_m: 0.0,
+            walk_mps: 0.0,
+            felt_gripper_vel: [Vector3::zeros(); 2],
+            t_start_s: 0.0,
             s_robot_m: 0.0,
             heading_rad,
+            lead_now_m: (params.comfortable_pull_n / params.spring_n_per_m).min(params.lead_m),
+            effort: 0.0,
+            expected_mps: params.walking_speed_mps,
+            sluggish_for_s: 0.0,
+            progress_rate_mps: 0.0,
+            s_ref_m: 0.0,
             robot_xy: start,
             offsets_base: [Vector2::zeros(); 2],
             last_hands_xy: None,
@@ -288,7 +361,9 @@ impl Guide {
         let p = self.params;
 
         // 1. Where the robot is along the path.
-        if !self.started {
+        let first_step = !self.started;
+        if first_step {
+            self.t_start_s = t_s;
             self.started = true;
             self.offsets_base = std::array::from_fn(|i| {
                 robot_pose
@@ -321,12 +396,63 @@ impl Guide {
                 .0;
         }
 
-        // 2. The person walks, but no further than lead_m ahead of the robot, judged by its
-        //    centre or by the grippers in their hands, whichever has come further.
+        // 2. The person walks, but no further than their lead ahead of the robot, judged by
+        //    its centre or by the grippers in their hands, whichever has come further. The
+        //    lead follows the pull they feel (the forces of the last step).
         let s_held = self.held_progress_m(&grippers_world_m);
         let speed = self.segment_speed[self.path.segment_index(self.s_person_m)];
-        let goal = (self.s_robot_m.max(s_held) + p.lead_m).min(self.path.length_m());
-        self.s_person_m += (goal - self.s_person_m).clamp(-speed * dt_s, speed * dt_s);
+        let s_ref = self.s_robot_m.max(s_held);
+        if dt_s > 0.0 && !first_step {
+            let raw_rate = (s_ref - self.s_ref_m) / dt_s;
+            let a = (dt_s / PROGRESS_RATE_TIME_CONSTANT_S).min(1.0);
+            self.progress_rate_mps += (raw_rate - self.progress_rate_mps) * a;
+            // What the person expects of the robot: their own pace at first, lowered once
+            // pulling as hard as they will has not brought it there.
+            let rate = self.progress_rate_mps;
+            self.expected_mps = self.expected_mps.max(rate).min(speed);
+            if self.effort >= 1.0 {
+                self.expected_mps +=
+                    (rate.max(0.0) - self.expected_mps) * (dt_s / p.effort_time_s).min(1.0);
+            }
+            self.expected_mps = self.expected_mps.max(LEAST_EXPECTED_FRACTION * speed);
+            self.sluggish_for_s = if rate < p.sluggish_fraction * self.expected_mps {
+                self.sluggish_for_s + dt_s
+            } else {
+                0.0
+            };
+            let de = dt_s / p.effort_time_s;
+            let impatient = self.sluggish_for_s > p.patience_s;
+            self.effort = (self.effort + if impatient { de } else { -de }).clamp(0.0, 1.0);
+            let wanted_n =
+                p.comfortable_pull_n + self.effort * (p.max_force_n - p.comfortable_pull_n);
+            // Corrected by feel, so only once the hands act (after the reaction delay).
+            let felt_n = self.felt_pull_n();
+            let acting = t_s - self.t_start_s >= p.reaction_delay_s;
+            self.lead_now_m = (self.lead_now_m
+                + if acting {
+                    (wanted_n - felt_n) / p.spring_n_per_m * (dt_s / p.pull_adjust_time_s)
+                } else {
+                    0.0
+                })
+            .clamp(0.0, p.lead_m);
+        }
+        self.s_ref_m = s_ref;
+        let goal = (s_ref + self.lead_now_m).min(self.path.length_m());
+        // Walking: towards the goal at up to the walking speed, speeding up at a person's
+        // acceleration; they stop at the goal at once.
+        let to_go = goal - self.s_person_m;
+        let wanted = if dt_s > 0.0 {
+            (to_go / dt_s).clamp(-speed, speed)
+        } else {
+            0.0
+        };
+        let dv = WALKING_ACCELERATION_MPS2 * dt_s;
+        self.walk_mps = if wanted.abs() > self.walk_mps.abs() && wanted * self.walk_mps >= 0.0 {
+            wanted.clamp(self.walk_mps - dv, self.walk_mps + dv)
+        } else {
+            wanted
+        };
+        self.s_person_m += self.walk_mps * dt_s;
         let want = self
             .path
             .chord_heading(self.s_person_m, HEADING_CHORD_HALF_M);
@@ -362,7 +488,10 @@ impl Guide {
                 continue;
             }
             let g = grippers_world_m[i];
-            let gv = grippers_vel_world_mps[i];
+            // The hand feels the gripper's velocity through its own mass: low-passed.
+            let a = (dt_s / HAND_VELOCITY_TIME_CONSTANT_S).min(1.0);
+            self.felt_gripper_vel[i] += (grippers_vel_world_mps[i] - self.felt_gripper_vel[i]) * a;
+            let gv = self.felt_gripper_vel[i];
             let hand = Vector3::new(intent.hands_xy[i].x, intent.hands_xy[i].y, g.z);
             let hand_vel = Vector3::new(intent.hands_vel_xy[i].x, intent.hands_vel_xy[i].y, gv.z);
             let f = bounded_pull(
@@ -405,6 +534,29 @@ impl Guide {
                 self.s_person_m + PROJECTION_WINDOW_M.1,
             )
             .0
+    }
+
+    /// The pull the person feels: the component along their heading of the last step's
+    /// forces, the larger over the held grippers (the hand that pulls hardest; the outer
+    /// one in a turn). Negative when the robot pushes into their hands.
+    fn felt_pull_n(&self) -> f64 {
+        let (s, c) = self.heading_rad.sin_cos();
+        self.forces
+            .iter()
+            .flatten()
+            .map(|f| c * f.x + s * f.y)
+            .fold(f64::NEG_INFINITY, f64::max)
+            .max(-self.params.max_force_n)
+    }
+
+    /// How far ahead of the robot the person goes now (see [`Guide`]), `0..=lead_m`.
+    pub fn lead_now_m(&self) -> f64 {
+        self.lead_now_m
+    }
+
+    /// How much harder than comfortable the person pulls, `0..=1` (see [`Guide`]).
+    pub fn effort(&self) -> f64 {
+        self.effort
     }
 
     /// How far the person has come along the path, `0..=1`.

@@ -93,53 +93,122 @@ fn sampled_participants_are_reproducible_and_valid() {
 }
 
 #[test]
-fn guide_waits_for_a_robot_that_does_not_move() {
+fn guide_pulls_comfortably_then_harder_and_waits_for_a_robot_that_does_not_move() {
     let params = GuideParams::default();
     let mut guide = Guide::new(params, doorway_path(), Hold::Both, 1).expect("valid");
     let pose = start_pose();
     let grippers = grippers_at(&pose);
     let dt = 0.01;
     let mut progress = Vec::new();
-    for k in 0..500 {
+    for k in 0..600 {
         let t = k as f64 * dt;
         let f = guide.step(t, dt, &pose, grippers, [Vector3::zeros(); 2]);
         progress.push(guide.progress());
-        if t > 1.5 {
-            for fi in f.iter().map(|f| f.expect("both held")) {
-                // Saturated: 300 N/m × 0.25 m = 75 N > 40 N, pulling forward (+y in world).
-                assert_abs_diff_eq!(fi.norm(), params.max_force_n, epsilon = 1e-9);
-                assert!(fi.y > 39.9);
+        if k % 5 == 0 && k < 110 {
+            eprintln!("{t:.2} {:.2}", f[0].unwrap().norm());
+        }
+        for fi in f.iter().map(|f| f.expect("both held")) {
+            // Along the path (+y in the world) only.
+            assert!(fi.x.abs() < 1e-9 && fi.y >= 0.0, "{fi:?}");
+            if t < params.patience_s {
+                // Patient: the comfortable pull, settled by 0.8 s (overshot at first by the
+                // damping of the person's arm while their hand moves on ahead).
+                assert!(
+                    fi.norm() <= 2.0 * params.comfortable_pull_n,
+                    "{t} s: {fi:?}"
+                );
+                if t > 0.8 {
+                    assert!(
+                        (fi.norm() - params.comfortable_pull_n).abs() < 1.0,
+                        "{t} s: {fi:?}"
+                    );
+                }
+            }
+            if t > params.patience_s + params.effort_time_s + 1.5 {
+                // Then as hard as they will.
+                assert_abs_diff_eq!(fi.norm(), params.max_force_n, epsilon = 0.5);
             }
         }
+        if (0.6..params.patience_s).contains(&t) {
+            assert!(guide.effort() == 0.0);
+        }
     }
-    let lead_progress = params.lead_m / PathTrack::new(doorway_path()).expect("ok").length_m();
-    assert_abs_diff_eq!(progress[499], lead_progress, epsilon = 1e-9);
-    assert_eq!(progress[499], progress[300], "the person stopped advancing");
+    assert!(guide.effort() == 1.0);
+    // Standing still, within a millimetre (the lead settling on the force limit).
+    let length_m = PathTrack::new(doorway_path()).expect("ok").length_m();
+    assert!(
+        (progress[599] - progress[500]) * length_m < 1e-3,
+        "the person stopped advancing"
+    );
+    assert!(guide.lead_now_m() <= params.lead_m);
     assert!(!guide.finished());
-    assert_eq!(guide.peak_force_n(), params.max_force_n);
+    assert!(guide.peak_force_n() <= params.max_force_n);
+}
+
+/// The default participant walking at one speed (no jitter).
+fn steady_walker() -> GuideParams {
+    GuideParams {
+        speed_jitter: 0.0,
+        ..GuideParams::default()
+    }
+}
+
+/// A straight 30 m path along +x and a kinematic robot that goes where the summed pull says:
+/// `v → min(k_f F_x, cap_mps)` along x with a 0.5 s lag (an admittance), grippers rigidly at
+/// home. Returns, per step, the time, the larger pull along x and the robot's speed.
+fn straight_follower(params: GuideParams, cap_mps: f64, seconds: f64) -> Vec<(f64, f64, f64)> {
+    let (k_f, tau_s) = (0.04, 0.5);
+    let path = vec![Point2::new(0.0, 0.0), Point2::new(30.0, 0.0)];
+    let mut guide = Guide::new(params, path, Hold::Both, 1).expect("valid");
+    let mut pose = Pose2::new(0.0, 0.0, 0.0);
+    let mut v = 0.0;
+    let dt = 0.01;
+    let mut out = Vec::new();
+    let mut t = 0.0;
+    while t < seconds {
+        let vel = Vector3::new(v, 0.0, 0.0);
+        let f = guide.step(t, dt, &pose, grippers_at(&pose), [vel; 2]);
+        let f = f.map(|f| f.expect("held"));
+        v += ((k_f * (f[0].x + f[1].x)).clamp(0.0, cap_mps) - v) * (dt / tau_s);
+        pose = Pose2::new(pose.x_m + v * dt, 0.0, 0.0);
+        out.push((t, f[0].x.max(f[1].x), v));
+        assert!((0.0..=params.lead_m).contains(&guide.lead_now_m()));
+        t += dt;
+    }
+    out
 }
 
 #[test]
-fn a_gripper_at_the_guides_hand_feels_no_force() {
-    let mut guide =
-        Guide::new(GuideParams::sample(3), doorway_path(), Hold::Both, 3).expect("valid");
-    let pose = start_pose();
-    let dt = 0.01;
-    let mut t = 0.0;
-    for _ in 0..300 {
-        guide.step(t, dt, &pose, grippers_at(&pose), [Vector3::zeros(); 2]);
-        t += dt;
+fn a_robot_that_keeps_up_is_pulled_at_the_comfortable_pull() {
+    // 10 N per gripper buys 0.8 m/s here: the robot could outrun the person, who sets the
+    // pace at their walking speed with the comfortable pull.
+    let params = steady_walker();
+    let run = straight_follower(params, 1.0, 20.0);
+    for &(t, pull, v) in run.iter().filter(|r| r.0 > 8.0) {
+        assert!(pull <= params.comfortable_pull_n + 0.5, "{t} s: {pull} N");
+        assert!(
+            (v - params.walking_speed_mps).abs() < 0.02,
+            "{t} s: {v} m/s"
+        );
     }
-    // The person has stopped; put the grippers where their hands are.
-    let hands = guide.hands_world_m().map(|h| h.expect("held"));
-    for _ in 0..10 {
-        let f = guide.step(t, dt, &pose, hands, [Vector3::zeros(); 2]);
-        t += dt;
-        for fi in f {
-            assert!(fi.expect("held").norm() < 1e-9, "{fi:?}");
-        }
+}
+
+#[test]
+fn a_robot_slower_than_the_person_is_pulled_hard_then_comfortably_once_learnt() {
+    // The robot tops out at 0.3 m/s, the person walks at 0.7: they pull harder, find it
+    // buys nothing, and come back to the comfortable pull at the robot's pace.
+    let params = steady_walker();
+    let run = straight_follower(params, 0.3, 40.0);
+    let peak = run.iter().map(|r| r.1).fold(0.0, f64::max);
+    assert!(peak > 2.0 * params.comfortable_pull_n, "peak {peak} N");
+    for &(t, pull, v) in run.iter().filter(|r| r.0 > 25.0) {
+        assert!(pull <= params.comfortable_pull_n + 0.5, "{t} s: {pull} N");
+        assert!((v - 0.3).abs() < 1e-9, "{t} s: {v} m/s");
     }
-    // And the pure spring-damper.
+}
+
+#[test]
+fn the_pull_is_a_bounded_spring_damper() {
     let h = Vector3::new(1.0, 2.0, 0.9);
     let v = Vector3::new(0.3, -0.1, 0.0);
     assert_eq!(
