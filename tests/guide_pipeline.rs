@@ -19,12 +19,13 @@ use handguide::clock::{Clock, WallClock};
 use handguide::guide::{GuideNodeConfig, run_guide_node};
 use handguide::runtime::{NodeContext, ShutdownTrigger, shutdown_pair};
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
+use handguide_control::kinematics::ArmModel;
 use handguide_cores::guide::statics::pose_under_pull;
 use handguide_protocol::can::{AnyFrame, WheelCommand, decode_any};
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::{ArmSide, ArmWrench, CmdSource, CmdVel, JointState};
-use handguide_protocol::robot::RobotDescription;
+use handguide_protocol::robot::{JointRole, RobotDescription};
 use handguide_protocol::{Header, NodeName};
 use nalgebra::Vector3;
 use tokio::task::JoinHandle;
@@ -485,10 +486,23 @@ async fn a_raised_arm_pushed_sideways_turns_the_base_on_the_spot() {
         .iter()
         .map(|j| j.impedance.neutral_rad)
         .collect();
-    let poses: Poses = Arc::new(Mutex::new([
-        Some(pose(ArmSide::Left, raised, [0.0, -10.0, 0.0])),
-        Some(rest),
-    ]));
+    // Ground truth: the raised arm in static equilibrium under a 10 N push to the right, and
+    // the push around the pan axis that this is (rigid-body kinematics of that pose).
+    let (raised_q, applied) = pose_under_pull(
+        robot.arms.get(ArmSide::Left),
+        robot.gravity_mps2,
+        raised,
+        Vector3::new(0.0, -10.0, 0.0),
+    )
+    .unwrap();
+    let model = ArmModel::new(robot.arms.get(ArmSide::Left), robot.gravity_mps2).unwrap();
+    let fk = model.forward(&raised_q).unwrap();
+    let pan = model.joint_index(JointRole::Pan).unwrap();
+    let r = fk.hand_position_m() - fk.joint_origin_m(pan);
+    let lever_m = r.x.hypot(r.y);
+    let push_n = (r.x * applied.y - r.y * applied.x) / lever_m;
+    let want_radps = robot.guidance.spin_gain_radps_per_n * push_n;
+    let poses: Poses = Arc::new(Mutex::new([Some(raised_q), Some(rest)]));
     let stop = Arc::new(AtomicBool::new(false));
     let publisher = arm_publisher(hub.clone(), clock.clone(), poses, stop.clone());
     wait_until("base turning", Duration::from_secs(10), || {
@@ -515,6 +529,15 @@ async fn a_raised_arm_pushed_sideways_turns_the_base_on_the_spot() {
     assert_eq!((cmd.x_mps, cmd.y_mps), (0.0, 0.0));
     assert!(cmd.yaw_radps.abs() > 0.01, "{cmd:?}");
     assert_eq!(cmd.yaw_radps.signum(), pan_torque.signum());
+    // At the spin gain times the push around the pan axis, whatever the raised arm's short
+    // lever (measured: the lever, the push and the rate are printed).
+    println!(
+        "spin: lever {lever_m:.3} m, push {push_n:.2} N around the pan axis, want {want_radps:.3} rad/s"
+    );
+    assert!(
+        (cmd.yaw_radps - want_radps).abs() < 0.05 * want_radps.abs(),
+        "{cmd:?} against {want_radps} rad/s"
+    );
     let batch = *batches.lock().unwrap().last().unwrap();
     let w = cmd.yaw_radps;
     for (p, v) in contact_velocities(&batch.cmds) {

@@ -290,6 +290,18 @@ pub struct GuidanceParams {
     pub min_turning_radius_m: f64,
     /// Shoulder tilt above which an arm commands on-the-spot rotation (section VI).
     pub spin_tilt_threshold_rad: f64,
+    /// Yaw rate of on-the-spot rotation per newton pushed around a raised arm's pan axis,
+    /// whatever the lever arm (absent: [`DEFAULT_SPIN_GAIN_RADPS_PER_N`]).
+    #[serde(default = "default_spin_gain")]
+    pub spin_gain_radps_per_n: f64,
+}
+
+/// The default spin gain: a 10 N push turns the robot at 0.3 rad/s, 17 N at its 0.5 rad/s
+/// limit (docs/DESIGN.md §4.6).
+pub const DEFAULT_SPIN_GAIN_RADPS_PER_N: f64 = 0.03;
+
+fn default_spin_gain() -> f64 {
+    DEFAULT_SPIN_GAIN_RADPS_PER_N
 }
 
 impl GuidanceParams {
@@ -547,6 +559,13 @@ impl RobotDescription {
             "guidance.spin_tilt_threshold_rad",
             g.spin_tilt_threshold_rad,
         )?;
+        if !(g.spin_gain_radps_per_n.is_finite() && (0.0..=1.0).contains(&g.spin_gain_radps_per_n))
+        {
+            return Err(invalid(
+                "guidance.spin_gain_radps_per_n",
+                format!("must be in [0, 1], is {}", g.spin_gain_radps_per_n),
+            ));
+        }
         Ok(())
     }
 }

@@ -13,8 +13,8 @@ fn benches(c: &mut Criterion) {
     let d = RobotDescription::irl1();
     let mut guidance = Guidance::from_description(&d.guidance, &d.limits).expect("irl1 guidance");
     let arms = [
-        ArmGuidanceInput::new(PlanarWrench::new(6.0, 1.0, -1.5), 0.1, 0.0),
-        ArmGuidanceInput::new(PlanarWrench::new(5.0, 0.5, 1.2), 0.1, 0.0),
+        ArmGuidanceInput::new(PlanarWrench::new(6.0, 1.0, -1.5), 0.1, 0.0, 0.3),
+        ArmGuidanceInput::new(PlanarWrench::new(5.0, 0.5, 1.2), 0.1, 0.0, 0.3),
     ];
     c.bench_function("guidance_step", |b| {
         b.iter(|| guidance.step(black_box(&arms), 0.01))

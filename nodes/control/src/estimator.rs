@@ -293,6 +293,12 @@ impl ArmGeometry {
         }
     }
 
+    /// The hand's distance from the pan axis, `|r_1H − (r_1H · Z1) Z1|`.
+    pub fn pan_lever_m(&self) -> f64 {
+        let along = self.r_1h_m.dot(&self.z1);
+        (self.r_1h_m - self.z1.into_inner() * along).norm()
+    }
+
     /// `l_A = |r_2H|` (eq. 3).
     pub fn arm_length_m(&self) -> f64 {
         self.r_2h_m.norm()
@@ -594,6 +600,8 @@ pub struct ForceEstimate {
     /// counter-clockwise seen from above. Reported even when the forces are not valid (with
     /// the pan itself on a stop it is the spring's share only, an underestimate).
     pub pan_torque_nm: f64,
+    /// The hand's distance from the pan axis: `|r_1H|` across `Z1`.
+    pub pan_lever_m: f64,
     /// Moment arms and least-squares conditioning.
     pub conditioning: Conditioning,
 }
@@ -627,6 +635,7 @@ impl ForceEstimate {
             wrench: self.planar,
             shoulder_tilt_rad: self.shoulder_tilt_rad,
             pan_torque_nm: self.pan_torque_nm,
+            pan_lever_m: self.pan_lever_m,
             valid: true,
         }
     }
@@ -1007,6 +1016,7 @@ impl Estimator {
             shoulder_tilt_rad: q_rad[self.tilt],
             hand_elevation_rad: geometry.hand_elevation_rad(),
             pan_torque_nm: tau_pan,
+            pan_lever_m: geometry.pan_lever_m(),
             conditioning: Conditioning {
                 pan_moment_arm_m: geometry.pan_moment_arm_m(),
                 elbow_moment_arm_m: geometry.elbow_moment_arm_m(),

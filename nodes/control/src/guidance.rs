@@ -9,7 +9,12 @@
 //!    [`ArmStatus::Rejected`] says why.
 //! 2. **On-the-spot rotation** (paper section VI, option): an arm whose shoulder tilt exceeds
 //!    [`GuidanceConfig::spin_tilt_threshold_rad`] ("lifted toward the ceiling, like a dancer")
-//!    contributes only its shoulder-pan torque, as a pure yaw wrench `(0, 0, τ_pan)`. If any
+//!    contributes only its shoulder-pan torque, as a pure yaw wrench. The torque is first
+//!    divided by the hand's lever arm about the pan axis ([`ArmGuidanceInput::pan_lever_m`],
+//!    at least [`MIN_SPIN_LEVER_M`]): the push the person feels, `f_t = τ_pan / r`, whatever
+//!    the pose (a raised arm's lever is only 5–7 cm on IRL-1, where `k_τ τ_pan` gave
+//!    0.04–0.06 rad/s for a 10 N push). The yaw wrench is `f_t · g_spin / k_τ`, so that the
+//!    yaw rate settles at `g_spin f_t` ([`GuidanceConfig::spin_gain_radps_per_n`]). If any
 //!    arm spins, the command is a pure rotation: translation is zero and the other (lowered)
 //!    arms are ignored ([`ArmStatus::Overridden`]). Mixing a translation into a spin would put
 //!    the ICR near the base centre, exactly what the turning-radius limit exists to avoid.
@@ -166,17 +171,25 @@ pub struct ArmGuidanceInput {
     /// External torque about the shoulder pan axis (`+z` up), `k1 Δθ1`: negative when the
     /// hand is pulled clockwise around the robot seen from above.
     pub pan_torque_nm: f64,
+    /// The hand's distance from the pan axis (the lever arm of a push around it).
+    pub pan_lever_m: f64,
     /// The estimator's own verdict: `false` for a stale or faulted estimate.
     pub valid: bool,
 }
 
 impl ArmGuidanceInput {
     /// A valid input.
-    pub const fn new(wrench: PlanarWrench, shoulder_tilt_rad: f64, pan_torque_nm: f64) -> Self {
+    pub const fn new(
+        wrench: PlanarWrench,
+        shoulder_tilt_rad: f64,
+        pan_torque_nm: f64,
+        pan_lever_m: f64,
+    ) -> Self {
         ArmGuidanceInput {
             wrench,
             shoulder_tilt_rad,
             pan_torque_nm,
+            pan_lever_m,
             valid: true,
         }
     }
@@ -186,6 +199,7 @@ impl ArmGuidanceInput {
         wrench: PlanarWrench::ZERO,
         shoulder_tilt_rad: 0.0,
         pan_torque_nm: 0.0,
+        pan_lever_m: 0.0,
         valid: false,
     };
 }
@@ -464,6 +478,8 @@ pub struct GuidanceConfig {
     pub limits: TwistLimits,
     /// Shoulder tilt above which an arm commands on-the-spot rotation; `None` disables.
     pub spin_tilt_threshold_rad: Option<f64>,
+    /// Yaw rate of on-the-spot rotation per newton pushed around the pan axis, `g_spin`.
+    pub spin_gain_radps_per_n: f64,
     /// An arm whose force magnitude exceeds this is rejected as faulty.
     pub max_plausible_force_n: f64,
     /// An arm whose `|τ_Bz|` or `|τ_pan|` exceeds this is rejected as faulty.
@@ -496,6 +512,7 @@ impl GuidanceConfig {
             mapping,
             limits: TwistLimits::from_description(limits, params)?,
             spin_tilt_threshold_rad: Some(params.spin_tilt_threshold_rad),
+            spin_gain_radps_per_n: params.spin_gain_radps_per_n,
             max_plausible_force_n: DEFAULT_MAX_PLAUSIBLE_FORCE_N,
             max_plausible_torque_nm: DEFAULT_MAX_PLAUSIBLE_TORQUE_NM,
         };
@@ -516,6 +533,7 @@ impl GuidanceConfig {
         if let Some(t) = self.spin_tilt_threshold_rad {
             finite("spin_tilt_threshold_rad", t)?;
         }
+        non_negative("spin_gain_radps_per_n", self.spin_gain_radps_per_n)?;
         positive("max_plausible_force_n", self.max_plausible_force_n)?;
         positive("max_plausible_torque_nm", self.max_plausible_torque_nm)?;
         Ok(())
@@ -675,7 +693,7 @@ impl Guidance {
         for (arm, st) in arms.iter().zip(status.iter_mut()) {
             match *st {
                 ArmStatus::Spinning => {
-                    sum = sum.add(PlanarWrench::new(0.0, 0.0, arm.pan_torque_nm))
+                    sum = sum.add(PlanarWrench::new(0.0, 0.0, spin_torque_nm(arm, c)))
                 }
                 ArmStatus::Guiding if spin => *st = ArmStatus::Overridden,
                 ArmStatus::Guiding => sum = sum.add(arm.wrench),
@@ -723,12 +741,31 @@ impl Guidance {
     }
 }
 
+/// The smallest lever arm a raised arm's pan torque is divided by: a hand closer to the pan
+/// axis than this (arm straight up) spins the robot more slowly, not without bound.
+pub const MIN_SPIN_LEVER_M: f64 = 0.04;
+
+/// The yaw wrench of a spinning arm: its push around the pan axis, `τ_pan / r`, scaled so the
+/// mapping's steady state `k_τ τ` is `g_spin τ_pan / r` (zero when `k_τ` is).
+fn spin_torque_nm(arm: &ArmGuidanceInput, c: &GuidanceConfig) -> f64 {
+    if c.k_tau_rad_per_nms > 0.0 && arm.pan_lever_m.is_finite() {
+        let push_n = arm.pan_torque_nm / arm.pan_lever_m.max(MIN_SPIN_LEVER_M);
+        push_n * c.spin_gain_radps_per_n / c.k_tau_rad_per_nms
+    } else {
+        0.0
+    }
+}
+
 /// Decides how one arm's input is used (before the spin override).
 fn classify(a: &ArmGuidanceInput, c: &GuidanceConfig) -> ArmStatus {
     if !a.valid {
         return ArmStatus::Rejected(RejectReason::NotValid);
     }
-    if !(a.wrench.is_finite() && a.shoulder_tilt_rad.is_finite() && a.pan_torque_nm.is_finite()) {
+    if !(a.wrench.is_finite()
+        && a.shoulder_tilt_rad.is_finite()
+        && a.pan_torque_nm.is_finite()
+        && a.pan_lever_m.is_finite())
+    {
         return ArmStatus::Rejected(RejectReason::NonFinite);
     }
     if a.wrench.force_n() > c.max_plausible_force_n
@@ -868,7 +905,7 @@ mod tests {
     }
 
     fn arm(fx: f64, fy: f64, tau: f64) -> ArmGuidanceInput {
-        ArmGuidanceInput::new(PlanarWrench::new(fx, fy, tau), 0.0, 0.0)
+        ArmGuidanceInput::new(PlanarWrench::new(fx, fy, tau), 0.0, 0.0, 0.3)
     }
 
     fn close(a: f64, b: f64) -> bool {
@@ -995,19 +1032,28 @@ mod tests {
     #[test]
     fn raised_arm_spins_on_the_spot_clockwise_for_a_clockwise_pull() {
         let mut g = irl1();
-        let raised = ArmGuidanceInput::new(PlanarWrench::new(6.0, 3.0, -2.0), 1.3, -3.0);
+        let gain = RobotDescription::irl1().guidance.spin_gain_radps_per_n;
+        // 10 N pushed clockwise around the pan axis at a 6 cm lever: −0.6 N·m.
+        let raised = ArmGuidanceInput::new(PlanarWrench::new(6.0, 3.0, -2.0), 1.3, -0.6, 0.06);
         let out = g.step(&[raised, arm(10.0, 0.0, 0.0)], 0.01);
         assert!(out.spin);
         assert_eq!(out.arms, [ArmStatus::Spinning, ArmStatus::Overridden]);
         assert_eq!((out.twist.x_mps, out.twist.y_mps), (0.0, 0.0));
-        assert!(close(out.twist.yaw_radps, -0.24), "{out:?}");
-        // Anticlockwise pull on the raised right arm.
-        let raised = ArmGuidanceInput::new(PlanarWrench::ZERO, 1.3, 2.0);
+        assert!(close(out.twist.yaw_radps, -10.0 * gain), "{out:?}");
+        // The same push at a 30 cm lever (five times the torque): the same rate.
+        let raised = ArmGuidanceInput::new(PlanarWrench::ZERO, 1.3, -3.0, 0.3);
+        let out = g.step(&[raised, ArmGuidanceInput::INVALID], 0.01);
+        assert!(close(out.twist.yaw_radps, -10.0 * gain), "{out:?}");
+        // Anticlockwise on the raised right arm; a hand over the axis counts as MIN_SPIN_LEVER_M.
+        let raised = ArmGuidanceInput::new(PlanarWrench::ZERO, 1.3, 0.2, 0.01);
         let out = g.step(&[ArmGuidanceInput::INVALID, raised], 0.01);
-        assert!(close(out.twist.yaw_radps, 0.16));
+        assert!(
+            close(out.twist.yaw_radps, 0.2 / MIN_SPIN_LEVER_M * gain),
+            "{out:?}"
+        );
         // Disabled: the raised arm's wrench guides as usual.
         g.set_spin_tilt_threshold(None).unwrap();
-        let raised = ArmGuidanceInput::new(PlanarWrench::new(6.0, 0.0, 0.0), 1.3, -3.0);
+        let raised = ArmGuidanceInput::new(PlanarWrench::new(6.0, 0.0, 0.0), 1.3, -3.0, 0.3);
         let out = g.step(&[raised, ArmGuidanceInput::INVALID], 0.01);
         assert!(!out.spin && close(out.twist.x_mps, 0.18));
     }
@@ -1016,7 +1062,7 @@ mod tests {
     fn bad_arms_contribute_nothing_and_are_flagged() {
         let mut g = irl1();
         let nan = arm(f64::NAN, 0.0, 0.0);
-        let inf = ArmGuidanceInput::new(PlanarWrench::new(1.0, 0.0, 0.0), f64::INFINITY, 0.0);
+        let inf = ArmGuidanceInput::new(PlanarWrench::new(1.0, 0.0, 0.0), f64::INFINITY, 0.0, 0.3);
         let huge = arm(1e300, 1e300, 0.0);
         let mut not_valid = arm(10.0, 0.0, 0.0);
         not_valid.valid = false;
@@ -1103,14 +1149,17 @@ mod tests {
             any_f64(),
             any_f64(),
             any_f64(),
-            any::<bool>(),
+            (any_f64(), any::<bool>()),
         )
-            .prop_map(|(fx, fy, tau, tilt, pan, valid)| ArmGuidanceInput {
-                wrench: PlanarWrench::new(fx, fy, tau),
-                shoulder_tilt_rad: tilt,
-                pan_torque_nm: pan,
-                valid,
-            })
+            .prop_map(
+                |(fx, fy, tau, tilt, pan, (lever, valid))| ArmGuidanceInput {
+                    wrench: PlanarWrench::new(fx, fy, tau),
+                    shoulder_tilt_rad: tilt,
+                    pan_torque_nm: pan,
+                    pan_lever_m: lever,
+                    valid,
+                },
+            )
     }
 
     proptest! {

@@ -355,7 +355,7 @@ fn placeholder() -> NodeName {
 }
 
 /// Guidance parameters: name, getter.
-const GUIDANCE_F64: [&str; 8] = [
+const GUIDANCE_F64: [&str; 9] = [
     "guidance.k_f_m_per_ns",
     "guidance.k_tau_rad_per_nms",
     "guidance.deadband_force_n",
@@ -364,6 +364,7 @@ const GUIDANCE_F64: [&str; 8] = [
     "guidance.max_angular_radps",
     "guidance.min_turning_radius_m",
     "guidance.icr_zone_ratio",
+    "guidance.spin_gain_radps_per_n",
 ];
 
 impl Params for GuideCore {
@@ -408,6 +409,7 @@ impl Params for GuideCore {
             "guidance.max_angular_radps" => f(c.limits.max_angular_radps),
             "guidance.min_turning_radius_m" => f(c.limits.min_turning_radius_m.unwrap_or(0.0)),
             "guidance.icr_zone_ratio" => f(c.limits.icr_zone_ratio.unwrap_or(0.0)),
+            "guidance.spin_gain_radps_per_n" => f(c.spin_gain_radps_per_n),
             "guidance.spin" => ParamValue::Bool(c.spin_tilt_threshold_rad.is_some()),
             "guidance.spin_tilt_threshold_rad" => f(self.spin_threshold_rad),
             "guidance.gain_set" => ParamValue::Text(self.gain_set.clone()),
@@ -462,6 +464,9 @@ impl Params for GuideCore {
                 // 0 turns the zone off (as the base's `limits.icr_zone_ratio`).
                 let r = check_range(name, as_f64(name, value)?, 0.0, 0.99)?;
                 c.limits.icr_zone_ratio = (r > 0.0).then_some(r);
+            }
+            "guidance.spin_gain_radps_per_n" => {
+                c.spin_gain_radps_per_n = check_range(name, as_f64(name, value)?, 0.0, 1.0)?
             }
             "guidance.spin" => {
                 c.spin_tilt_threshold_rad = as_bool(name, value)?.then_some(self.spin_threshold_rad)
