@@ -20,7 +20,7 @@ mod support;
 const SEEDS: [u64; 2] = [1, 2];
 
 /// The built-in scenarios the tests below run both ways.
-const COVERED: [&str; 9] = [
+const COVERED: [&str; 11] = [
     "doorway",
     "doorway-gamepad",
     "pull-both-forward",
@@ -30,6 +30,8 @@ const COVERED: [&str; 9] = [
     "pull-diagonal",
     "push-both-back",
     "turn-in-place-stick",
+    "let-go",
+    "spin-raised-arm",
 ];
 
 /// A new built-in scenario gets its equality run here, or this fails.
@@ -140,6 +142,30 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
         let p = &back.final_pose;
         assert!(p.x_m < -0.8 && p.y_m.abs() < 1e-3 && p.yaw_rad.abs() < 1e-3);
         assert_eq!(back.reorientation_stops, 0, "{}", back.to_text());
+
+        // Let go at 4.5 s: still within 1.5 s and 0.25 m (step by step:
+        // sim/tests/doorway.rs). The 8 s run ends 1.69 m straight ahead; the robot at its
+        // 0.45 m/s for those 3.5 s more would have gone 1.6 m further.
+        // The left arm lifted over the shoulder and pushed round: clockwise on the spot at
+        // the spin gain times the push (step by step against the plant's truth:
+        // sim/tests/doorway.rs); measured −0.743 rad at the end, the lift's own pull having
+        // moved the robot 0.11 m before the arm passed the spin threshold.
+        let spin = both_ways("spin-raised-arm", seed, "hgone3").await;
+        let p = &spin.final_pose;
+        assert!(
+            (-0.85..-0.65).contains(&p.yaw_rad) && spin.path_length_m < 0.2,
+            "{}",
+            spin.to_text()
+        );
+        assert_eq!(spin.reorientation_stops, 0, "{}", spin.to_text());
+
+        let go = both_ways("let-go", seed, "hgone3").await;
+        let p = &go.final_pose;
+        assert!(
+            (1.5..1.9).contains(&p.x_m) && p.y_m.abs() < 1e-3,
+            "{}",
+            go.to_text()
+        );
     }
 }
 

@@ -181,7 +181,7 @@ fn snapshot_rate_sets_the_number_of_poses() {
     let _ = std::fs::remove_file(&path);
 }
 
-/// The whole doorway run (about 31 s simulated, through the node cores in process) recorded
+/// The whole doorway run (about 26 s simulated, through the node cores in process) recorded
 /// and read back; also what the screenshot in docs/VISUALISATION.md is made from:
 /// `HANDGUIDE_RRD=doorway.rrd cargo test --test viz_rrd full_doorway_run` keeps the file.
 #[test]

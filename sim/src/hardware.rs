@@ -44,7 +44,9 @@ use crate::base_plant::{BasePlant, WheelActual, WheelCommand};
 use crate::canbus::{BusConfig, BusStats, CanBus, FaultConfig, NodeId as BusNode, StampedFrame};
 use crate::clock::{Clock, StepClock};
 use crate::devices::{DeviceSet, DeviceSetConfig, JointSensors, WheelSensors};
-use crate::people::{GamepadOperator, GamepadState, Grip, Guide, ScriptedForces, SimulatedF710};
+use crate::people::{
+    GamepadOperator, GamepadState, Grip, Guide, HandMove, ScriptedForces, SimulatedF710,
+};
 use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario, StickSegment};
 use crate::smoothness::{SAMPLE_PERIOD_S, TwistSamples};
 use crate::summary::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
@@ -67,9 +69,11 @@ pub(crate) enum OperatorState {
     Scripted {
         forces: ScriptedForces,
         end_s: f64,
-        /// The hand's grip, and the height in `{B}` at which each hand took its gripper
-        /// (while a segment acts on it), m.
-        grip: Option<(Grip, [Option<f64>; 2])>,
+        /// The hand's grip, and where in `{B}` each hand took its gripper (while a segment
+        /// or a move acts on it), m.
+        grip: Option<(Grip, [Option<Vector3<f64>>; 2])>,
+        /// The hand's moves of the grippers.
+        moves: Vec<HandMove>,
     },
     Sticks {
         segments: Vec<StickSegment>,
@@ -197,9 +201,18 @@ impl Physics {
                 end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
                 segments: segments.clone(),
             },
-            Operator::Scripted { segments, grip } => OperatorState::Scripted {
+            Operator::Scripted {
+                segments,
+                grip,
+                moves,
+            } => OperatorState::Scripted {
                 grip: grip.map(|g| (g, [None; 2])),
-                end_s: segments.iter().map(|s| s.end_s).fold(0.0, f64::max),
+                moves: moves.clone(),
+                end_s: segments
+                    .iter()
+                    .map(|s| s.end_s)
+                    .chain(moves.iter().map(|m| m.end_s))
+                    .fold(0.0, f64::max),
                 forces: ScriptedForces::new(segments.clone())
                     .map_err(|e| setup("scripted forces")(e.to_string()))?,
             },
@@ -262,24 +275,30 @@ impl Physics {
                 }
                 self.force_world = guide.step(t_s, self.dt_s, &pose, pos, vel);
             }
-            OperatorState::Scripted { forces, grip, .. } => {
+            OperatorState::Scripted {
+                forces,
+                grip,
+                moves,
+                ..
+            } => {
                 self.force_world = forces.forces_at(t_s, &pose);
-                if let Some((grip, taken_z_m)) = grip {
+                if let Some((grip, taken_b_m)) = grip {
                     for (i, arm) in self.arms.iter().enumerate() {
-                        let z_m = arm.plant.hand_in_base_m().z;
-                        match &mut self.force_world[i] {
-                            Some(f) => {
-                                // Held where the hand took it; {B} and the world share the
-                                // vertical.
-                                let z_ref_m = *taken_z_m[i].get_or_insert(z_m);
-                                f.z += grip.force_z_n(
-                                    z_m,
-                                    z_ref_m,
-                                    arm.plant.hand_velocity_base_mps().z,
-                                );
-                            }
-                            None => taken_z_m[i] = None,
+                        let side = [ArmSide::Left, ArmSide::Right][i];
+                        let moved = HandMove::hold_at(moves, side, t_s);
+                        if self.force_world[i].is_none() && moved.is_none() {
+                            taken_b_m[i] = None;
+                            continue;
                         }
+                        // Held where the hand took it, plus where its moves have taken it;
+                        // {B} and the world share the vertical.
+                        let hand_b = arm.plant.hand_in_base_m();
+                        let held_b = *taken_b_m[i].get_or_insert(hand_b)
+                            + moved.unwrap_or_else(Vector3::zeros);
+                        let v_b = arm.plant.hand_velocity_base_mps();
+                        let hold_b = grip.force_base_n(&hand_b, &held_b, &v_b);
+                        let f = self.force_world[i].get_or_insert_with(Vector3::zeros);
+                        *f += rotate_to_world(&pose, &hold_b);
                     }
                 }
             }

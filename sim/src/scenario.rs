@@ -54,7 +54,7 @@ use handguide_protocol::robot::{ArmSide, DEFAULT_GAIN_SET, DescriptionError, Rob
 use serde::{Deserialize, Serialize};
 
 use crate::people::{
-    ForceSegment, GamepadParams, Grip, GuideParams, Hold, PeopleError, ScriptedForces,
+    ForceSegment, GamepadParams, Grip, GuideParams, HandMove, Hold, PeopleError, ScriptedForces,
 };
 use crate::world::{Pose2, World, WorldError};
 
@@ -92,6 +92,11 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
     (
         "turn-in-place-stick",
         include_str!("../scenarios/turn-in-place-stick.toml"),
+    ),
+    ("let-go", include_str!("../scenarios/let-go.toml")),
+    (
+        "spin-raised-arm",
+        include_str!("../scenarios/spin-raised-arm.toml"),
     ),
 ];
 
@@ -480,6 +485,9 @@ pub enum OperatorSpec {
         /// absent: bare forces.
         #[serde(default)]
         grip: Option<Grip>,
+        /// The hand moving the grippers it holds (`crate::people::HandMove`; needs `grip`).
+        #[serde(default)]
+        moves: Vec<HandMove>,
     },
     /// The simulated gamepad's sticks from a script, the enable button held during each
     /// segment and released between them (through the teleop node like the gamepad).
@@ -753,6 +761,8 @@ pub enum Operator {
         segments: Vec<ForceSegment>,
         /// The hand's grip while a segment acts (none: bare forces).
         grip: Option<Grip>,
+        /// The hand's moves of the grippers it holds.
+        moves: Vec<HandMove>,
     },
     /// Scripted gamepad sticks.
     Sticks {
@@ -1018,9 +1028,23 @@ impl Scenario {
             OperatorSpec::Sticks { segments } => Operator::Sticks {
                 segments: segments.clone(),
             },
-            OperatorSpec::Scripted { segments, grip } => {
+            OperatorSpec::Scripted {
+                segments,
+                grip,
+                moves,
+            } => {
                 if let Some(g) = grip {
                     g.validate("grip").map_err(people_error("operator"))?;
+                }
+                for (i, m) in moves.iter().enumerate() {
+                    m.validate(&format!("[{i}]"))
+                        .map_err(people_error("operator.moves"))?;
+                }
+                if !moves.is_empty() && grip.is_none() {
+                    return Err(invalid(
+                        "operator.moves",
+                        "a hand moves a gripper through its grip: give `operator.grip`",
+                    ));
                 }
                 for (i, s) in segments.iter().enumerate() {
                     let f = format!("operator.segments[{i}]");
@@ -1032,6 +1056,7 @@ impl Scenario {
                 Operator::Scripted {
                     segments: segments.clone(),
                     grip: *grip,
+                    moves: moves.clone(),
                 }
             }
         };

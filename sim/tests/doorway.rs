@@ -41,6 +41,9 @@ fn doorway_with_the_guide_goes_through_the_door_and_back() {
     let s = run("doorway");
     assert_doorway_done(&s);
     assert!(s.peak_force_n > 0.0 && s.peak_force_n <= 40.0 + 1e-9);
+    // A light touch: the default participant (comfortable pull 10 N) pulls at most 15 N per
+    // gripper on average (measured 10.4 N, release and debug alike).
+    assert!(s.mean_force_n <= 15.0, "{}", s.to_text());
     // No slower than the gamepad condition (the paper's reference), with no stop.
     let pad = run("doorway-gamepad");
     assert!(
@@ -61,17 +64,11 @@ fn paper_condition(text: &str) -> String {
     )
 }
 
-/// The doorway with a guide who walks at `mps` (the default participant walks at 0.7 m/s,
-/// faster than the robot's 0.45 m/s limit).
-fn paced(text: &str, mps: f64) -> String {
-    format!("{text}\n[operator.params]\nwalking_speed_mps = {mps}\n")
-}
-
 /// RMS yaw jerk (`RunSummary::yaw_jerk_rms_radps3`) below which the doorway shows no limit
-/// cycle: the default set measures 6.1 rad/s³ (release build, seed 1), the paper's
-/// condition, sawing at about 1 Hz through the room, 37.6 rad/s³.
+/// cycle: the default set measures 7.1 rad/s³ (seed 1), the paper's condition, sawing at
+/// about 1 Hz through the room, 43.0 rad/s³.
 const SMOOTH_YAW_JERK_RADPS3: f64 = 12.0;
-/// The same for the planar jerk: default 3.1 m/s³, paper 8.9 m/s³.
+/// The same for the planar jerk: default 3.7 m/s³, paper 11.4 m/s³.
 const SMOOTH_JERK_MPS3: f64 = 5.0;
 
 #[test]
@@ -99,23 +96,21 @@ fn the_default_set_walks_the_doorway_smoothly_and_the_papers_saws() {
 }
 
 #[test]
-fn a_guide_at_the_robots_pace_pulls_lightly_and_the_paper_condition_needs_four_times_more() {
-    // Walking at 0.4 m/s (within the robot's 0.45 m/s), the pull is what the robot needs:
-    // measured 9.5 N per gripper with the default set, 39.3 N (the force limit) with the
-    // paper's, which saturates its estimate near 7.5 N per arm.
-    let text = paced(Scenario::builtin_text("doorway").unwrap(), 0.4);
-    let ours = run_text(&text);
-    let paper = run_text(&paper_condition(&text));
-    let pad = run("doorway-gamepad");
-    assert_doorway_done(&ours);
-    assert!(ours.mean_force_n <= 15.0, "{}", ours.to_text());
-    assert!(ours.duration_s <= pad.duration_s, "{}", ours.to_text());
+fn the_paper_condition_needs_twice_the_pull_and_twice_the_time() {
+    // The same participant, who pulls harder while the robot lags their pace: 10.4 N and
+    // 25.6 s with the default set, 25.0 N and 59.1 s with the paper's (its estimator reads a
+    // pull at a quarter of its size and saturates near 7.5 N per arm).
+    let text = Scenario::builtin_text("doorway").unwrap();
+    let ours = run_text(text);
+    let paper = run_text(&paper_condition(text));
+    assert_doorway_done(&paper);
     assert!(
-        ours.yaw_jerk_rms_radps3 < SMOOTH_YAW_JERK_RADPS3,
-        "{}",
-        ours.to_text()
+        paper.mean_force_n > 2.0 * ours.mean_force_n,
+        "{}\n{}",
+        ours.to_text(),
+        paper.to_text()
     );
-    assert!(paper.mean_force_n > 30.0, "{}", paper.to_text());
+    assert!(paper.duration_s > 2.0 * ours.duration_s);
 }
 
 #[test]
@@ -124,6 +119,8 @@ fn sampled_participants_all_walk_the_doorway() {
         "path = \"guide\"\n",
         "path = \"guide\"\nsample_params = true\n",
     );
+    let pad = run("doorway-gamepad");
+    let mut mean_pull_n = 0.0;
     for seed in 1..=8 {
         let scenario = Scenario::from_toml_str(&text, None)
             .unwrap()
@@ -131,13 +128,25 @@ fn sampled_participants_all_walk_the_doorway() {
             .unwrap();
         let s = Runner::new(&scenario).unwrap().run();
         assert_doorway_done(&s);
-        assert!(s.duration_s < 30.0, "seed {seed}\n{}", s.to_text());
+        assert!(
+            s.duration_s <= pad.duration_s,
+            "seed {seed}\n{}",
+            s.to_text()
+        );
+        // Each at their own comfortable pull (6–14 N), a fast walker pulling harder for
+        // longer while the robot lags: 7.3–16.0 N measured, 11.1 N on average.
+        assert!(s.mean_force_n <= 20.0, "seed {seed}\n{}", s.to_text());
+        mean_pull_n += s.mean_force_n / 8.0;
         assert!(
             s.yaw_jerk_rms_radps3 < SMOOTH_YAW_JERK_RADPS3,
             "seed {seed}\n{}",
             s.to_text()
         );
     }
+    assert!(
+        mean_pull_n <= 15.0,
+        "mean over the participants {mean_pull_n} N"
+    );
 }
 
 #[test]
@@ -145,10 +154,8 @@ fn letting_go_stops_the_robot_within_a_second_and_a_half() {
     // 8 N on each gripper until 4.5 s, then nothing: the admittance brakes (release time
     // constant 0.3 s) instead of coasting on its own 1.2 s (0.57 m); measured: still
     // (< 1 cm/s) 1.26 s and 0.20 m after letting go (the linear law: 0.6 s, 0.14 m).
-    let text = Scenario::builtin_text("pull-both-forward")
-        .unwrap()
-        .replace("duration_s = 5.0", "duration_s = 8.0");
-    let scenario = Scenario::from_toml_str(&text, None).unwrap();
+    // (The built-in `let-go`; through the nodes in tests/one_stack.rs.)
+    let scenario = Scenario::builtin("let-go").unwrap();
     let mut runner = Runner::new(&scenario).unwrap();
     let (mut x_release, mut stopped_at) = (None, None);
     let summary = runner.run_with(&mut |s: &Snapshot| {
@@ -163,6 +170,66 @@ fn letting_go_stops_the_robot_within_a_second_and_a_half() {
     let (t, x) = stopped_at.unwrap();
     assert!(t < 4.5 + 1.5, "stopped at {t} s");
     assert!(x - x_release.unwrap() < 0.25, "{}", summary.to_text());
+}
+
+#[test]
+fn a_raised_arm_pushed_round_turns_the_robot_on_the_spot_at_the_spin_gain() {
+    // The left arm lifted over the shoulder and pushed 10 cm outward (the hand behind the
+    // shoulder: round the pan axis, clockwise) and held: the robot turns on the spot. Ground
+    // truth: the force the hand applies and where the gripper is relative to the pan axis
+    // (the plant's state), so the push round the axis is `(r × f)_z / |r|`; the guide reads
+    // it from the pan spring's deflection and its own kinematics. Measured: 7.6 N applied,
+    // 5.7 N of it round the axis at a 14 cm lever, −0.170 rad/s.
+    let scenario = Scenario::builtin("spin-raised-arm").unwrap();
+    let robot = scenario.robot.clone();
+    let gain = robot.guidance.spin_gain_radps_per_n;
+    let pan_b = robot.arms.left.base_from_arm0.xyz_m;
+    let mut runner = Runner::new(&scenario).unwrap();
+    let (mut held, mut still, mut start) = (0, 0, None);
+    let summary = runner.run_with(&mut |s: &Snapshot| {
+        if s.t_s >= 3.5 {
+            // Lifted (the lift itself guides the robot a little until the tilt passes the
+            // spin threshold, and it brakes to a stop by 3.5 s): from then on, only the wheels' steering to their
+            // tangential headings moves the centre (5 mm), and nothing while it turns.
+            let v = s.body_twist.linear_speed_mps();
+            assert!(v < 0.02, "translating at {v} m/s at {} s", s.t_s);
+        }
+        if s.t_s >= 4.5 {
+            let start = *start.get_or_insert((s.pose.x_m, s.pose.y_m));
+            let moved = (s.pose.x_m - start.0).hypot(s.pose.y_m - start.1);
+            assert!(moved < 1e-3, "translated {moved} m at {} s", s.t_s);
+        }
+        if (4.5..6.5).contains(&s.t_s) {
+            held += 1;
+            let pan = s
+                .pose
+                .world_from_body(nalgebra::Point2::new(pan_b[0], pan_b[1]));
+            let g = s.gripper_world_m[0];
+            let r = nalgebra::Vector2::new(g.x - pan.x, g.y - pan.y);
+            let f = s.force_world_n[0].unwrap();
+            let push_n = (r.x * f.y - r.y * f.x) / r.norm();
+            assert!(
+                push_n < -5.0,
+                "{push_n} N round the pan axis at {} s",
+                s.t_s
+            );
+            let want = gain * push_n;
+            let w = s.body_twist.yaw_radps;
+            assert!(
+                (w - want).abs() < 0.05 * want.abs(),
+                "{w} rad/s at {} s, the spin gain asks {want} ({push_n} N)",
+                s.t_s
+            );
+        }
+        if s.t_s > 8.5 {
+            // Brought back and let go at 7.0 s: stopped.
+            still += 1;
+            assert!(s.body_twist.yaw_radps.abs() < 1e-3, "{:?}", s.body_twist);
+        }
+    });
+    assert!(held > 1900 && still > 400);
+    assert_eq!(summary.reorientation_stops, 0, "{}", summary.to_text());
+    assert!(summary.final_pose.yaw_rad < -0.5, "{}", summary.to_text());
 }
 
 #[test]
@@ -404,10 +471,12 @@ fn trace_hash(name: &str, seed: u64, steps: u64) -> u64 {
 
 #[test]
 fn same_seed_same_trace_bit_for_bit_and_different_seeds_differ() {
-    let a = trace_hash("doorway", 1, 2000);
-    let b = trace_hash("doorway", 1, 2000);
+    // 8 s: the seed varies the participant's walking speed per path segment, which tells
+    // only once the robot has had to lag their pace.
+    let a = trace_hash("doorway", 1, 8000);
+    let b = trace_hash("doorway", 1, 8000);
     assert_eq!(a, b);
-    assert_ne!(a, trace_hash("doorway", 2, 2000));
+    assert_ne!(a, trace_hash("doorway", 2, 8000));
     assert_eq!(
         trace_hash("doorway-gamepad", 3, 1000),
         trace_hash("doorway-gamepad", 3, 1000)

@@ -28,7 +28,7 @@ pub use gamepad::{
 };
 pub use guide::{Guide, GuideParams, Hold, bounded_pull};
 pub use path::PathTrack;
-pub use scripted::{ForceFrame, ForceSegment, Grip, ScriptedForces};
+pub use scripted::{ForceFrame, ForceSegment, Grip, HandMove, ScriptedForces};
 
 /// A person's parameters, path or script that cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -47,24 +47,27 @@ pub struct ForceSegment {
     pub frame: ForceFrame,
 }
 
+/// `[start_s, end_s)` must be a window from `0` on; errors name `{at}.start_s`/`{at}.end_s`.
+fn check_window(at: &str, start_s: f64, end_s: f64) -> Result<(), PeopleError> {
+    if !(start_s.is_finite() && start_s >= 0.0) {
+        return Err(invalid(
+            format!("{at}.start_s"),
+            format!("must be finite and >= 0, is {start_s}"),
+        ));
+    }
+    if !(end_s.is_finite() && end_s > start_s) {
+        return Err(invalid(
+            format!("{at}.end_s"),
+            format!("must be finite and > start_s ({start_s}), is {end_s}"),
+        ));
+    }
+    Ok(())
+}
+
 impl ForceSegment {
     /// Checks the segment; `at` prefixes the field names in errors (`[2]` gives `[2].end_s`).
     pub fn validate(&self, at: &str) -> Result<(), PeopleError> {
-        if !(self.start_s.is_finite() && self.start_s >= 0.0) {
-            return Err(invalid(
-                format!("{at}.start_s"),
-                format!("must be finite and >= 0, is {}", self.start_s),
-            ));
-        }
-        if !(self.end_s.is_finite() && self.end_s > self.start_s) {
-            return Err(invalid(
-                format!("{at}.end_s"),
-                format!(
-                    "must be finite and > start_s ({}), is {}",
-                    self.start_s, self.end_s
-                ),
-            ));
-        }
+        check_window(at, self.start_s, self.end_s)?;
         for (i, f) in self.force_n.iter().enumerate() {
             if !f.is_finite() {
                 return Err(invalid(
@@ -101,6 +104,14 @@ pub struct Grip {
     pub stiffness_n_per_m: f64,
     /// Vertical damping of the hand, N·s/m (≥ 0).
     pub damping_ns_per_m: f64,
+    /// Horizontal stiffness of the hand, N/m (≥ 0; absent: 0, the hand lets the gripper go
+    /// where the arm takes it horizontally).
+    #[serde(default)]
+    pub planar_stiffness_n_per_m: f64,
+    /// Horizontal damping of the hand on the gripper's motion relative to the robot, N·s/m
+    /// (≥ 0; absent: 0).
+    #[serde(default)]
+    pub planar_damping_ns_per_m: f64,
 }
 
 impl Grip {
@@ -109,6 +120,8 @@ impl Grip {
         for (name, v) in [
             ("stiffness_n_per_m", self.stiffness_n_per_m),
             ("damping_ns_per_m", self.damping_ns_per_m),
+            ("planar_stiffness_n_per_m", self.planar_stiffness_n_per_m),
+            ("planar_damping_ns_per_m", self.planar_damping_ns_per_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(invalid(
@@ -120,10 +133,83 @@ impl Grip {
         Ok(())
     }
 
-    /// The vertical force the hand adds with the gripper at height `z_m` moving at
-    /// `vz_mps`, holding it at `z_ref_m`.
-    pub fn force_z_n(&self, z_m: f64, z_ref_m: f64, vz_mps: f64) -> f64 {
-        -self.stiffness_n_per_m * (z_m - z_ref_m) - self.damping_ns_per_m * vz_mps
+    /// The force the hand adds, in `{B}`, with the gripper at `hand_b_m` moving at
+    /// `vel_b_mps` relative to the robot, holding it at `held_b_m` (all in `{B}`): vertical
+    /// and horizontal spring-dampers.
+    pub fn force_base_n(
+        &self,
+        hand_b_m: &Vector3<f64>,
+        held_b_m: &Vector3<f64>,
+        vel_b_mps: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let e = hand_b_m - held_b_m;
+        let (kp, cp) = (self.planar_stiffness_n_per_m, self.planar_damping_ns_per_m);
+        Vector3::new(
+            -kp * e.x - cp * vel_b_mps.x,
+            -kp * e.y - cp * vel_b_mps.y,
+            -self.stiffness_n_per_m * e.z - self.damping_ns_per_m * vel_b_mps.z,
+        )
+    }
+}
+
+/// The hand moving the point where it holds a gripper: by `delta_b_m` (in `{B}`, so it
+/// turns with the robot) at a constant rate over `[start_s, end_s)`, needing a [`Grip`]
+/// (whose springs pull the gripper after the point). An arm is held from its first move's
+/// start to its last move's end, at the point where the hand took it plus the moves so far:
+/// a person lifting an arm, pushing it round and holding it there, as the spin gesture
+/// needs (a raised arm's shoulder tilt is free: under constant forces alone it flails).
+///
+/// ```toml
+/// [[operator.moves]]
+/// arm = "left"
+/// start_s = 0.5
+/// end_s = 2.5
+/// delta_b_m = [-0.55, 0.0, 0.45]
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandMove {
+    /// Which gripper.
+    pub arm: ArmSide,
+    /// When the move starts.
+    pub start_s: f64,
+    /// When it ends (> `start_s`).
+    pub end_s: f64,
+    /// How far the hold point moves, in `{B}`.
+    pub delta_b_m: [f64; 3],
+}
+
+impl HandMove {
+    /// Checks the move; `at` prefixes the field names in errors.
+    pub fn validate(&self, at: &str) -> Result<(), PeopleError> {
+        check_window(at, self.start_s, self.end_s)?;
+        for (k, v) in self.delta_b_m.iter().enumerate() {
+            if !(v.is_finite() && v.abs() <= 2.0) {
+                return Err(invalid(
+                    format!("{at}.delta_b_m[{k}]"),
+                    format!("must be finite and within ±2 m, is {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// How far this move has taken the hold point at `t_s`.
+    pub fn offset_at(&self, t_s: f64) -> Vector3<f64> {
+        let f = ((t_s - self.start_s) / (self.end_s - self.start_s)).clamp(0.0, 1.0);
+        Vector3::from(self.delta_b_m) * f
+    }
+
+    /// Whether `moves` hold `arm` at `t_s` (from the first move's start to the last's end),
+    /// and the hold point's offset from where the hand took the gripper.
+    pub fn hold_at(moves: &[HandMove], arm: ArmSide, t_s: f64) -> Option<Vector3<f64>> {
+        let mine = moves.iter().filter(|m| m.arm == arm);
+        let (first, last) = mine
+            .clone()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), m| {
+                (a.min(m.start_s), b.max(m.end_s))
+            });
+        (first <= t_s && t_s < last).then(|| mine.map(|m| m.offset_at(t_s)).sum())
     }
 }
 

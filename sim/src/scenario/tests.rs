@@ -135,6 +135,52 @@ fn invalid_values_name_their_field() {
             ),
             "operator.grip.damping_ns_per_m",
         ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "segments = []
+grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0, planar_stiffness_n_per_m = -1.0 }",
+            ),
+            "operator.grip.planar_stiffness_n_per_m",
+        ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "segments = []
+[[operator.moves]]
+arm = \"left\"
+start_s = 0.5
+end_s = 1.0
+delta_b_m = [0.0, 0.0, 0.3]",
+            ),
+            "operator.moves",
+        ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "segments = []
+grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }
+[[operator.moves]]
+arm = \"left\"
+start_s = 0.5
+end_s = 1.0
+delta_b_m = [0.0, 0.0, inf]",
+            ),
+            "operator.moves[0].delta_b_m[2]",
+        ),
+        (
+            MINIMAL.replace(
+                "segments = []",
+                "segments = []
+grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }
+[[operator.moves]]
+arm = \"left\"
+start_s = 1.0
+end_s = 1.0
+delta_b_m = [0.0, 0.0, 0.3]",
+            ),
+            "operator.moves[0].end_s",
+        ),
     ];
     for (text, field) in cases {
         assert_eq!(field_of(&text), field, "{text}");
