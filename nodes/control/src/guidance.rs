@@ -33,8 +33,11 @@
 //!      [`AdmittanceParams::matching_linear`]. Let go (the force, or the torque, zero after
 //!      the deadband), an axis brakes with [`RELEASE_TIME_CONSTANT_S`] instead of coasting
 //!      on `M / D`: letting go stops the robot.
-//! 6. **Limits** ([`TwistLimits::apply`]), in this order: ICR zone, planar speed, yaw rate,
-//!    minimum turning radius. The admittance state is then set to the limited output
+//! 6. **Limits** ([`TwistLimits::apply`]), in this order: ICR zone; planar speed and yaw
+//!    rate together, one factor for the whole twist (a command over either limit keeps its
+//!    direction and its centre of rotation, the ICR the wheels steer to: clamping the yaw rate
+//!    alone widened a turn the robot then could not make in a 1.2 m corridor); minimum
+//!    turning radius. The admittance state is then set to the limited output
 //!    (anti-windup: the virtual body moves exactly as commanded).
 //!
 //! # ICR zone (paper section III)
@@ -417,24 +420,45 @@ impl TwistLimits {
                 flags.icr_zone = true;
             }
         }
+        // Planar speed and yaw rate: one factor for the whole twist, so that a command over
+        // either limit keeps its direction and its centre of rotation (its ICR, which the
+        // wheels steer to): clamping the yaw rate alone would widen the turn the person
+        // asked for, clamping the speed alone would tighten it.
         let v = t.linear_speed_mps();
-        if v > self.max_linear_mps {
-            let k = self.max_linear_mps / v;
+        let w = t.yaw_radps.abs();
+        let k_v = if v > self.max_linear_mps {
+            self.max_linear_mps / v
+        } else {
+            1.0
+        };
+        let k_w = if w > self.max_angular_radps {
+            self.max_angular_radps / w
+        } else {
+            1.0
+        };
+        let k = k_v.min(k_w);
+        if k < 1.0 {
             t.x_mps *= k;
             t.y_mps *= k;
-            // The ratio can round a hair above the limit; clamp each part for the guarantee.
-            t.x_mps = t.x_mps.clamp(-self.max_linear_mps, self.max_linear_mps);
-            t.y_mps = t.y_mps.clamp(-self.max_linear_mps, self.max_linear_mps);
-            if let Some(r) = self.icr_zone_ratio {
-                let y_max = r * t.x_mps.abs();
-                t.y_mps = t.y_mps.clamp(-y_max, y_max);
-            }
-            flags.linear_speed = true;
+            t.yaw_radps *= k;
+            flags.linear_speed = k_v < 1.0;
+            flags.angular_speed = k_w < 1.0;
         }
-        if t.yaw_radps.abs() > self.max_angular_radps {
-            t.yaw_radps = self.max_angular_radps.copysign(t.yaw_radps);
-            flags.angular_speed = true;
+        // The ratios can round a hair above a limit; clamp each part for the guarantee.
+        t.x_mps = t.x_mps.clamp(-self.max_linear_mps, self.max_linear_mps);
+        t.y_mps = t.y_mps.clamp(-self.max_linear_mps, self.max_linear_mps);
+        if t.linear_speed_mps() > self.max_linear_mps {
+            let k = self.max_linear_mps / t.linear_speed_mps();
+            t.x_mps *= k;
+            t.y_mps *= k;
         }
+        if let Some(r) = self.icr_zone_ratio {
+            let y_max = r * t.x_mps.abs();
+            t.y_mps = t.y_mps.clamp(-y_max, y_max);
+        }
+        t.yaw_radps = t
+            .yaw_radps
+            .clamp(-self.max_angular_radps, self.max_angular_radps);
         if let (Some(r_min), false) = (self.min_turning_radius_m, spin) {
             let w_max = t.linear_speed_mps() / r_min;
             if t.yaw_radps.abs() > w_max {
@@ -949,6 +973,33 @@ mod tests {
         let c = deadband(w, 1.5, 0.3, DeadbandShape::Continuous);
         assert!(close(c.force_n(), 3.5) && close(c.fx_n / c.fy_n, 0.75));
         assert!(close(c.tau_z_nm, -0.2));
+    }
+
+    #[test]
+    fn speed_and_yaw_limits_scale_the_whole_twist_keeping_its_turn_centre() {
+        let l = TwistLimits {
+            max_linear_mps: 0.45,
+            max_angular_radps: 0.5,
+            icr_zone_ratio: None,
+            min_turning_radius_m: None,
+        };
+        // Over the yaw limit (a 0.5 m turn at 1.2 m/s): the same turn, 0.5 rad/s.
+        // Over the speed limit (a 2 m turn at 0.9 m/s): the same turn, 0.45 m/s.
+        for (ask, k) in [
+            (Twist2::new(1.2, 0.0, 2.4), 0.5 / 2.4),
+            (Twist2::new(0.9, 0.0, 0.45), 0.5),
+            (Twist2::new(0.3, 0.4, -1.0), 0.5),
+        ] {
+            let (got, flags) = l.apply(ask, false);
+            assert!(close(got.x_mps, k * ask.x_mps), "{ask:?} → {got:?}");
+            assert!(close(got.y_mps, k * ask.y_mps), "{ask:?} → {got:?}");
+            assert!(close(got.yaw_radps, k * ask.yaw_radps), "{ask:?} → {got:?}");
+            assert!(flags.linear_speed || flags.angular_speed);
+            // The centre of rotation, (−ẏ, ẋ) / θ̇ from the base centre, is where it was.
+            let icr = |t: Twist2| (-t.y_mps / t.yaw_radps, t.x_mps / t.yaw_radps);
+            let (a, b) = (icr(ask), icr(got));
+            assert!(close(a.0, b.0) && close(a.1, b.1), "{a:?} vs {b:?}");
+        }
     }
 
     #[test]
