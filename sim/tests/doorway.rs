@@ -42,7 +42,7 @@ fn doorway_with_the_guide_goes_through_the_door_and_back() {
     assert_doorway_done(&s);
     assert!(s.peak_force_n > 0.0 && s.peak_force_n <= 40.0 + 1e-9);
     // A light touch: the default participant (comfortable pull 10 N) pulls at most 15 N per
-    // gripper on average (measured 10.4 N, release and debug alike).
+    // gripper on average (measured 10.6 N, release and debug alike).
     assert!(s.mean_force_n <= 15.0, "{}", s.to_text());
     // No slower than the gamepad condition (the paper's reference), with no stop.
     let pad = run("doorway-gamepad");
@@ -65,10 +65,10 @@ fn paper_condition(text: &str) -> String {
 }
 
 /// RMS yaw jerk (`RunSummary::yaw_jerk_rms_radps3`) below which the doorway shows no limit
-/// cycle: the default set measures 7.1 rad/s³ (seed 1), the paper's condition, sawing at
+/// cycle: the default set measures 5.0 rad/s³ (seed 1), the paper's condition, sawing at
 /// about 1 Hz through the room, 43.0 rad/s³.
 const SMOOTH_YAW_JERK_RADPS3: f64 = 12.0;
-/// The same for the planar jerk: default 3.7 m/s³, paper 11.4 m/s³.
+/// The same for the planar jerk: default 3.4 m/s³, paper 11.4 m/s³.
 const SMOOTH_JERK_MPS3: f64 = 5.0;
 
 #[test]
@@ -97,8 +97,8 @@ fn the_default_set_walks_the_doorway_smoothly_and_the_papers_saws() {
 
 #[test]
 fn the_paper_condition_needs_twice_the_pull_and_twice_the_time() {
-    // The same participant, who pulls harder while the robot lags their pace: 10.4 N and
-    // 25.6 s with the default set, 25.0 N and 59.1 s with the paper's (its estimator reads a
+    // The same participant, who pulls harder while the robot lags their pace: 10.6 N and
+    // 26.6 s with the default set, 25.0 N and 59.1 s with the paper's (its estimator reads a
     // pull at a quarter of its size and saturates near 7.5 N per arm).
     let text = Scenario::builtin_text("doorway").unwrap();
     let ours = run_text(text);
@@ -134,7 +134,7 @@ fn sampled_participants_all_walk_the_doorway() {
             s.to_text()
         );
         // Each at their own comfortable pull (6–14 N), a fast walker pulling harder for
-        // longer while the robot lags: 7.3–16.0 N measured, 11.1 N on average.
+        // longer while the robot lags: 7.3–14.7 N measured, 11.2 N on average.
         assert!(s.mean_force_n <= 20.0, "seed {seed}\n{}", s.to_text());
         mean_pull_n += s.mean_force_n / 8.0;
         assert!(
