@@ -71,6 +71,21 @@ fn unknown_keys_are_refused_everywhere() {
     assert!(e.contains("gremlins"), "{e}");
 }
 
+/// The minimal scripted scenario with one hand move of the left gripper (and a grip).
+fn hand_move(grip: bool, start_s: &str, end_s: &str, delta_b_m: &str) -> String {
+    let grip = if grip {
+        "grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }\n"
+    } else {
+        ""
+    };
+    MINIMAL.replace(
+        "segments = []",
+        &format!(
+            "segments = []\n{grip}[[operator.moves]]\narm = \"left\"\nstart_s = {start_s}\nend_s = {end_s}\ndelta_b_m = {delta_b_m}"
+        ),
+    )
+}
+
 #[test]
 fn invalid_values_name_their_field() {
     let cases = [
@@ -143,42 +158,13 @@ grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0, planar_stiffness_n_
             ),
             "operator.grip.planar_stiffness_n_per_m",
         ),
+        (hand_move(false, "0.5", "1.0", "[0.0, 0.0, 0.3]"), "operator.moves"),
         (
-            MINIMAL.replace(
-                "segments = []",
-                "segments = []
-[[operator.moves]]
-arm = \"left\"
-start_s = 0.5
-end_s = 1.0
-delta_b_m = [0.0, 0.0, 0.3]",
-            ),
-            "operator.moves",
-        ),
-        (
-            MINIMAL.replace(
-                "segments = []",
-                "segments = []
-grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }
-[[operator.moves]]
-arm = \"left\"
-start_s = 0.5
-end_s = 1.0
-delta_b_m = [0.0, 0.0, inf]",
-            ),
+            hand_move(true, "0.5", "1.0", "[0.0, 0.0, inf]"),
             "operator.moves[0].delta_b_m[2]",
         ),
         (
-            MINIMAL.replace(
-                "segments = []",
-                "segments = []
-grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }
-[[operator.moves]]
-arm = \"left\"
-start_s = 1.0
-end_s = 1.0
-delta_b_m = [0.0, 0.0, 0.3]",
-            ),
+            hand_move(true, "1.0", "1.0", "[0.0, 0.0, 0.3]"),
             "operator.moves[0].end_s",
         ),
     ];
