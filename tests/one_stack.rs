@@ -116,9 +116,10 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
 
         let left = both_ways("pull-left-forward", seed, "hgone3").await;
         let right = both_ways("pull-right-forward", seed, "hgone3").await;
-        // Like a cart pulled by one handle: forward and towards the other side.
-        assert!(left.final_pose.x_m > 0.1 && left.final_pose.yaw_rad < -0.05);
-        assert!(right.final_pose.x_m > 0.1 && right.final_pose.yaw_rad > 0.05);
+        // One hand pulling straight ahead: straight ahead, as on a leash (one-handed
+        // guiding; the paper's full moment is checked in sim/tests/doorway.rs).
+        assert!(left.final_pose.x_m > 1.0 && left.final_pose.yaw_rad.abs() < 0.02);
+        assert!(right.final_pose.x_m > 1.0 && right.final_pose.yaw_rad.abs() < 0.02);
         assert!((left.final_pose.yaw_rad + right.final_pose.yaw_rad).abs() < 1e-3);
 
         // Pulled to the left (and yawed by the pulls' moment about the centre; the ICR zone

@@ -294,6 +294,12 @@ pub struct GuidanceParams {
     /// whatever the lever arm (absent: [`DEFAULT_SPIN_GAIN_RADPS_PER_N`]).
     #[serde(default = "default_spin_gain")]
     pub spin_gain_radps_per_n: f64,
+    /// One-handed guiding: while the weaker arm's planar force is below this fraction of the
+    /// stronger's, the stronger arm's pull turns the robot as a leash at the hand would, by
+    /// its lateral component only, blending back to the full moment as the other hand joins
+    /// in (0 disables; absent: [`DEFAULT_ONE_HAND_RATIO`]; docs/DESIGN.md §4.7).
+    #[serde(default = "default_one_hand_ratio")]
+    pub one_hand_ratio: f64,
 }
 
 /// The default spin gain: a 10 N push turns the robot at 0.3 rad/s, 17 N at its 0.5 rad/s
@@ -302,6 +308,15 @@ pub const DEFAULT_SPIN_GAIN_RADPS_PER_N: f64 = 0.03;
 
 fn default_spin_gain() -> f64 {
     DEFAULT_SPIN_GAIN_RADPS_PER_N
+}
+
+/// The default one-hand ratio: the other hand counts fully as guiding from 30 % of the
+/// stronger hand's force (a differential pull of 10 N against 3 N still steers as the paper's
+/// moment says).
+pub const DEFAULT_ONE_HAND_RATIO: f64 = 0.3;
+
+fn default_one_hand_ratio() -> f64 {
+    DEFAULT_ONE_HAND_RATIO
 }
 
 impl GuidanceParams {
@@ -564,6 +579,12 @@ impl RobotDescription {
             return Err(invalid(
                 "guidance.spin_gain_radps_per_n",
                 format!("must be in [0, 1], is {}", g.spin_gain_radps_per_n),
+            ));
+        }
+        if !(g.one_hand_ratio.is_finite() && (0.0..=1.0).contains(&g.one_hand_ratio)) {
+            return Err(invalid(
+                "guidance.one_hand_ratio",
+                format!("must be in [0, 1], is {}", g.one_hand_ratio),
             ));
         }
         Ok(())

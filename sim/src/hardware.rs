@@ -49,8 +49,10 @@ use crate::people::{
 };
 use crate::scenario::{EndConditions, Fault, Operator, Rates, Scenario, StickSegment};
 use crate::smoothness::{SAMPLE_PERIOD_S, TwistSamples};
-use crate::summary::{EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit};
-use crate::world::{BodyCircle, Clearance, Pose2, World};
+use crate::summary::{
+    EndReason, FOREARM_RADIUS_M, GRIPPER_RADIUS_M, RunError, RunSummary, Visit, WHEEL_WIDTH_M,
+};
+use crate::world::{BodyCircle, Clearance, ConvexPolygon, Pose2, World};
 
 fn setup(what: impl Into<String>) -> impl FnOnce(String) -> RunError {
     let what = what.into();
@@ -94,6 +96,11 @@ pub(crate) struct Metrics {
     pub(crate) peak_estimated_force_n: f64,
     /// Sum over the steps of the larger applied gripper force, N (for `mean_force_n`).
     pub(crate) force_sum_n: f64,
+    /// Per gripper (left, right): the largest applied force and the sum over the steps.
+    pub(crate) peak_gripper_force_n: [f64; 2],
+    pub(crate) gripper_force_sum_n: [f64; 2],
+    /// Yaw turned while the centre moved slower than [`ON_SPOT_SPEED_MPS`].
+    pub(crate) on_spot_turn_rad: f64,
     pub(crate) peak_speed_mps: f64,
     pub(crate) estimator_invalid_count: u64,
     pub(crate) commands_lost: u64,
@@ -151,6 +158,43 @@ pub(crate) struct Physics {
     pub(crate) last_robot_clearance: Clearance,
     pub(crate) finished: Option<EndReason>,
     pub(crate) circles: Vec<BodyCircle>,
+    /// Each wheel's outline, length (its diameter) by width, in the description's order.
+    pub(crate) wheel_size_m: [[f64; 2]; 4],
+    /// Furthest any point of a wheel can be outside the footprint: beyond this chassis
+    /// clearance the wheels cannot touch a wall, and their outlines are not checked.
+    pub(crate) wheel_reach_m: f64,
+}
+
+/// Clearance of the chassis at `pose`: its footprint and, when a wall is within `reach_m` of
+/// it, each wheel's outline (`size_m`: length along the rolling direction by width) centred
+/// on its contact point and turned by its steering angle.
+pub(crate) fn chassis_clearance(
+    world: &World,
+    footprint: &Footprint,
+    pose: &Pose2,
+    wheels: &[WheelActual; 4],
+    size_m: &[[f64; 2]; 4],
+    reach_m: f64,
+) -> Clearance {
+    let mut c = world.footprint_clearance(footprint, pose);
+    if c.distance_m <= reach_m {
+        for (w, size) in wheels.iter().zip(size_m) {
+            let centre = pose.world_from_body(Point2::from(w.contact_in_base_m));
+            let outline = ConvexPolygon::rectangle(centre, *size, pose.yaw_rad + w.steer_rad);
+            c = c.nearer(world.polygon_clearance(&outline));
+        }
+    }
+    c
+}
+
+/// Below this planar speed of the base centre a rotation counts as turning on the spot.
+pub const ON_SPOT_SPEED_MPS: f64 = 0.03;
+
+/// Distance from a body-frame point to the footprint rectangle (0 inside it).
+fn outside_footprint_m(fp: &Footprint, p: Point2<f64>) -> f64 {
+    let dx = (fp.x_min_m - p.x).max(0.0).max(p.x - fp.x_max_m);
+    let dy = (fp.y_min_m - p.y).max(0.0).max(p.y - fp.y_max_m);
+    dx.hypot(dy)
 }
 
 impl Physics {
@@ -247,6 +291,20 @@ impl Physics {
             last_robot_clearance: NO_CLEARANCE,
             finished: None,
             circles: Vec::with_capacity(6),
+            wheel_size_m: std::array::from_fn(|i| {
+                [2.0 * robot.base.wheels[i].radius_m, WHEEL_WIDTH_M]
+            }),
+            wheel_reach_m: robot
+                .base
+                .wheels
+                .iter()
+                .map(|w| {
+                    let axis = Point2::new(w.steer_axis_xy_m[0], w.steer_axis_xy_m[1]);
+                    outside_footprint_m(&robot.base.footprint, axis)
+                        + w.contact_offset_m.abs()
+                        + w.radius_m.hypot(WHEEL_WIDTH_M / 2.0)
+                })
+                .fold(0.0, f64::max),
         })
     }
 
@@ -273,6 +331,8 @@ impl Physics {
                     ) + arm.plant.hand_velocity_base_mps();
                     vel[i] = rotate_to_world(&pose, &v_b);
                 }
+                let c = self.last_robot_clearance;
+                guide.see_wall(c.robot_point, c.wall_point, c.distance_m);
                 self.force_world = guide.step(t_s, self.dt_s, &pose, pos, vel);
             }
             OperatorState::Scripted {
@@ -379,7 +439,16 @@ impl Physics {
                 });
             }
         }
-        let fc = self.world.footprint_clearance(&self.footprint, &pose);
+        // The chassis: its footprint and, when a wall is near enough to matter, each wheel's
+        // outline at its steering angle (a steered wheel reaches past the footprint).
+        let fc = chassis_clearance(
+            &self.world,
+            &self.footprint,
+            &pose,
+            &self.wheels,
+            &self.wheel_size_m,
+            self.wheel_reach_m,
+        );
         let ac = self.world.body_circles_clearance(&pose, &self.circles);
         let rc = if ac.distance_m < fc.distance_m {
             ac
@@ -412,6 +481,11 @@ impl Physics {
             .fold(0.0, f64::max);
         m.peak_force_n = m.peak_force_n.max(applied_n);
         m.force_sum_n += applied_n;
+        for (i, f) in self.force_world.iter().enumerate() {
+            let n = f.map_or(0.0, |f| f.norm());
+            m.peak_gripper_force_n[i] = m.peak_gripper_force_n[i].max(n);
+            m.gripper_force_sum_n[i] += n;
+        }
         for n in m.estimated_force_n.into_iter().flatten() {
             m.peak_estimated_force_n = m.peak_estimated_force_n.max(n);
         }
@@ -420,6 +494,9 @@ impl Physics {
         }
         let twist = self.base.body_twist();
         m.peak_speed_mps = m.peak_speed_mps.max(twist.linear_speed_mps());
+        if twist.linear_speed_mps() < ON_SPOT_SPEED_MPS {
+            m.on_spot_turn_rad += twist.yaw_radps.abs() * self.dt_s;
+        }
         m.twist_samples.observe(
             self.clock.steps(),
             twist.x_mps,
@@ -496,6 +573,11 @@ impl Physics {
             } else {
                 0.0
             },
+            peak_gripper_force_n: m.peak_gripper_force_n,
+            on_spot_turn_rad: m.on_spot_turn_rad,
+            mean_gripper_force_n: m
+                .gripper_force_sum_n
+                .map(|sum| if steps > 0 { sum / steps as f64 } else { 0.0 }),
             path_length_m,
             mean_speed_mps: if duration_s > 0.0 {
                 path_length_m / duration_s
@@ -957,5 +1039,92 @@ impl SimHardware {
     /// The device emulators.
     pub fn devices(&self) -> &DeviceSet {
         &self.devices
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::f64::consts::FRAC_PI_4;
+
+    use handguide_protocol::robot::RobotDescription;
+    use nalgebra::Vector2;
+
+    use super::*;
+
+    /// IRL-1's front-left wheel steered to `s`, the others straight (contact points from the
+    /// description: axis plus the offset along the wheel's left normal `(−sin s, cos s)`).
+    fn wheels_with_front_left_at(s: f64) -> [WheelActual; 4] {
+        let robot = RobotDescription::irl1();
+        std::array::from_fn(|i| {
+            let w = &robot.base.wheels[i];
+            let steer = if i == 0 { s } else { 0.0 };
+            WheelActual {
+                steer_rad: steer,
+                steer_rate_radps: 0.0,
+                drive_mps: 0.0,
+                contact_in_base_m: Vector2::new(w.steer_axis_xy_m[0], w.steer_axis_xy_m[1])
+                    + w.contact_offset_m * Vector2::new(-steer.sin(), steer.cos()),
+            }
+        })
+    }
+
+    /// A wall along the robot's left side 3 cm beyond the footprint: straight wheels leave
+    /// the footprint's 3 cm; a wheel steered 45° reaches past it, its outer corner at
+    /// `y = 0.19 + 0.06 cos s + 0.10 sin s + 0.03 cos s` (axis, offset, half the diameter,
+    /// half the width), which is 5.6 mm from the wall at 0.33 m; the far wheels are never
+    /// checked while the wall is out of reach.
+    #[test]
+    fn a_steered_wheel_reaching_past_the_footprint_counts_in_the_chassis_clearance() {
+        let robot = RobotDescription::irl1();
+        let fp = robot.base.footprint;
+        let mut world = World::empty("wall");
+        world.add_wall("left", Point2::new(-2.0, 0.33), Point2::new(2.0, 0.33));
+        let size = std::array::from_fn(|i| [2.0 * robot.base.wheels[i].radius_m, WHEEL_WIDTH_M]);
+        let pose = Pose2::ORIGIN;
+        let straight = chassis_clearance(
+            &world,
+            &fp,
+            &pose,
+            &wheels_with_front_left_at(0.0),
+            &size,
+            1.0,
+        );
+        assert!((straight.distance_m - 0.03).abs() < 1e-9, "{straight:?}");
+        let s = FRAC_PI_4;
+        let corner_y = 0.19 + 0.06 * s.cos() + 0.10 * s.sin() + 0.03 * s.cos();
+        let steered = chassis_clearance(
+            &world,
+            &fp,
+            &pose,
+            &wheels_with_front_left_at(s),
+            &size,
+            1.0,
+        );
+        assert!(
+            (steered.distance_m - (0.33 - corner_y)).abs() < 1e-9,
+            "{steered:?} against {}",
+            0.33 - corner_y
+        );
+        // Moved 1 cm closer the steered wheel touches the wall, the footprint does not.
+        let closer = Pose2::new(0.0, 0.01, 0.0);
+        let hit = chassis_clearance(
+            &world,
+            &fp,
+            &closer,
+            &wheels_with_front_left_at(s),
+            &size,
+            1.0,
+        );
+        assert!(hit.is_collision() && !world.footprint_collides(&fp, &closer));
+        // Out of reach: the footprint's clearance alone.
+        let skipped = chassis_clearance(
+            &world,
+            &fp,
+            &pose,
+            &wheels_with_front_left_at(s),
+            &size,
+            0.01,
+        );
+        assert!((skipped.distance_m - 0.03).abs() < 1e-9);
     }
 }

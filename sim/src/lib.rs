@@ -14,5 +14,6 @@ pub mod people;
 pub mod runner;
 pub mod scenario;
 pub mod smoothness;
+pub mod study;
 pub mod summary;
 pub mod world;

@@ -100,22 +100,31 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
     ),
 ];
 
-/// The worlds that can be named instead of given as a path: `doorway` (the paper's,
-/// `sim/worlds/doorway.toml`) and `open` (no walls, one pose `origin` at the origin facing
-/// +x, for scripted pulls).
-pub const BUILTIN_WORLDS: &[&str] = &["doorway", "open"];
+/// The worlds that can be named instead of given as a path: those shipped in `sim/worlds/`
+/// ([`crate::world::SHIPPED_WORLDS`]: `doorway`, the paper's, and the study's `door-75`,
+/// `door-80`, `door-100`, `l-corridor`, `u-turn`, `clutter`) and `open` (no walls, one pose
+/// `origin` at the origin facing +x, for scripted pulls).
+pub const BUILTIN_WORLDS: &[&str] = &[
+    "doorway",
+    "door-75",
+    "door-80",
+    "door-100",
+    "l-corridor",
+    "u-turn",
+    "clutter",
+    "open",
+];
 
 /// A built-in world by name.
 pub fn builtin_world(name: &str) -> Option<World> {
     match name {
-        "doorway" => Some(World::doorway()),
         "open" => {
             let mut w = World::empty("open");
             w.description = "Open floor, no walls.".to_string();
             w.poses.insert("origin".to_string(), Pose2::ORIGIN);
             Some(w)
         }
-        _ => None,
+        _ => World::shipped(name),
     }
 }
 
@@ -346,6 +355,9 @@ pub struct GuidanceOptions {
     pub spin: bool,
     /// The ICR zone `|ẏ| < |ẋ|` (paper section III).
     pub icr_zone: bool,
+    /// One-handed guiding: a pull on one gripper turns the robot by its lateral component
+    /// (guide `guidance.one_hand_ratio`; off sets it to 0, the paper's full moment).
+    pub one_hand: bool,
     /// Overrides the gain set's `k_f` (m/(N·s)).
     pub k_f_m_per_ns: Option<f64>,
     /// Overrides the gain set's `k_τ` (rad/(N·m·s)).
@@ -368,6 +380,7 @@ impl Default for GuidanceOptions {
             min_turning_radius: true,
             spin: true,
             icr_zone: true,
+            one_hand: true,
             k_f_m_per_ns: None,
             k_tau_rad_per_nms: None,
             deadband_force_n: None,
@@ -1169,6 +1182,9 @@ impl Scenario {
         }
         if !g.spin {
             p("guide", "guidance.spin", ParamValue::Bool(false));
+        }
+        if !g.one_hand {
+            p("guide", "guidance.one_hand_ratio", ParamValue::F64(0.0));
         }
         let f64s = [
             ("guidance.k_f_m_per_ns", g.k_f_m_per_ns),

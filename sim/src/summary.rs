@@ -11,6 +11,9 @@ use crate::world::Pose2;
 pub const GRIPPER_RADIUS_M: f64 = 0.05;
 /// Radius of the elbow and forearm discs used for the arm clearance.
 pub const FOREARM_RADIUS_M: f64 = 0.04;
+/// Width of a wheel's outline (its tyre; its length is the wheel's diameter), used for the
+/// chassis clearance: a steered wheel reaches past the footprint rectangle.
+pub const WHEEL_WIDTH_M: f64 = 0.06;
 
 /// A runner that could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -105,11 +108,12 @@ pub struct RunSummary {
     pub reorientation_time_s: f64,
     /// Onsets of contact between the robot (chassis or arms) and a wall.
     pub collisions: u64,
-    /// Onsets of contact between the chassis alone and a wall.
+    /// Onsets of contact between the chassis alone (footprint and wheels) and a wall.
     pub footprint_collisions: u64,
     /// Simulated time spent in contact.
     pub time_in_collision_s: f64,
-    /// Smallest clearance of the chassis footprint.
+    /// Smallest clearance of the chassis: its footprint rectangle and each wheel's outline
+    /// (diameter by [`WHEEL_WIDTH_M`], at its contact point and steering angle).
     pub min_clearance_m: f64,
     /// Smallest clearance counting the arms (elbows, forearms, grippers as discs).
     pub min_clearance_with_arms_m: f64,
@@ -124,12 +128,20 @@ pub struct RunSummary {
     /// Mean over the physics steps of the same `F(t)` as `peak_force_n` (so never above
     /// it), N: steps without any applied force count as 0.
     pub mean_force_n: f64,
+    /// Largest force the operator applied at each gripper, `[left, right]`, N.
+    pub peak_gripper_force_n: [f64; 2],
+    /// Mean over the physics steps of the force applied at each gripper, `[left, right]`
+    /// (0 while it is not held), N.
+    pub mean_gripper_force_n: [f64; 2],
     /// Distance travelled by the base centre.
     pub path_length_m: f64,
     /// `path_length_m / duration_s`.
     pub mean_speed_mps: f64,
     /// Highest planar speed of the base.
     pub peak_speed_mps: f64,
+    /// Yaw the base turned on the spot: `∫|ω| dt` over the steps its centre moved slower than
+    /// [`crate::hardware::ON_SPOT_SPEED_MPS`], rad.
+    pub on_spot_turn_rad: f64,
     /// Where the robot ended.
     pub final_pose: PoseSummary,
     /// `ArmWrench` messages the guide published flagged invalid (singular pose, a reading
@@ -171,7 +183,9 @@ impl RunSummary {
              collisions:           {} (chassis {}), {:.3} s in contact\n\
              min clearance:        {:.3} m chassis, {:.3} m with arms\n\
              peak force:           {:.1} N applied, {:.1} N estimated (mean {:.1} N)\n\
+             per gripper:          left {:.1} N peak, {:.1} N mean; right {:.1} N peak, {:.1} N mean\n\
              path length:          {:.2} m, mean speed {:.3} m/s, peak {:.3} m/s\n\
+             turned on the spot:   {:.2} rad\n\
              final pose:           x {:.3} m, y {:.3} m, yaw {:.3} rad\n\
              estimator invalid:    {}   commands lost: {}   slip rms: {:.4} m/s\n\
              smoothness:           jerk rms {:.2} m/s^3, yaw {:.2} rad/s^3",
@@ -195,9 +209,14 @@ impl RunSummary {
             self.peak_force_n,
             self.peak_estimated_force_n,
             self.mean_force_n,
+            self.peak_gripper_force_n[0],
+            self.mean_gripper_force_n[0],
+            self.peak_gripper_force_n[1],
+            self.mean_gripper_force_n[1],
             self.path_length_m,
             self.mean_speed_mps,
             self.peak_speed_mps,
+            self.on_spot_turn_rad,
             self.final_pose.x_m,
             self.final_pose.y_m,
             self.final_pose.yaw_rad,

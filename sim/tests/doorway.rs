@@ -65,8 +65,8 @@ fn paper_condition(text: &str) -> String {
 }
 
 /// RMS yaw jerk (`RunSummary::yaw_jerk_rms_radps3`) below which the doorway shows no limit
-/// cycle: the default set measures 5.0 rad/s³ (seed 1), the paper's condition, sawing at
-/// about 1 Hz through the room, 43.0 rad/s³.
+/// cycle: the default set measures 5.8 rad/s³ (seed 1), the paper's condition, sawing at
+/// about 1 Hz through the room, 44.5 rad/s³.
 const SMOOTH_YAW_JERK_RADPS3: f64 = 12.0;
 /// The same for the planar jerk: default 3.4 m/s³, paper 11.4 m/s³.
 const SMOOTH_JERK_MPS3: f64 = 5.0;
@@ -98,7 +98,7 @@ fn the_default_set_walks_the_doorway_smoothly_and_the_papers_saws() {
 #[test]
 fn the_paper_condition_needs_twice_the_pull_and_twice_the_time() {
     // The same participant, who pulls harder while the robot lags their pace: 10.6 N and
-    // 26.6 s with the default set, 25.0 N and 59.1 s with the paper's (its estimator reads a
+    // 26.6 s with the default set, 25.7 N and 55.2 s with the paper's (its estimator reads a
     // pull at a quarter of its size and saturates near 7.5 N per arm).
     let text = Scenario::builtin_text("doorway").unwrap();
     let ours = run_text(text);
@@ -134,7 +134,8 @@ fn sampled_participants_all_walk_the_doorway() {
             s.to_text()
         );
         // Each at their own comfortable pull (6–14 N), a fast walker pulling harder for
-        // longer while the robot lags: 7.3–14.7 N measured, 11.2 N on average.
+        // longer while the robot lags: 8.2–16.3 N measured over seeds 1–20, 11.1 N on
+        // average.
         assert!(s.mean_force_n <= 20.0, "seed {seed}\n{}", s.to_text());
         mean_pull_n += s.mean_force_n / 8.0;
         assert!(
@@ -249,19 +250,40 @@ fn equal_pulls_on_both_arms_go_straight() {
     assert_eq!(s.reorientation_stops, 0);
 }
 
+/// One gripper pulled straight ahead: one-handed guiding (the default) takes the pull as a
+/// leash at the hand would, straight ahead; the paper's full moment (`one_hand = false`)
+/// yaws the robot away from the held side, as the lateral lever of a forward pull says.
 #[test]
-fn one_arm_pulled_forward_turns_the_robot_toward_that_arm_like_a_cart() {
+fn one_arm_pulled_forward_goes_straight_and_the_papers_moment_turns_it_away() {
     let left = run("pull-left-forward");
     let right = run("pull-right-forward");
-    // Left gripper pulled: forward and clockwise (yaw decreases), drifting right.
-    assert!(left.final_pose.x_m > 0.1, "{}", left.to_text());
-    assert!(left.final_pose.yaw_rad < -0.1, "{}", left.to_text());
-    // Right gripper: the mirror image.
-    assert!(right.final_pose.x_m > 0.1, "{}", right.to_text());
-    assert!(right.final_pose.yaw_rad > 0.1, "{}", right.to_text());
+    // Measured: 1.24 m ahead, 1 cm aside, 0.007 rad of yaw.
+    for s in [&left, &right] {
+        assert!(s.final_pose.x_m > 1.0, "{}", s.to_text());
+        assert!(s.final_pose.yaw_rad.abs() < 0.02, "{}", s.to_text());
+        assert!(s.final_pose.y_m.abs() < 0.03, "{}", s.to_text());
+    }
     assert!((left.final_pose.yaw_rad + right.final_pose.yaw_rad).abs() < 1e-3);
     assert!((left.final_pose.y_m + right.final_pose.y_m).abs() < 1e-3);
     assert!((left.final_pose.x_m - right.final_pose.x_m).abs() < 1e-3);
+    // The paper's moment: left gripper pulled, forward and clockwise (measured −1.20 rad),
+    // the right one the mirror image.
+    let full = |name: &str| {
+        let text = Scenario::builtin_text(name).unwrap();
+        run_text(&text.replace("[operator]", "[guidance]\none_hand = false\n\n[operator]"))
+    };
+    let (pl, pr) = (full("pull-left-forward"), full("pull-right-forward"));
+    assert!(
+        pl.final_pose.x_m > 0.1 && pl.final_pose.yaw_rad < -0.5,
+        "{}",
+        pl.to_text()
+    );
+    assert!(
+        pr.final_pose.x_m > 0.1 && pr.final_pose.yaw_rad > 0.5,
+        "{}",
+        pr.to_text()
+    );
+    assert!((pl.final_pose.yaw_rad + pr.final_pose.yaw_rad).abs() < 1e-3);
 }
 
 /// What a sideways pull did: the summary, the lateral and the forward displacement of the
@@ -546,9 +568,15 @@ fn a_failed_arm_encoder_takes_that_arm_out_and_the_other_arm_still_guides() {
     let s = run_text(&format!(
         "{base}\n[[faults]]\nkind = \"arm_sensor_fault\"\narm = \"right\"\nstart_s = 1.0\nend_s = 2.0\n"
     ));
-    // From 1 s on only the left gripper's pull is read: forward and clockwise, like a cart
-    // pulled by its left handle, where both pulls went straight.
+    // From 1 s on only the left gripper's pull is read: the robot goes on ahead on it (one
+    // hand guiding), and with the paper's full moment it yaws clockwise, away from the held
+    // side, where both pulls went straight: the left arm's reading is what moves it.
     assert!(s.final_pose.x_m > 0.1, "{}", s.to_text());
     assert!(clean.final_pose.yaw_rad.abs() < 0.01, "{}", clean.to_text());
-    assert!(s.final_pose.yaw_rad < -0.05, "{}", s.to_text());
+    assert!(s.final_pose.yaw_rad.abs() < 0.05, "{}", s.to_text());
+    let full = run_text(&format!(
+        "{}\n[[faults]]\nkind = \"arm_sensor_fault\"\narm = \"right\"\nstart_s = 1.0\nend_s = 2.0\n",
+        base.replace("[operator]", "[guidance]\none_hand = false\n\n[operator]")
+    ));
+    assert!(full.final_pose.yaw_rad < -0.05, "{}", full.to_text());
 }

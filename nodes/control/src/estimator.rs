@@ -636,6 +636,7 @@ impl ForceEstimate {
             shoulder_tilt_rad: self.shoulder_tilt_rad,
             pan_torque_nm: self.pan_torque_nm,
             pan_lever_m: self.pan_lever_m,
+            hand_y_m: self.hand_position_m.y,
             valid: true,
         }
     }

@@ -176,6 +176,10 @@ pub struct ArmGuidanceInput {
     pub pan_torque_nm: f64,
     /// The hand's distance from the pan axis (the lever arm of a push around it).
     pub pan_lever_m: f64,
+    /// The hand's lateral position in `{B}` (`y` of `r_BH`), the lever of its forward pull
+    /// in the wrench's torque: one-handed guiding takes that share out (see
+    /// [`GuidanceConfig::one_hand_ratio`]). 0 leaves the torque as it is.
+    pub hand_y_m: f64,
     /// The estimator's own verdict: `false` for a stale or faulted estimate.
     pub valid: bool,
 }
@@ -193,8 +197,14 @@ impl ArmGuidanceInput {
             shoulder_tilt_rad,
             pan_torque_nm,
             pan_lever_m,
+            hand_y_m: 0.0,
             valid: true,
         }
+    }
+
+    /// The same input with the hand's lateral position in `{B}`.
+    pub const fn with_hand_y_m(self, hand_y_m: f64) -> Self {
+        ArmGuidanceInput { hand_y_m, ..self }
     }
 
     /// An arm that contributes nothing (no estimate this step).
@@ -203,6 +213,7 @@ impl ArmGuidanceInput {
         shoulder_tilt_rad: 0.0,
         pan_torque_nm: 0.0,
         pan_lever_m: 0.0,
+        hand_y_m: 0.0,
         valid: false,
     };
 }
@@ -504,6 +515,14 @@ pub struct GuidanceConfig {
     pub spin_tilt_threshold_rad: Option<f64>,
     /// Yaw rate of on-the-spot rotation per newton pushed around the pan axis, `g_spin`.
     pub spin_gain_radps_per_n: f64,
+    /// One-handed guiding (0 disables): while the weaker guiding arm's planar force is below
+    /// this fraction of the stronger's, the stronger arm's torque loses the share its forward
+    /// pull has through the hand's lateral offset (`+y_H f_x`), fully with the other hand at
+    /// 0 N and not at all from the fraction up, linearly between. A pull on one gripper then
+    /// turns the robot by its lateral component as a leash at the hand would, instead of
+    /// yawing it away from the held side. A ratio, not a force: two hands letting go together
+    /// stay two hands.
+    pub one_hand_ratio: f64,
     /// An arm whose force magnitude exceeds this is rejected as faulty.
     pub max_plausible_force_n: f64,
     /// An arm whose `|τ_Bz|` or `|τ_pan|` exceeds this is rejected as faulty.
@@ -537,6 +556,7 @@ impl GuidanceConfig {
             limits: TwistLimits::from_description(limits, params)?,
             spin_tilt_threshold_rad: Some(params.spin_tilt_threshold_rad),
             spin_gain_radps_per_n: params.spin_gain_radps_per_n,
+            one_hand_ratio: params.one_hand_ratio,
             max_plausible_force_n: DEFAULT_MAX_PLAUSIBLE_FORCE_N,
             max_plausible_torque_nm: DEFAULT_MAX_PLAUSIBLE_TORQUE_NM,
         };
@@ -558,6 +578,12 @@ impl GuidanceConfig {
             finite("spin_tilt_threshold_rad", t)?;
         }
         non_negative("spin_gain_radps_per_n", self.spin_gain_radps_per_n)?;
+        if !(self.one_hand_ratio.is_finite() && (0.0..=1.0).contains(&self.one_hand_ratio)) {
+            return Err(GuidanceConfigError::Invalid {
+                field: "one_hand_ratio",
+                reason: format!("must be in [0, 1], is {}", self.one_hand_ratio),
+            });
+        }
         positive("max_plausible_force_n", self.max_plausible_force_n)?;
         positive("max_plausible_torque_nm", self.max_plausible_torque_nm)?;
         Ok(())
@@ -714,13 +740,25 @@ impl Guidance {
         let mut status = arms.map(|a| classify(&a, c));
         let spin = status.contains(&ArmStatus::Spinning);
         let mut sum = PlanarWrench::ZERO;
-        for (arm, st) in arms.iter().zip(status.iter_mut()) {
+        let one_hand = if spin {
+            None
+        } else {
+            one_hand_correction(arms, &status, c.one_hand_ratio)
+        };
+        for (i, (arm, st)) in arms.iter().zip(status.iter_mut()).enumerate() {
             match *st {
                 ArmStatus::Spinning => {
                     sum = sum.add(PlanarWrench::new(0.0, 0.0, spin_torque_nm(arm, c)))
                 }
                 ArmStatus::Guiding if spin => *st = ArmStatus::Overridden,
-                ArmStatus::Guiding => sum = sum.add(arm.wrench),
+                ArmStatus::Guiding => {
+                    sum = sum.add(arm.wrench);
+                    if let Some((strong, tau_nm)) = one_hand
+                        && strong == i
+                    {
+                        sum = sum.add(PlanarWrench::new(0.0, 0.0, tau_nm));
+                    }
+                }
                 _ => {}
             }
         }
@@ -763,6 +801,44 @@ impl Guidance {
             dt_rejected,
         }
     }
+}
+
+/// The furthest from the base's centre line a hand's lateral position is taken as a lever
+/// for one-handed guiding.
+pub const MAX_HAND_OFFSET_M: f64 = 2.0;
+
+/// One-handed guiding ([`GuidanceConfig::one_hand_ratio`]): the arm pulling harder and the
+/// torque to add to its wrench, `(1 − α) y_H f_x` with `α = |f_weak| / (ratio |f_strong|)`
+/// clamped to `[0, 1]` (an arm not guiding counts as 0 N). `None` when disabled or nobody
+/// pulls.
+fn one_hand_correction(
+    arms: &[ArmGuidanceInput; 2],
+    status: &[ArmStatus; 2],
+    one_hand_ratio: f64,
+) -> Option<(usize, f64)> {
+    if one_hand_ratio <= 0.0 {
+        return None;
+    }
+    let force = |i: usize| {
+        if status[i] == ArmStatus::Guiding {
+            arms[i].wrench.fx_n.hypot(arms[i].wrench.fy_n)
+        } else {
+            0.0
+        }
+    };
+    let (f0, f1) = (force(0), force(1));
+    let (strong, strong_n, weak_n) = if f0 >= f1 { (0, f0, f1) } else { (1, f1, f0) };
+    if status[strong] != ArmStatus::Guiding || strong_n <= 0.0 {
+        return None;
+    }
+    let arm = &arms[strong];
+    // A hand further out than any arm reaches is a fault, not a lever: no correction.
+    if arm.hand_y_m.is_nan() || arm.hand_y_m.abs() > MAX_HAND_OFFSET_M {
+        return None;
+    }
+    let alpha = (weak_n / (one_hand_ratio * strong_n)).clamp(0.0, 1.0);
+    let tau_nm = (1.0 - alpha) * arm.hand_y_m * arm.wrench.fx_n;
+    tau_nm.is_finite().then_some((strong, tau_nm))
 }
 
 /// The smallest lever arm a raised arm's pan torque is divided by: a hand closer to the pan
@@ -934,6 +1010,70 @@ mod tests {
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() < 1e-12
+    }
+
+    /// A hand at IRL-1's left gripper (0.4 m ahead, 0.22 m left of the centre) pulling
+    /// `(fx, fy)`: its planar wrench `(fx, fy, x fy − y fx)` and its lateral position.
+    fn left_hand(fx: f64, fy: f64) -> ArmGuidanceInput {
+        let (x, y) = (0.4, 0.22);
+        ArmGuidanceInput::new(PlanarWrench::new(fx, fy, x * fy - y * fx), 0.0, 0.0, 0.3)
+            .with_hand_y_m(y)
+    }
+
+    /// Right gripper, mirrored.
+    fn right_hand(fx: f64, fy: f64) -> ArmGuidanceInput {
+        let (x, y) = (0.4, -0.22);
+        ArmGuidanceInput::new(PlanarWrench::new(fx, fy, x * fy - y * fx), 0.0, 0.0, 0.3)
+            .with_hand_y_m(y)
+    }
+
+    #[test]
+    fn a_pull_on_one_gripper_turns_the_robot_by_its_lateral_part_as_a_leash_would() {
+        let mut g = irl1();
+        let limits = TwistLimits {
+            min_turning_radius_m: None,
+            ..g.config().limits
+        };
+        g.set_limits(limits).unwrap();
+        let kt = g.config().k_tau_rad_per_nms;
+        assert_eq!(g.config().one_hand_ratio, 0.3, "the description's default");
+        // Straight ahead on the left gripper alone: straight ahead, no yaw away from the
+        // held side (the full moment would be −0.22 m × 10 N).
+        let out = g.step(&[left_hand(10.0, 0.0), ArmGuidanceInput::INVALID], 0.01);
+        assert!(
+            out.twist.x_mps > 0.0 && close(out.twist.yaw_radps, 0.0),
+            "{out:?}"
+        );
+        // Ahead and to the left: it turns left by the lateral pull's lever, 0.4 m × 2 N.
+        let out = g.step(&[left_hand(10.0, 2.0), ArmGuidanceInput::INVALID], 0.01);
+        assert!(close(out.twist.yaw_radps, kt * 0.4 * 2.0), "{out:?}");
+        // The right hand alone, mirrored; the other arm rejected counts as not pulling.
+        let out = g.step(&[ArmGuidanceInput::INVALID, right_hand(10.0, -2.0)], 0.01);
+        assert!(close(out.twist.yaw_radps, -kt * 0.4 * 2.0), "{out:?}");
+        // The other hand joining in at 1.5 N (half of 30 % of 10 N): half the correction.
+        let out = g.step(&[left_hand(10.0, 0.0), right_hand(1.5, 0.0)], 0.01);
+        let full = -0.22 * 10.0 + 0.22 * 1.5;
+        assert!(
+            close(out.twist.yaw_radps, kt * (full + 0.5 * 0.22 * 10.0)),
+            "{out:?}"
+        );
+        // The other hand from 30 % on: the paper's moment, untouched: a harder left pull
+        // turns the robot right.
+        let out = g.step(&[left_hand(10.0, 0.0), right_hand(4.0, 0.0)], 0.01);
+        assert!(
+            close(out.twist.yaw_radps, kt * (-0.22 * 10.0 + 0.22 * 4.0)),
+            "{out:?}"
+        );
+        // Disabled (0): the full moment for one hand too.
+        let mut c = *g.config();
+        c.one_hand_ratio = 0.0;
+        g.set_config(c).unwrap();
+        let out = g.step(&[left_hand(10.0, 0.0), ArmGuidanceInput::INVALID], 0.01);
+        assert!(close(out.twist.yaw_radps, kt * -2.2), "{out:?}");
+        for bad in [-0.1, 1.5, f64::NAN] {
+            c.one_hand_ratio = bad;
+            assert!(g.set_config(c).is_err(), "{bad}");
+        }
     }
 
     #[test]
@@ -1200,17 +1340,18 @@ mod tests {
             any_f64(),
             any_f64(),
             any_f64(),
-            (any_f64(), any::<bool>()),
+            (any_f64(), any_f64(), any::<bool>()),
         )
-            .prop_map(
-                |(fx, fy, tau, tilt, pan, (lever, valid))| ArmGuidanceInput {
+            .prop_map(|(fx, fy, tau, tilt, pan, (lever, hand_y, valid))| {
+                ArmGuidanceInput {
                     wrench: PlanarWrench::new(fx, fy, tau),
                     shoulder_tilt_rad: tilt,
                     pan_torque_nm: pan,
                     pan_lever_m: lever,
+                    hand_y_m: hand_y,
                     valid,
-                },
-            )
+                }
+            })
     }
 
     proptest! {

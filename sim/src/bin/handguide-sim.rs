@@ -5,10 +5,12 @@
 //! handguide-sim --scenario doorway                       # a built-in scenario
 //! handguide-sim --scenario my.toml --seed 7 --summary out.json
 //! handguide-sim --list
+//! handguide-sim study --participants 15 --trials 5 --report docs   # docs/STUDY.md
 //! ```
 //!
 //! Exit status: 0 when the run completed, 1 when it ran out of time, 2 on a bad scenario or
-//! argument.
+//! argument. `study` exits 0 once it has written its results (whatever they are), 2 on a bad
+//! argument or when a trial cannot run.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,10 +20,19 @@ use clap::Parser;
 use handguide_sim::runner::{Runner, Snapshot};
 use handguide_sim::scenario::Scenario;
 
-/// Plays a handguide scenario headless (deterministic, faster than real time).
+/// Plays a handguide scenario headless (deterministic, faster than real time), or runs a
+/// simulated user study (`study`).
 #[derive(Debug, Parser)]
-#[command(name = "handguide-sim", version, about)]
+#[command(
+    name = "handguide-sim",
+    version,
+    about,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
 struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
     /// A built-in scenario name (see --list) or a scenario file path.
     #[arg(
         long,
@@ -51,8 +62,28 @@ struct Args {
     quiet: bool,
 }
 
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    /// The paper's study in simulation: participants × trials × conditions × worlds through
+    /// the node cores, in parallel; writes the trials as CSV and, with --report, a markdown
+    /// page with its figures (docs/STUDY.md).
+    Study(study_cli::StudyArgs),
+}
+
+#[path = "handguide-sim/study_cli.rs"]
+mod study_cli;
+
 fn main() -> ExitCode {
     let args = Args::parse();
+    if let Some(Command::Study(study)) = &args.command {
+        return match study_cli::run(study) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("handguide-sim study: error: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
     if args.list {
         for name in Scenario::builtin_names() {
             say(name);

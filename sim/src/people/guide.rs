@@ -71,6 +71,17 @@ pub struct GuideParams {
     pub speed_jitter: f64,
     /// Fastest the person turns their lead frame (and so their hands) to the path heading.
     pub turn_rate_radps: f64,
+    /// The person keeps the robot (chassis and arms) this far from the walls: closer, they
+    /// move both hands away from the nearest wall by half the shortfall, so the robot is
+    /// pulled off it (0: they do not look).
+    pub wall_margin_m: f64,
+    /// Closer than this to a wall (a door, a corridor's corner), the person walks slower,
+    /// down to `careful_speed_fraction` of their pace at contact, in proportion (0, the
+    /// default: they do not slow; on, 0.15–0.25 m, it drove 2 of 8 sampled participants into
+    /// a yaw limit cycle with the robot in the doorway, docs/SCENARIOS.md "The study").
+    pub careful_clearance_m: f64,
+    /// The fraction of their pace the person walks at with the robot touching a wall.
+    pub careful_speed_fraction: f64,
 }
 
 impl Default for GuideParams {
@@ -90,6 +101,9 @@ impl Default for GuideParams {
             finish_radius_m: 0.3,
             speed_jitter: 0.15,
             turn_rate_radps: 1.2,
+            wall_margin_m: 0.08,
+            careful_clearance_m: 0.0,
+            careful_speed_fraction: 0.6,
         }
     }
 }
@@ -101,7 +115,8 @@ impl GuideParams {
     /// One simulated participant: every behavioural parameter drawn uniformly around the
     /// default (walking speed 0.5–0.9 m/s, force limit 30–50 N, stiffness 200–400 N/m,
     /// damping 20–40 N·s/m, reaction delay 0.12–0.28 s, lead 0.17–0.33 m, comfortable pull
-    /// 6–14 N, effort time 1–3 s). Same seed, same participant.
+    /// 6–14 N, effort time 1–3 s, wall margin 0.05–0.11 m; no careful pace). Same seed, same
+    /// participant.
     pub fn sample(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let d = GuideParams::default();
@@ -115,6 +130,7 @@ impl GuideParams {
             lead_m: around(d.lead_m, 0.08),
             comfortable_pull_n: around(d.comfortable_pull_n, 4.0),
             effort_time_s: around(d.effort_time_s, 1.0),
+            wall_margin_m: around(d.wall_margin_m, 0.03),
             ..d
         }
     }
@@ -160,10 +176,23 @@ impl GuideParams {
             f64::MIN_POSITIVE,
             20.0,
         )?;
+        finite_in("wall_margin_m", self.wall_margin_m, 0.0, 1.0)?;
+        finite_in("careful_clearance_m", self.careful_clearance_m, 0.0, 2.0)?;
+        finite_in(
+            "careful_speed_fraction",
+            self.careful_speed_fraction,
+            0.05,
+            1.0,
+        )?;
         Ok(())
     }
 }
 
+/// Time constant with which the person's pace follows how near a wall the robot is.
+const CAREFUL_PACE_TIME_CONSTANT_S: f64 = 0.5;
+/// How far the person moves their hands off a wall per metre the robot is inside their
+/// margin (half: a full step each time gave a limit cycle between the jambs of a 75 cm door).
+const WALL_SHIFT_PER_SHORTFALL: f64 = 0.5;
 /// Half-length of the chord whose direction the person takes as the path heading.
 const HEADING_CHORD_HALF_M: f64 = 0.3;
 /// How far back and ahead of its last projection the robot is looked for on the path.
@@ -272,6 +301,17 @@ pub struct Guide {
     forces: [Option<Vector3<f64>>; 2],
     peak_force_n: f64,
     rejected_inputs: u64,
+    seen_wall: Option<SeenWall>,
+    careful: f64,
+}
+
+/// What the person sees of the nearest wall: the robot's point nearest to it, the wall's
+/// point, their distance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SeenWall {
+    robot: Point2<f64>,
+    wall: Point2<f64>,
+    distance_m: f64,
 }
 
 impl Guide {
@@ -324,7 +364,25 @@ impl Guide {
             forces: [None; 2],
             peak_force_n: 0.0,
             rejected_inputs: 0,
+            seen_wall: None,
+            careful: 1.0,
         })
+    }
+
+    /// What the person sees before the next step: the robot's clearance (its point nearest
+    /// to a wall, the wall's, their distance; `None` or a non-finite value: no wall in
+    /// sight). They act on it with their reaction delay, like on everything they see.
+    pub fn see_wall(&mut self, robot_point: Point2<f64>, wall_point: Point2<f64>, distance_m: f64) {
+        let finite = robot_point
+            .iter()
+            .chain(wall_point.iter())
+            .all(|v| v.is_finite())
+            && distance_m.is_finite();
+        self.seen_wall = finite.then_some(SeenWall {
+            robot: robot_point,
+            wall: wall_point,
+            distance_m,
+        });
     }
 
     /// Advances the person to time `t_s` (the step lasted `dt_s`) and returns the force on
@@ -400,7 +458,20 @@ impl Guide {
         //    its centre or by the grippers in their hands, whichever has come further. The
         //    lead follows the pull they feel (the forces of the last step).
         let s_held = self.held_progress_m(&grippers_world_m);
-        let speed = self.segment_speed[self.path.segment_index(self.s_person_m)];
+        // Near a wall the person walks carefully, their pace following over a step or two
+        // (not the clearance's every flicker as the nearest point moves over the robot).
+        let careful = match self.seen_wall {
+            Some(w) if w.distance_m < p.careful_clearance_m => {
+                let f = p.careful_speed_fraction;
+                f + (1.0 - f) * (w.distance_m / p.careful_clearance_m).max(0.0)
+            }
+            _ => 1.0,
+        };
+        if dt_s > 0.0 {
+            self.careful +=
+                (careful - self.careful) * (dt_s / CAREFUL_PACE_TIME_CONSTANT_S).min(1.0);
+        }
+        let speed = self.segment_speed[self.path.segment_index(self.s_person_m)] * self.careful;
         let s_ref = self.s_robot_m.max(s_held);
         if dt_s > 0.0 && !first_step {
             let raw_rate = (s_ref - self.s_ref_m) / dt_s;
@@ -461,9 +532,31 @@ impl Guide {
             wrap_angle(self.heading_rad + wrap_angle(want - self.heading_rad).clamp(-turn, turn));
 
         // 3. Hand targets at the lead pose.
+        //    A robot closer to a wall than the margin is pulled off it: both hands move away
+        //    from the wall by the shortfall (at the wall point, along the robot's way out;
+        //    overlapping, along the wall's normal is unknown, so away from the wall point).
         let lead = self.lead_pose();
-        let hands_xy: [Point2<f64>; 2] =
-            std::array::from_fn(|i| lead.world_from_body(Point2::from(self.offsets_base[i])));
+        let away = match self.seen_wall {
+            Some(w) if w.distance_m < p.wall_margin_m => {
+                let d = w.robot - w.wall;
+                let n = d.norm();
+                if n > 1e-9 {
+                    d * (WALL_SHIFT_PER_SHORTFALL * (p.wall_margin_m - w.distance_m) / n)
+                } else {
+                    let from = robot_xy - w.wall;
+                    let m = from.norm();
+                    if m > 1e-9 {
+                        from * (WALL_SHIFT_PER_SHORTFALL * p.wall_margin_m / m)
+                    } else {
+                        Vector2::zeros()
+                    }
+                }
+            }
+            _ => Vector2::zeros(),
+        };
+        let hands_xy: [Point2<f64>; 2] = std::array::from_fn(|i| {
+            lead.world_from_body(Point2::from(self.offsets_base[i])) + away
+        });
         let hands_vel_xy = match self.last_hands_xy {
             Some(prev) if dt_s > 0.0 => std::array::from_fn(|i| (hands_xy[i] - prev[i]) / dt_s),
             _ => [Vector2::zeros(); 2],

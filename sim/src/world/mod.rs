@@ -73,6 +73,19 @@ pub use geometry::{Closest, ConvexPolygon, Pose2, Segment};
 /// The text of `sim/worlds/doorway.toml`.
 pub const DOORWAY_TOML: &str = include_str!("../../worlds/doorway.toml");
 
+/// The worlds shipped in `sim/worlds/` and compiled in, by name: the paper's doorway and the
+/// study's worlds (docs/STUDY.md): the doorway with 75, 80 and 100 cm doors, a 1.2 m
+/// L-shaped corridor, a U-turn at the end of a 1.5 m corridor and a cluttered room.
+pub const SHIPPED_WORLDS: &[(&str, &str)] = &[
+    ("doorway", DOORWAY_TOML),
+    ("door-75", include_str!("../../worlds/door-75.toml")),
+    ("door-80", include_str!("../../worlds/door-80.toml")),
+    ("door-100", include_str!("../../worlds/door-100.toml")),
+    ("l-corridor", include_str!("../../worlds/l-corridor.toml")),
+    ("u-turn", include_str!("../../worlds/u-turn.toml")),
+    ("clutter", include_str!("../../worlds/clutter.toml")),
+];
+
 /// One wall segment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Wall {
@@ -190,7 +203,8 @@ impl Clearance {
         }
     }
 
-    fn nearer(self, other: Clearance) -> Clearance {
+    /// The nearer of two clearances.
+    pub fn nearer(self, other: Clearance) -> Clearance {
         if other.distance_m < self.distance_m {
             other
         } else {
@@ -275,6 +289,15 @@ impl World {
         // build defect, not an input error.
         #[allow(clippy::expect_used)]
         Self::from_toml_str(DOORWAY_TOML).expect("sim/worlds/doorway.toml is valid")
+    }
+
+    /// A world of [`SHIPPED_WORLDS`] by name.
+    pub fn shipped(name: &str) -> Option<Self> {
+        let (_, text) = SHIPPED_WORLDS.iter().find(|(n, _)| *n == name)?;
+        // The files are part of this crate and a unit test loads each, so a failure here is
+        // a build defect, not an input error.
+        #[allow(clippy::expect_used)]
+        Some(Self::from_toml_str(text).expect("a shipped world is valid"))
     }
 
     /// A named pose.

@@ -256,25 +256,14 @@ fn irl1_centred_in_the_door_has_15_cm_each_side() {
 }
 
 #[test]
-fn doorway_poses_and_guide_path_are_collision_free() {
+fn doorway_poses_are_clear_of_the_walls() {
     let world = World::doorway();
     let fp = irl1();
     for (name, pose) in &world.poses {
         let c = world.footprint_clearance(&fp, pose);
         assert!(c.distance_m >= 0.15 - 1e-9, "{name}: {c:?}");
     }
-    // Along the guide path, heading along each leg, every 5 cm.
-    let pts: Vec<_> = world.path("guide").unwrap().points().collect();
-    for leg in pts.windows(2) {
-        let d = leg[1] - leg[0];
-        let yaw = d.y.atan2(d.x);
-        let steps = (d.norm() / 0.05).ceil() as usize;
-        for k in 0..=steps {
-            let at = leg[0] + d * (k as f64 / steps as f64);
-            let pose = Pose2::new(at.x, at.y, yaw);
-            assert!(!world.footprint_collides(&fp, &pose), "{pose:?}");
-        }
-    }
+    // Its guide path: `shipped_worlds_load_and_their_guide_paths_are_collision_free`.
 }
 
 /// Distance from a body-frame point to the footprint rectangle: an independent formula.
@@ -484,4 +473,38 @@ fn oriented_boxes_become_four_walls() {
         0.5,
         epsilon = 1e-12
     );
+}
+
+/// Every shipped world loads, has what a study needs (a `start` pose, a `guide` path from
+/// it, a `goal` region the path enters) and lets the chassis follow its guide path, heading
+/// along each leg (kinks and all), with at least 1 cm to spare. The tightest is the U-turn's
+/// semicircle (1.6 cm: turning at the 0.35 m minimum radius about the corridor's axis, the
+/// rear corner sweeps 0.72 m from it in a corridor 0.75 m to each side); then the 75 cm door
+/// (7.5 cm a side).
+#[test]
+fn shipped_worlds_load_and_their_guide_paths_are_collision_free() {
+    let fp = irl1();
+    for (name, _) in SHIPPED_WORLDS {
+        let world = World::shipped(name).unwrap();
+        assert_eq!(world.name, *name);
+        let start = world.pose("start").unwrap();
+        let pts: Vec<_> = world.path("guide").unwrap().points().collect();
+        assert!((pts[0] - start.position()).norm() < 1e-9, "{name}");
+        let goal = world.region("goal").unwrap();
+        let mut entered_goal = false;
+        for leg in pts.windows(2) {
+            let d = leg[1] - leg[0];
+            let yaw = d.y.atan2(d.x);
+            let steps = (d.norm() / 0.02).ceil() as usize;
+            for k in 0..=steps {
+                let at = leg[0] + d * (k as f64 / steps as f64);
+                entered_goal |= goal.contains(at);
+                let pose = Pose2::new(at.x, at.y, yaw);
+                let c = world.footprint_clearance(&fp, &pose);
+                assert!(c.distance_m >= 0.01, "{name} at {pose:?}: {c:?}");
+            }
+        }
+        assert!(entered_goal, "{name}: the guide path never enters `goal`");
+    }
+    assert!(World::shipped("no-such-world").is_none());
 }

@@ -355,7 +355,7 @@ fn placeholder() -> NodeName {
 }
 
 /// Guidance parameters: name, getter.
-const GUIDANCE_F64: [&str; 9] = [
+const GUIDANCE_F64: [&str; 10] = [
     "guidance.k_f_m_per_ns",
     "guidance.k_tau_rad_per_nms",
     "guidance.deadband_force_n",
@@ -365,6 +365,7 @@ const GUIDANCE_F64: [&str; 9] = [
     "guidance.min_turning_radius_m",
     "guidance.icr_zone_ratio",
     "guidance.spin_gain_radps_per_n",
+    "guidance.one_hand_ratio",
 ];
 
 impl Params for GuideCore {
@@ -410,6 +411,7 @@ impl Params for GuideCore {
             "guidance.min_turning_radius_m" => f(c.limits.min_turning_radius_m.unwrap_or(0.0)),
             "guidance.icr_zone_ratio" => f(c.limits.icr_zone_ratio.unwrap_or(0.0)),
             "guidance.spin_gain_radps_per_n" => f(c.spin_gain_radps_per_n),
+            "guidance.one_hand_ratio" => f(c.one_hand_ratio),
             "guidance.spin" => ParamValue::Bool(c.spin_tilt_threshold_rad.is_some()),
             "guidance.spin_tilt_threshold_rad" => f(self.spin_threshold_rad),
             "guidance.gain_set" => ParamValue::Text(self.gain_set.clone()),
@@ -467,6 +469,10 @@ impl Params for GuideCore {
             }
             "guidance.spin_gain_radps_per_n" => {
                 c.spin_gain_radps_per_n = check_range(name, as_f64(name, value)?, 0.0, 1.0)?
+            }
+            "guidance.one_hand_ratio" => {
+                // 0 turns one-handed guiding off (the paper's full moment always).
+                c.one_hand_ratio = check_range(name, as_f64(name, value)?, 0.0, 1.0)?
             }
             "guidance.spin" => {
                 c.spin_tilt_threshold_rad = as_bool(name, value)?.then_some(self.spin_threshold_rad)

@@ -41,8 +41,12 @@ fn fwd(n: f64) -> Vector3<f64> {
     Vector3::new(n, 0.0, 0.0)
 }
 
+/// Both arms pulled forward go straight; one arm alone goes straight too with one-handed
+/// guiding (the default: a leash at the hand), and yaws away from the held side with the
+/// paper's full moment (`guidance.one_hand_ratio = 0`; docs/DESIGN.md §4.7), the right arm
+/// mirroring the left.
 #[test]
-fn both_pulled_forward_go_straight_one_arm_yaws_toward_it() {
+fn both_pulled_forward_go_straight_one_arm_straight_or_as_a_cart() {
     let mut c = core();
     let t = 1_000 * MS;
     c.on_joint_state(
@@ -56,22 +60,42 @@ fn both_pulled_forward_go_straight_one_arm_yaws_toward_it() {
     let both = c.step(t).cmd.unwrap();
     assert!(both.x_mps > 0.1, "{both:?}");
     assert!(both.yaw_radps.abs() < 1e-6, "{both:?}");
-    // Left alone: forward and clockwise (docs/DESIGN.md §4.7).
-    c.on_joint_state(&js(ArmSide::Right, rest(ArmSide::Right), t), t);
-    let left = c.step(t + MS).cmd.unwrap();
-    assert!(left.x_mps > 0.03 && left.yaw_radps < -0.01, "{left:?}");
-    // Right alone: mirrored.
-    c.on_joint_state(&js(ArmSide::Left, rest(ArmSide::Left), t), t);
-    c.on_joint_state(
-        &js(ArmSide::Right, pulled(ArmSide::Right, LEVEL, fwd(15.0)), t),
-        t,
-    );
-    let right = c.step(t + 2 * MS).cmd.unwrap();
+    let one_arm = |c: &mut GuideCore, k: u64| {
+        let t = t + k * MS;
+        c.on_joint_state(&js(ArmSide::Right, rest(ArmSide::Right), t), t);
+        c.on_joint_state(
+            &js(ArmSide::Left, pulled(ArmSide::Left, LEVEL, fwd(15.0)), t),
+            t,
+        );
+        let left = c.step(t).cmd.unwrap();
+        c.on_joint_state(&js(ArmSide::Left, rest(ArmSide::Left), t + MS), t + MS);
+        c.on_joint_state(
+            &js(
+                ArmSide::Right,
+                pulled(ArmSide::Right, LEVEL, fwd(15.0)),
+                t + MS,
+            ),
+            t + MS,
+        );
+        let right = c.step(t + MS).cmd.unwrap();
+        assert!(
+            (right.x_mps - left.x_mps).abs() < 1e-9,
+            "{left:?} {right:?}"
+        );
+        assert!((right.yaw_radps + left.yaw_radps).abs() < 1e-9);
+        left
+    };
+    // One hand: straight ahead.
+    let leash = one_arm(&mut c, 10);
     assert!(
-        (right.x_mps - left.x_mps).abs() < 1e-9,
-        "{left:?} {right:?}"
+        leash.x_mps > 0.03 && leash.yaw_radps.abs() < 1e-3,
+        "{leash:?}"
     );
-    assert!((right.yaw_radps + left.yaw_radps).abs() < 1e-9);
+    // The paper's moment: forward and clockwise.
+    c.set_param("guidance.one_hand_ratio", &ParamValue::F64(0.0))
+        .unwrap();
+    let cart = one_arm(&mut c, 20);
+    assert!(cart.x_mps > 0.03 && cart.yaw_radps < -0.01, "{cart:?}");
 }
 
 #[test]
