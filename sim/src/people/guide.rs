@@ -77,8 +77,9 @@ pub struct GuideParams {
     pub wall_margin_m: f64,
     /// Closer than this to a wall (a door, a corridor's corner), the person walks slower,
     /// down to `careful_speed_fraction` of their pace at contact, in proportion (0, the
-    /// default: they do not slow; on, 0.15–0.25 m, it drove 2 of 8 sampled participants into
-    /// a yaw limit cycle with the robot in the doorway, docs/SCENARIOS.md "The study").
+    /// default: they do not slow; drawn per participant at 0.15–0.25 m, it put 2 of 20
+    /// sampled participants into a mild yaw limit cycle in the doorway, docs/SCENARIOS.md
+    /// "The study").
     pub careful_clearance_m: f64,
     /// The fraction of their pace the person walks at with the robot touching a wall.
     pub careful_speed_fraction: f64,

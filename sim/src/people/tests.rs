@@ -588,3 +588,74 @@ fn scripted_forces_deserialise_strictly_and_validate_naming_the_field() {
         other => panic!("{other:?}"),
     }
 }
+
+/// A straight walk with a wall 5 cm beside the robot's left side (its nearest point at
+/// `y = 0.30`, the wall at `y = 0.35`, told to the person every step): the person, whose
+/// margin is 8 cm, moves both hands away from the wall by half the 3 cm shortfall, so each
+/// gripper is pulled off the wall by about `k · 1.5 cm` (300 N/m: 4.5 N) once they react;
+/// with the wall 20 cm away, beyond the margin, there is no sideways pull. With careful
+/// pacing on (within 0.2 m, 0.6 of the pace at contact) they walk at
+/// `0.6 + 0.4 · 0.05 / 0.2` = 0.7 of their pace.
+#[test]
+fn the_guide_pulls_the_robot_off_a_wall_inside_their_margin_and_may_walk_carefully() {
+    let walk = |params: GuideParams, gap_m: f64| {
+        let path = vec![Point2::new(0.0, 0.0), Point2::new(30.0, 0.0)];
+        let mut guide = Guide::new(params, path, Hold::Both, 1).expect("valid");
+        let (mut x, mut v, dt, mut t) = (0.0, 0.0, 0.01, 0.0);
+        let (mut side_n, mut speed) = (Vec::new(), Vec::new());
+        while t < 20.0 {
+            let pose = Pose2::new(x, 0.0, 0.0);
+            guide.see_wall(Point2::new(x, 0.30), Point2::new(x, 0.30 + gap_m), gap_m);
+            let vel = Vector3::new(v, 0.0, 0.0);
+            let f = guide.step(t, dt, &pose, grippers_at(&pose), [vel; 2]);
+            let f = f.map(|f| f.expect("held"));
+            v += ((0.04 * (f[0].x + f[1].x)).clamp(0.0, 1.0) - v) * (dt / 0.5);
+            x += v * dt;
+            if t > 10.0 {
+                side_n.push([f[0].y, f[1].y]);
+                speed.push(v);
+            }
+            t += dt;
+        }
+        (side_n, speed.iter().sum::<f64>() / speed.len() as f64)
+    };
+    let params = steady_walker();
+    assert_eq!(params.wall_margin_m, 0.08);
+    let (near, near_v) = walk(params, 0.05);
+    for f in &near {
+        for fy in f {
+            assert!((fy + 300.0 * 0.5 * 0.03).abs() < 0.5, "{f:?}");
+        }
+    }
+    let (far, far_v) = walk(params, 0.20);
+    assert!(
+        far.iter().flatten().all(|fy| fy.abs() < 1e-6),
+        "{:?}",
+        far[0]
+    );
+    // Careful pacing is off by default: the same pace near the wall as away from it.
+    assert!((near_v - far_v).abs() < 0.01, "{near_v} {far_v}");
+    assert!((far_v - params.walking_speed_mps).abs() < 0.02, "{far_v}");
+    let careful = GuideParams {
+        careful_clearance_m: 0.2,
+        careful_speed_fraction: 0.6,
+        ..params
+    };
+    let (_, careful_v) = walk(careful, 0.05);
+    assert!(
+        (careful_v - 0.7 * params.walking_speed_mps).abs() < 0.02,
+        "{careful_v}"
+    );
+    // What the person cannot see, they ignore.
+    let mut g = Guide::new(
+        params,
+        vec![Point2::new(0.0, 0.0), Point2::new(1.0, 0.0)],
+        Hold::Both,
+        1,
+    )
+    .expect("valid");
+    g.see_wall(Point2::new(f64::NAN, 0.0), Point2::new(0.0, 0.0), 0.01);
+    let pose = Pose2::new(0.0, 0.0, 0.0);
+    let f = g.step(0.0, 0.01, &pose, grippers_at(&pose), [Vector3::zeros(); 2]);
+    assert!(f.iter().flatten().all(|f| f.y.abs() < 1e-9), "{f:?}");
+}
