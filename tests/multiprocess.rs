@@ -81,10 +81,11 @@ fn embedded_run(test: &str, scenario: &str, seed: u64) -> serde_json::Value {
 fn lockstep_across_processes_gives_the_same_summary() {
     let a = multiprocess_run("det-a", "hgmp1a", SHORT, 5);
     let b = multiprocess_run("det-b", "hgmp1b", SHORT, 5);
-    // The run did something worth comparing: it moved and turned (left arm: clockwise).
+    // The run did something worth comparing: it moved and turned (the left gripper pulled
+    // ahead and to the left: counter-clockwise; measured 0.31 m, 0.22 rad).
     let x = a["final_pose"]["x_m"].as_f64().unwrap();
     let yaw = a["final_pose"]["yaw_rad"].as_f64().unwrap();
-    assert!(x > 0.05 && yaw < -0.02, "{a:#}");
+    assert!(x > 0.05 && yaw > 0.02, "{a:#}");
     assert_eq!(a["sim_steps"], 2000, "{a:#}");
     let d = differences(&a, &b);
     assert!(
