@@ -149,12 +149,13 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
         // 0.45 m/s for those 3.5 s more would have gone 1.6 m further.
         // The left arm lifted over the shoulder and pushed round: clockwise on the spot at
         // the spin gain times the push (step by step against the plant's truth:
-        // sim/tests/doorway.rs); measured −0.743 rad at the end, the lift's own pull having
-        // moved the robot 0.11 m before the arm passed the spin threshold.
+        // sim/tests/doorway.rs); measured −0.588 rad at the end, the lift's own pull having
+        // moved the robot 0.12 m before the arm passed the spin threshold (−0.743 rad
+        // before one-handed guiding: the lift's one-hand pull yawed it clockwise too).
         let spin = both_ways("spin-raised-arm", seed, "hgone3").await;
         let p = &spin.final_pose;
         assert!(
-            (-0.85..-0.65).contains(&p.yaw_rad) && spin.path_length_m < 0.2,
+            (-0.70..-0.50).contains(&p.yaw_rad) && spin.path_length_m < 0.2,
             "{}",
             spin.to_text()
         );
