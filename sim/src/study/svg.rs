@@ -56,27 +56,16 @@ impl Svg {
     }
 
     fn polyline(&mut self, points: impl Iterator<Item = (f64, f64)>, style: &str) {
-        let mut pts = String::new();
-        for (x, y) in points {
-            let _ = write!(pts, "{x:.1},{y:.1} ");
-        }
+        let pts = points_attr(points);
         let _ = writeln!(
             self.body,
-            r#"<polyline points="{}" fill="none" {style}/>"#,
-            pts.trim_end()
+            r#"<polyline points="{pts}" fill="none" {style}/>"#
         );
     }
 
     fn polygon(&mut self, points: impl Iterator<Item = (f64, f64)>, style: &str) {
-        let mut pts = String::new();
-        for (x, y) in points {
-            let _ = write!(pts, "{x:.1},{y:.1} ");
-        }
-        let _ = writeln!(
-            self.body,
-            r#"<polygon points="{}" {style}/>"#,
-            pts.trim_end()
-        );
+        let pts = points_attr(points);
+        let _ = writeln!(self.body, r#"<polygon points="{pts}" {style}/>"#);
     }
 
     fn finish(self) -> String {
@@ -89,6 +78,18 @@ impl Svg {
             h = self.height
         )
     }
+}
+
+/// An SVG `points` attribute: `x,y` pairs to 0.1 px, space-separated.
+fn points_attr(points: impl Iterator<Item = (f64, f64)>) -> String {
+    let mut pts = String::new();
+    for (x, y) in points {
+        if !pts.is_empty() {
+            pts.push(' ');
+        }
+        let _ = write!(pts, "{x:.1},{y:.1}");
+    }
+    pts
 }
 
 fn escape(text: &str) -> String {
