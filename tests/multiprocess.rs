@@ -325,15 +325,12 @@ async fn a_restarted_base_moves_the_robot_again() {
 /// guide's last command, headings kept; the guide restarted: the robot moves again. Then
 /// the same for the arm node (its joint modules faulted by host silence are reset).
 ///
-/// Ignored: flaky. It passed in every run of the session that wrote it and in one full CI
-/// run, then in the final CI run the lockstep stalled for good right after the restarted
-/// guide joined (last base state at 0.82 s simulated, the simulator waiting, no error).
-/// Suspected: the restarted guide, dialing only the simulator, does not always get a direct
-/// link to the arm (Zenoh peers do not forward for each other) and so never hears the
-/// arm's acknowledgement it waits for (docs/NODES.md, "Lockstep simulation"). Run it with
-/// `--ignored`; the base-restart tests above cover "comes back stopped and rejoins".
+/// Once ignored as flaky (the lockstep stalled for good right after the restarted guide or
+/// arm joined): a participant repeated its acknowledgement on a repeated clock only when it
+/// covered the repeated tick, so a waiting successor's acknowledgement of the previous tick,
+/// put before the restarted node existed, never reached it (docs/NODES.md, "Leaving and
+/// rejoining"; the unit tests in `nodes/src/clock/lockstep.rs` reproduce both stalls).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "flaky: the lockstep can stall after a restarted guide joins (see the doc comment)"]
 async fn a_restarted_guide_or_arm_rejoins_and_the_base_follows_again() {
     let mut robot = Robot::new("restart-guide-arm", "hgmp3");
     let obs = robot.observer().await;

@@ -66,7 +66,11 @@ impl NodeProc {
         let child = Command::new(bin())
             .args(args)
             .current_dir(root())
-            .env("RUST_LOG", "info")
+            // The nodes' log filter: `HG_NODE_LOG` (e.g. `info,handguide::clock=debug`) or info.
+            .env(
+                "RUST_LOG",
+                std::env::var("HG_NODE_LOG").unwrap_or_else(|_| "info".into()),
+            )
             .stdin(Stdio::null())
             .stdout(out)
             .stderr(err)

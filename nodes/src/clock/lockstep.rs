@@ -24,6 +24,11 @@
 //!   has acknowledged the tick.
 //! * A node that joins late first acknowledges `t − 1 ns` for the first tick `t` it hears
 //!   (it has published nothing stamped before `t`), so nobody waits for its past.
+//! * While it waits, the simulator publishes the tick's clock again every 20 ms; a node that
+//!   hears a tick again publishes its latest acknowledgement again, whatever it covers. A
+//!   node that joined after that acknowledgement was put never got it (Zenoh routes a
+//!   publication to the subscribers it knows when it is put), and a joining predecessor
+//!   needs its successors' acknowledgements of the previous tick to step.
 //!
 //! The same clock works when the simulator paces to wall time (`--realtime`): it simply
 //! does not wait for the acknowledgements.
@@ -87,6 +92,9 @@ impl Clock for LockstepClock {
     }
 }
 
+/// One node's side of the protocol as a state machine with no I/O: events in (the
+/// simulator's clock, acknowledgements, liveliness, the loop's registration and "step
+/// over"), released steps out on `release`, acknowledgements to publish in `outbox`.
 struct Participant {
     me: String,
     order: Vec<String>,
@@ -98,11 +106,32 @@ struct Participant {
     in_step: Option<u64>,
     follower: SimClockFollower,
     release: mpsc::UnboundedSender<u64>,
-    ack_pub: Publisher<SimTickDone>,
-    me_name: NodeName,
+    /// Acknowledgements to publish, in order.
+    outbox: Vec<u64>,
 }
 
 impl Participant {
+    fn new(
+        me: &str,
+        order: &[&str],
+        follower: SimClockFollower,
+        release: mpsc::UnboundedSender<u64>,
+    ) -> Participant {
+        Participant {
+            me: me.to_owned(),
+            order: order.iter().map(|s| (*s).to_owned()).collect(),
+            alive: BTreeSet::new(),
+            acks: BTreeMap::new(),
+            latest: None,
+            acked: None,
+            period_ns: None,
+            in_step: None,
+            follower,
+            release,
+            outbox: Vec::new(),
+        }
+    }
+
     fn position(&self, name: &str) -> Option<usize> {
         self.order.iter().position(|n| n == name)
     }
@@ -116,13 +145,55 @@ impl Participant {
         }
     }
 
-    async fn ack(&mut self, t: u64) {
-        let msg = SimTickDone {
-            header: Header::new(self.me_name.clone(), 0, t),
-            tick_ns: t,
-        };
-        if let Err(e) = self.ack_pub.put(msg, t).await {
-            tracing::warn!(error = %e, "lockstep acknowledgement not sent");
+    fn ack(&mut self, t: u64) {
+        self.acked = Some(t);
+        self.outbox.push(t);
+    }
+
+    /// The node loop created its ticker: it steps every `period_ns`.
+    fn on_register(&mut self, period_ns: u64) {
+        self.period_ns = Some(period_ns.max(1));
+    }
+
+    /// The node loop asked for its next tick: the step at `t` is over.
+    fn on_done(&mut self, t: u64) {
+        if self.in_step == Some(t) {
+            self.in_step = None;
+            let through = self.done_through(t);
+            self.ack(through);
+        }
+    }
+
+    /// `SimClock(t)` heard.
+    fn on_clock(&mut self, t: u64) {
+        if self.latest == Some(t)
+            && let Some(a) = self.acked
+        {
+            // A tick heard again: the simulator is waiting, for us or for somebody who may
+            // not have heard our latest acknowledgement (a peer that joined after we sent
+            // it: Zenoh routes a publication only to the subscribers known when it is
+            // put). Say it again, whatever it is: a successor's acknowledgement of the
+            // previous tick is what a joining predecessor needs to step this one.
+            self.outbox.push(a);
+        }
+        if self.latest.is_none_or(|l| t > l) {
+            self.latest = Some(t);
+        }
+    }
+
+    /// `SimTickDone(tick)` heard from `source`.
+    fn on_ack(&mut self, source: &str, tick_ns: u64) {
+        let e = self.acks.entry(source.to_owned()).or_insert(0);
+        *e = (*e).max(tick_ns);
+    }
+
+    /// A liveliness token of `name` appeared (`true`) or went.
+    fn on_alive(&mut self, name: &str, alive: bool) {
+        if alive {
+            self.alive.insert(name.to_owned());
+        } else {
+            self.alive.remove(name);
+            self.acks.remove(name);
         }
     }
 
@@ -144,7 +215,7 @@ impl Participant {
     }
 
     /// Moves on as far as the state allows.
-    async fn progress(&mut self) {
+    fn progress(&mut self) {
         while self.in_step.is_none() {
             let Some(t) = self.latest else { return };
             if self.acked.is_some_and(|a| a >= t) {
@@ -152,8 +223,7 @@ impl Participant {
             }
             if self.acked.is_none() && t > 0 && self.period_ns.is_some() {
                 // Joining: nothing of ours is stamped before t.
-                self.ack(t - 1).await;
-                self.acked = Some(t - 1);
+                self.ack(t - 1);
             }
             let Some(p) = self.period_ns else {
                 // No ticker yet (the node loop is starting): follow the clock but do not
@@ -164,8 +234,7 @@ impl Participant {
             };
             if !t.is_multiple_of(p) {
                 let through = self.done_through(t);
-                self.ack(through).await;
-                self.acked = Some(through);
+                self.ack(through);
                 continue;
             }
             if !self.ready(t) {
@@ -196,78 +265,50 @@ impl LockstepClock {
             .declare_subscriber(keys.alive_any())
             .history(true)
             .await?;
-        let ack_pub = Publisher::declare(session, keys.sim_tick_done(me), me.clone()).await?;
+        let mut ack_pub = Publisher::declare(session, keys.sim_tick_done(me), me.clone()).await?;
         let (release_tx, release_rx) = mpsc::unbounded_channel();
         let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel();
         let follower = SimClockFollower::new();
-        let mut p = Participant {
-            me: me.as_str().to_owned(),
-            order: order.iter().map(|s| (*s).to_owned()).collect(),
-            alive: BTreeSet::new(),
-            acks: BTreeMap::new(),
-            latest: None,
-            acked: None,
-            period_ns: None,
-            in_step: None,
-            follower: follower.clone(),
-            release: release_tx,
-            ack_pub,
-            me_name: me.clone(),
-        };
+        let mut p = Participant::new(me.as_str(), order, follower.clone(), release_tx);
+        let me_name = me.clone();
         tokio::spawn(async move {
             let mut counters = Counters::default();
             loop {
                 tokio::select! {
                     c = ctl_rx.recv() => match c {
-                        Some(Ctl::Register(period)) => p.period_ns = Some(period.max(1)),
-                        Some(Ctl::Done(t)) => {
-                            if p.in_step == Some(t) {
-                                p.in_step = None;
-                                let through = p.done_through(t);
-                                p.ack(through).await;
-                                p.acked = Some(through);
-                            }
-                        }
+                        Some(Ctl::Register(period)) => p.on_register(period),
+                        Some(Ctl::Done(t)) => p.on_done(t),
                         None => break,
                     },
                     s = clock_sub.recv_async() => {
                         let Ok(s) = s else { break };
                         if let Some(m) = decode_counted::<SimClock>(&s.payload().to_bytes(), &mut counters) {
-                            let t = m.sim_time_ns;
-                            if p.latest == Some(t)
-                                && let Some(a) = p.acked.filter(|a| *a >= t)
-                                && p.in_step.is_none()
-                            {
-                                // A tick heard again: the simulator is waiting
-                                // (retransmission); say it again.
-                                p.ack(a).await;
-                            }
-                            if p.latest.is_none_or(|l| t > l) {
-                                p.latest = Some(t);
-                            }
+                            p.on_clock(m.sim_time_ns);
                         }
                     }
                     s = ack_sub.recv_async() => {
                         let Ok(s) = s else { break };
                         if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), &mut counters) {
-                            let e = p.acks.entry(m.header.source.as_str().to_owned()).or_insert(0);
-                            *e = (*e).max(m.tick_ns);
+                            p.on_ack(m.header.source.as_str(), m.tick_ns);
                         }
                     }
                     s = alive_sub.recv_async() => {
                         let Ok(s) = s else { break };
                         if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
-                            match s.kind() {
-                                SampleKind::Put => { p.alive.insert(name.to_owned()); }
-                                SampleKind::Delete => {
-                                    p.alive.remove(name);
-                                    p.acks.remove(name);
-                                }
-                            }
+                            p.on_alive(name, s.kind() == SampleKind::Put);
                         }
                     }
                 }
-                p.progress().await;
+                p.progress();
+                for t in std::mem::take(&mut p.outbox) {
+                    let msg = SimTickDone {
+                        header: Header::new(me_name.clone(), 0, t),
+                        tick_ns: t,
+                    };
+                    if let Err(e) = ack_pub.put(msg, t).await {
+                        tracing::warn!(error = %e, "lockstep acknowledgement not sent");
+                    }
+                }
             }
         });
         Ok(Arc::new(LockstepClock {
@@ -336,5 +377,224 @@ impl Ticker {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The participant state machine over a fake network of three nodes and a simulator that
+    //! loses the acknowledgements put before a link exists, as Zenoh does for a peer whose
+    //! subscriber it has not yet heard of.
+
+    #![allow(clippy::unwrap_used)]
+
+    use std::collections::VecDeque;
+
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    const ORDER: [&str; 3] = ["arm", "guide", "base"];
+
+    fn period_of(name: &str) -> u64 {
+        if name == "arm" { MS } else { 10 * MS }
+    }
+
+    struct Node {
+        name: String,
+        p: Participant,
+        released: mpsc::UnboundedReceiver<u64>,
+    }
+
+    enum Ev {
+        Clock(u64),
+        Ack(String, u64),
+    }
+
+    /// Nodes, the simulator's view of their acknowledgements, the steps each took, and the
+    /// nodes that their peers' acknowledgements do not reach yet (a link not up).
+    #[derive(Default)]
+    struct Net {
+        nodes: Vec<Node>,
+        unreachable: BTreeSet<String>,
+        sim_acks: BTreeMap<String, u64>,
+        steps: BTreeMap<String, Vec<u64>>,
+    }
+
+    impl Net {
+        fn start(&mut self, name: &str) {
+            let (tx, rx) = mpsc::unbounded_channel();
+            let mut p = Participant::new(name, &ORDER, SimClockFollower::new(), tx);
+            p.on_register(period_of(name));
+            p.on_alive(name, true);
+            for n in &mut self.nodes {
+                n.p.on_alive(name, true);
+                p.on_alive(&n.name, true);
+            }
+            self.nodes.push(Node {
+                name: name.to_owned(),
+                p,
+                released: rx,
+            });
+        }
+
+        fn kill(&mut self, name: &str) {
+            self.nodes.retain(|n| n.name != name);
+            self.sim_acks.remove(name);
+            for n in &mut self.nodes {
+                n.p.on_alive(name, false);
+            }
+        }
+
+        fn deliver(&mut self, mut queue: VecDeque<(usize, Ev)>) {
+            while let Some((i, ev)) = queue.pop_front() {
+                let n = &mut self.nodes[i];
+                match ev {
+                    Ev::Clock(t) => n.p.on_clock(t),
+                    Ev::Ack(source, t) => n.p.on_ack(&source, t),
+                }
+                // The node loop takes each released step at once and asks for the next.
+                loop {
+                    n.p.progress();
+                    let Ok(t) = n.released.try_recv() else { break };
+                    self.steps.entry(n.name.clone()).or_default().push(t);
+                    n.p.on_done(t);
+                }
+                let from = n.name.clone();
+                for t in std::mem::take(&mut n.p.outbox) {
+                    let a = self.sim_acks.entry(from.clone()).or_insert(0);
+                    *a = (*a).max(t);
+                    for (j, m) in self.nodes.iter().enumerate() {
+                        if j != i && !self.unreachable.contains(&m.name) {
+                            queue.push_back((j, Ev::Ack(from.clone(), t)));
+                        }
+                    }
+                }
+            }
+        }
+
+        fn done(&self, t: u64) -> bool {
+            self.nodes
+                .iter()
+                .all(|n| self.sim_acks.get(&n.name).is_some_and(|a| *a >= t))
+        }
+
+        /// The simulator's tick `t`: publish the clock, wait, say it again every 20 ms (five
+        /// times at most; links come up before the first repeat). Whether it was released.
+        fn tick(&mut self, t: u64) -> bool {
+            for attempt in 0..6 {
+                if attempt > 0 {
+                    self.unreachable.clear();
+                }
+                let q = (0..self.nodes.len()).map(|i| (i, Ev::Clock(t))).collect();
+                self.deliver(q);
+                if self.done(t) {
+                    return true;
+                }
+            }
+            false
+        }
+
+        fn run(&mut self, from_ms: u64, to_ms: u64) {
+            for k in from_ms..to_ms {
+                assert!(self.tick(k * MS), "lockstep stalled at {k} ms");
+            }
+        }
+
+        fn steps_from(&self, name: &str, from_ms: u64) -> Vec<u64> {
+            self.steps[name]
+                .iter()
+                .copied()
+                .filter(|t| *t >= from_ms * MS)
+                .collect()
+        }
+    }
+
+    fn every(period_ms: u64, from_ms: u64, to_ms: u64) -> Vec<u64> {
+        (from_ms..to_ms)
+            .step_by(period_ms as usize)
+            .map(|k| k * MS)
+            .collect()
+    }
+
+    #[test]
+    fn every_node_steps_at_every_multiple_of_its_period() {
+        let mut net = Net::default();
+        for n in ORDER {
+            net.start(n);
+        }
+        net.run(0, 50);
+        assert_eq!(net.steps["arm"], every(1, 0, 50));
+        assert_eq!(net.steps["guide"], every(10, 0, 50));
+        assert_eq!(net.steps["base"], every(10, 0, 50));
+    }
+
+    /// The stall `tests/multiprocess.rs` found: a guide restarted at 700 ms has never heard
+    /// the base's acknowledgement of 699.999999 ms (put before the guide existed). The base
+    /// waits for the guide's step at 700 ms, the guide for the base's acknowledgement of
+    /// the previous tick. The base must say it again when the simulator repeats the clock,
+    /// although it has not acknowledged the repeated tick itself.
+    #[test]
+    fn a_restarted_middle_node_rejoins_although_it_missed_its_successors_acknowledgement() {
+        let mut net = Net::default();
+        for n in ORDER {
+            net.start(n);
+        }
+        net.run(0, 695);
+        net.kill("guide");
+        net.run(695, 700);
+        net.start("guide");
+        net.unreachable.insert("guide".into());
+        net.run(700, 800);
+        assert_eq!(
+            net.steps_from("guide", 0),
+            [every(10, 0, 695), every(10, 700, 800)].concat()
+        );
+        assert_eq!(net.steps_from("base", 690), every(10, 690, 800));
+        assert_eq!(net.steps_from("arm", 690), every(1, 690, 800));
+    }
+
+    /// The same for the first node in the order (an arm restarted at 1.75 s).
+    #[test]
+    fn a_restarted_first_node_rejoins_although_it_missed_every_acknowledgement() {
+        let mut net = Net::default();
+        for n in ORDER {
+            net.start(n);
+        }
+        net.run(0, 1740);
+        net.kill("arm");
+        net.run(1740, 1750);
+        net.start("arm");
+        net.unreachable.insert("arm".into());
+        net.run(1750, 1800);
+        assert_eq!(
+            net.steps_from("arm", 1700),
+            [every(1, 1700, 1740), every(1, 1750, 1800)].concat()
+        );
+        assert_eq!(net.steps_from("guide", 1700), every(10, 1700, 1800));
+        assert_eq!(net.steps_from("base", 1700), every(10, 1700, 1800));
+    }
+
+    #[test]
+    fn a_waiting_node_repeats_its_latest_acknowledgement_when_the_clock_repeats() {
+        let (tx, _rx) = mpsc::unbounded_channel();
+        let mut p = Participant::new("base", &ORDER, SimClockFollower::new(), tx);
+        p.on_register(10 * MS);
+        for n in ORDER {
+            p.on_alive(n, true);
+        }
+        p.on_clock(690 * MS);
+        p.on_ack("arm", 690 * MS);
+        p.on_ack("guide", 690 * MS);
+        p.progress();
+        p.on_done(690 * MS);
+        // Joining at 690 ms (nothing before it), then done with 690 ms.
+        assert_eq!(p.outbox, [690 * MS - 1, 700 * MS - 1]);
+        p.outbox.clear();
+        p.on_clock(700 * MS);
+        p.progress();
+        assert!(p.outbox.is_empty(), "{:?}", p.outbox);
+        p.on_clock(700 * MS); // the simulator waits and says it again
+        p.progress();
+        assert_eq!(p.outbox, [700 * MS - 1]);
     }
 }

@@ -39,6 +39,11 @@ use crate::runtime::{NodeError, Shutdown};
 /// origin rather than catch up (see the realtime branch of [`run_sim_node`]).
 const MAX_REALTIME_LAG: Duration = Duration::from_millis(2);
 
+/// Lockstep: while the simulator waits for acknowledgements it publishes the tick's clock
+/// again this often (for a node that joined or missed it; every participant then repeats
+/// its latest acknowledgement, for a peer that joined after it was put).
+const CLOCK_REPEAT: Duration = Duration::from_millis(20);
+
 /// How the simulator paces itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -424,12 +429,13 @@ pub async fn run_sim_node(
                         let Ok(s) = s else { break 'run };
                         on_alive(&s, &participants, &mut alive, &mut acks);
                     }
-                    _ = tokio::time::sleep(Duration::from_millis(20)) => {
+                    // 20 ms after the last sending, however many messages came in between
+                    // (a sleep restarted each time round would never fire under a steady
+                    // trickle of acknowledgements).
+                    _ = tokio::time::sleep_until((last_send + CLOCK_REPEAT).into()) => {
                         // Someone is joining or missed the clock: say it again.
-                        if last_send.elapsed() >= Duration::from_millis(20) {
-                            last_send = Instant::now();
-                            let _ = clock_pub.put(clock_msg.clone(), t).await;
-                        }
+                        last_send = Instant::now();
+                        let _ = clock_pub.put(clock_msg.clone(), t).await;
                     }
                 }
             }
