@@ -580,3 +580,51 @@ fn a_failed_arm_encoder_takes_that_arm_out_and_the_other_arm_still_guides() {
     ));
     assert!(full.final_pose.yaw_rad < -0.05, "{}", full.to_text());
 }
+
+/// The U-turn at the closed end of the 1.5 m corridor with a guide who turns the robot on
+/// the spot where the path doubles back (`spin_above_rad`): they stop at the turning spot,
+/// raise the outer gripper over the shoulder, brace the robot with the other hand, push round
+/// the pan axis until it faces back, lower the arm and walk out. Measured against the plant
+/// (not the person's own account): the robot turned round on the spot (the yaw turned while
+/// its centre moved slower than 3 cm/s: 2.31 rad), touched nothing, completed both goals. The
+/// same person walking the turn instead turns on the spot by nothing and brushes a wall.
+#[test]
+fn a_guide_who_turns_on_the_spot_takes_the_u_turn_without_touching_a_wall() {
+    let text = |params: &str| {
+        format!(
+            r#"
+name = "u-turn-spin"
+description = "U-turn"
+seed = 1
+world = "u-turn"
+robot = "irl1"
+start_pose = "start"
+duration_s = 120.0
+
+[end]
+operator_finished = true
+in_region = "return_goal"
+after_visiting = ["goal"]
+
+[operator]
+kind = "guide"
+hold = "both"
+path = "guide"
+params = {{ {params} }}
+"#
+        )
+    };
+    let spun = run_text(&text("spin_above_rad = 2.5"));
+    assert!(spun.completed, "{}", spun.to_text());
+    assert_eq!(spun.collisions, 0, "{}", spun.to_text());
+    assert!(
+        (2.0..3.6).contains(&spun.on_spot_turn_rad),
+        "{}",
+        spun.to_text()
+    );
+    assert!(spun.final_pose.yaw_rad.abs() > 2.7, "{}", spun.to_text());
+    let walked = run_text(&text(""));
+    assert!(walked.completed, "{}", walked.to_text());
+    assert!(walked.on_spot_turn_rad < 0.3, "{}", walked.to_text());
+    assert!(walked.collisions > 0, "{}", walked.to_text());
+}

@@ -8,7 +8,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::path::PathTrack;
+use super::path::{Hairpin, PathTrack};
+use super::scripted::Grip;
 use super::{PeopleError, finite_in, wrap_angle};
 
 /// How the guide holds the robot.
@@ -83,6 +84,14 @@ pub struct GuideParams {
     pub careful_clearance_m: f64,
     /// The fraction of their pace the person walks at with the robot touching a wall.
     pub careful_speed_fraction: f64,
+    /// Where the path doubles back (turns by more than this within 1.5 m), the person does
+    /// not walk the robot round the turn but turns it on the spot with the spin gesture
+    /// (see [`Guide`]); 0, the default: they never do (a person who was not shown the
+    /// gesture, or a robot without it).
+    pub spin_above_rad: f64,
+    /// How far the person pushes the raised gripper sideways, round the pan axis, for the
+    /// spin gesture.
+    pub spin_push_m: f64,
 }
 
 impl Default for GuideParams {
@@ -105,6 +114,8 @@ impl Default for GuideParams {
             wall_margin_m: 0.08,
             careful_clearance_m: 0.0,
             careful_speed_fraction: 0.6,
+            spin_above_rad: 0.0,
+            spin_push_m: 0.15,
         }
     }
 }
@@ -112,6 +123,11 @@ impl Default for GuideParams {
 impl GuideParams {
     /// Fastest walking speed accepted.
     pub const MAX_WALKING_SPEED_MPS: f64 = 1.0;
+
+    /// `spin_above_rad` of a person who was shown the spin gesture: they use it where the
+    /// path doubles back by more than 2.5 rad (143°) within 1.5 m (of the study's worlds,
+    /// only the U-turn's end; the doorway's loop turns 1.9 rad in 1.5 m). An assumption.
+    pub const SHOWN_SPIN_ABOVE_RAD: f64 = 2.5;
 
     /// One simulated participant: every behavioural parameter drawn uniformly around the
     /// default (walking speed 0.5–0.9 m/s, force limit 30–50 N, stiffness 200–400 N/m,
@@ -185,9 +201,48 @@ impl GuideParams {
             0.05,
             1.0,
         )?;
+        finite_in(
+            "spin_above_rad",
+            self.spin_above_rad,
+            0.0,
+            std::f64::consts::PI,
+        )?;
+        finite_in("spin_push_m", self.spin_push_m, 0.01, 0.3)?;
         Ok(())
     }
 }
+
+/// The length of path over which a turn sharper than `spin_above_rad` makes a hairpin.
+pub const HAIRPIN_WINDOW_M: f64 = 1.5;
+/// The spin gesture's hand moves in {B}, after the hand has taken the gripper where it is:
+/// the settle before, the lift, over the shoulder (as `sim/scenarios/spin-raised-arm.toml`),
+/// then the sideways push, each over its time; undone in reverse once the robot faces the
+/// way on.
+const SPIN_SETTLE_S: f64 = 0.5;
+const SPIN_LIFT_M: f64 = 0.35;
+const SPIN_LIFT_S: f64 = 1.0;
+const SPIN_OVER_B_M: [f64; 2] = [-0.55, 0.0];
+const SPIN_OVER_S: f64 = 1.0;
+const SPIN_PUSH_S: f64 = 0.5;
+/// The person stops pushing this close to the heading they want (plus what the robot turns
+/// in their reaction delay).
+const SPIN_DONE_RAD: f64 = 0.08;
+/// The robot having turned the wrong way by this since they pushed, the person pushes the
+/// other way (at most twice).
+const SPIN_WRONG_WAY_RAD: f64 = 0.15;
+const SPIN_MAX_REVERSALS: u32 = 2;
+/// After the gesture, the person walks on from the path point nearest the robot that it
+/// faces within this, searched from the hairpin's apex to this far past its exit.
+const RESUME_FACING_RAD: f64 = 0.4;
+const RESUME_SEARCH_BEYOND_M: f64 = 1.0;
+const RESUME_SEARCH_STEP_M: f64 = 0.02;
+/// Time constant with which the person's lead point joins the path after a spin.
+const RESUME_BLEND_TIME_S: f64 = 3.0;
+/// Pushing longer than this without getting there, the person gives up and walks on.
+const SPIN_GIVE_UP_S: f64 = 40.0;
+/// The person starts the gesture once the robot has come (nearly) to rest behind them at
+/// the turning spot: advancing along the path slower than this.
+const SPIN_START_BELOW_MPS: f64 = 0.05;
 
 /// Time constant with which the person's pace follows how near a wall the robot is.
 const CAREFUL_PACE_TIME_CONSTANT_S: f64 = 0.5;
@@ -274,6 +329,26 @@ pub fn bounded_pull(
 ///    gripper receives [`bounded_pull`] towards it. Vertically the hand goes with the gripper
 ///    (no vertical force).
 ///
+/// **Turning on the spot** (`spin_above_rad` > 0): where the path doubles back (its
+/// heading turns by more than `spin_above_rad` within [`HAIRPIN_WINDOW_M`]; the U-turn's
+/// end), the person does not walk the robot round the turn. They walk to the turning spot
+/// (the hairpin's apex) and no further and wait for the robot to come to rest (advancing
+/// slower than 5 cm/s). With one hand they take a gripper (the one pushed outward when they
+/// hold both), move it to its rest position (0.5 s), lift it 0.35 m (1 s) and, at the
+/// height reached, 0.55 m back over the shoulder (1 s), while the other hand braces the
+/// robot (it pushes its gripper against the raised hand's horizontal force, so that the
+/// lift does not guide the robot off). Then they push the raised gripper `spin_push_m`
+/// sideways round the pan axis (0.5 s) and hold it there, walking round with the robot, the
+/// other hand off; the push is reversed if the robot turns 0.15 rad the wrong way (twice at
+/// most). When they see the robot face the path's heading after the hairpin (within 0.08
+/// rad plus what it turns in their reaction delay; they give up after 40 s) they undo the
+/// moves in reverse, bracing again, and walk on from the point of the rest of the path
+/// nearest the robot that it faces (within 0.4 rad), their lead frame starting on the robot
+/// as it stands and joining the path over 3 s; the path behind that point is not looked at
+/// again. The hand holds the raised gripper through a grip as stiff and damped as their arm
+/// (`spring_n_per_m`, `damping_ns_per_m`), relative to the moving robot, the force bounded
+/// by `max_force_n`: the scripted `spin-raised-arm` gesture done by the simulated person.
+///
 /// The seed varies the walking speed from segment to segment by `±speed_jitter`.
 #[derive(Debug, Clone)]
 pub struct Guide {
@@ -304,6 +379,43 @@ pub struct Guide {
     rejected_inputs: u64,
     seen_wall: Option<SeenWall>,
     careful: f64,
+    hairpins: Vec<Hairpin>,
+    next_hairpin: usize,
+    spin: Option<Spin>,
+    spins: u32,
+    /// Added to the lead point (world): where the robot stood off the path when the person
+    /// walked on after a spin, fading over `RESUME_BLEND_TIME_S`.
+    lead_offset_m: Vector2<f64>,
+    /// The path before this is behind the person (a hairpin they turned the robot at on
+    /// the spot): neither they nor the robot are looked for there again.
+    s_floor_m: f64,
+}
+
+/// The spin gesture in progress (see [`Guide`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Spin {
+    hairpin: Hairpin,
+    /// The raised arm (0 left, 1 right).
+    arm: usize,
+    t0_s: f64,
+    /// Where the hand took the gripper, {B}.
+    taken_b_m: Vector3<f64>,
+    target_yaw_rad: f64,
+    /// The push along {B}'s y: positive turns the robot clockwise.
+    push_b_m: f64,
+    /// When the person saw the robot face the way on (or gave up), s.
+    reached_s: Option<f64>,
+    /// The robot's pose at the last step, for its rates.
+    last: Option<(f64, Pose2)>,
+    /// Whether the other hand braces the robot (while the raised arm is below the spin
+    /// threshold; never when it holds nothing).
+    bracing: bool,
+    /// Times the person reversed the push because the robot turned the wrong way.
+    reversals: u32,
+    /// The robot's heading when the push (or its last reversal) was complete.
+    pushed_from_yaw_rad: Option<f64>,
+    /// Where the lift left the gripper, {B}.
+    lifted_b_m: Option<Vector3<f64>>,
 }
 
 /// What the person sees of the nearest wall: the robot's point nearest to it, the wall's
@@ -342,7 +454,6 @@ impl Guide {
         Ok(Guide {
             params,
             hold,
-            path,
             segment_speed,
             started: false,
             s_person_m: 0.0,
@@ -367,6 +478,17 @@ impl Guide {
             rejected_inputs: 0,
             seen_wall: None,
             careful: 1.0,
+            hairpins: if params.spin_above_rad > 0.0 {
+                path.hairpins(HAIRPIN_WINDOW_M, params.spin_above_rad)
+            } else {
+                Vec::new()
+            },
+            next_hairpin: 0,
+            spin: None,
+            spins: 0,
+            lead_offset_m: Vector2::zeros(),
+            s_floor_m: 0.0,
+            path,
         })
     }
 
@@ -418,6 +540,12 @@ impl Guide {
         let robot_xy = robot_pose.position();
         self.robot_xy = robot_xy;
         let p = self.params;
+        if self.spin.is_some()
+            && let Some(forces) =
+                self.spin_step(t_s, robot_pose, &grippers_world_m, &grippers_vel_world_mps)
+        {
+            return forces;
+        }
 
         // 1. Where the robot is along the path.
         let first_step = !self.started;
@@ -449,7 +577,7 @@ impl Guide {
                 .path
                 .project_within(
                     robot_xy,
-                    s - PROJECTION_WINDOW_M.0,
+                    (s - PROJECTION_WINDOW_M.0).max(self.s_floor_m),
                     s + PROJECTION_WINDOW_M.1,
                 )
                 .0;
@@ -509,7 +637,12 @@ impl Guide {
             .clamp(0.0, p.lead_m);
         }
         self.s_ref_m = s_ref;
-        let goal = (s_ref + self.lead_now_m).min(self.path.length_m());
+        // Where the path doubles back and they turn the robot on the spot, the person walks
+        // to the turning spot and no further.
+        let pending = self.hairpins.get(self.next_hairpin).copied();
+        let goal = (s_ref + self.lead_now_m)
+            .min(self.path.length_m())
+            .min(pending.map_or(f64::INFINITY, |h| h.apex_m));
         // Walking: towards the goal at up to the walking speed, speeding up at a person's
         // acceleration; they stop at the goal at once.
         let to_go = goal - self.s_person_m;
@@ -524,7 +657,13 @@ impl Guide {
         } else {
             wanted
         };
-        self.s_person_m += self.walk_mps * dt_s;
+        self.s_person_m = (self.s_person_m + self.walk_mps * dt_s).max(self.s_floor_m);
+        if let Some(h) = pending
+            && self.s_person_m >= h.apex_m - 1e-6
+            && self.progress_rate_mps < SPIN_START_BELOW_MPS
+        {
+            self.start_spin(t_s, robot_pose, &grippers_world_m, h);
+        }
         let want = self
             .path
             .chord_heading(self.s_person_m, HEADING_CHORD_HALF_M);
@@ -536,6 +675,9 @@ impl Guide {
         //    A robot closer to a wall than the margin is pulled off it: both hands move away
         //    from the wall by the shortfall (at the wall point, along the robot's way out;
         //    overlapping, along the wall's normal is unknown, so away from the wall point).
+        if dt_s > 0.0 {
+            self.lead_offset_m *= 1.0 - (dt_s / RESUME_BLEND_TIME_S).min(1.0);
+        }
         let lead = self.lead_pose();
         let away = match self.seen_wall {
             Some(w) if w.distance_m < p.wall_margin_m => {
@@ -604,6 +746,283 @@ impl Guide {
         self.forces
     }
 
+    /// The robot has come to rest at a hairpin's turning spot: the person takes a gripper
+    /// for the spin gesture (the one pushed outward when they hold both), to turn the robot
+    /// the shorter way to the path's heading after the hairpin.
+    fn start_spin(
+        &mut self,
+        t_s: f64,
+        pose: &Pose2,
+        grippers_world_m: &[Vector3<f64>; 2],
+        hairpin: Hairpin,
+    ) {
+        let target_yaw_rad = self
+            .path
+            .chord_heading(hairpin.exit_m, HEADING_CHORD_HALF_M);
+        let left = wrap_angle(target_yaw_rad - pose.yaw_rad);
+        if left.abs() <= SPIN_DONE_RAD {
+            self.next_hairpin += 1;
+            return;
+        }
+        // A raised hand is behind its shoulder's pan axis: pushed along +y in {B} it turns
+        // the robot clockwise, whichever arm it is.
+        let push_b_m = -left.signum() * self.params.spin_push_m;
+        let arm = match self.hold {
+            Hold::Left => 0,
+            Hold::Right => 1,
+            // Outward: +y for the left arm, −y for the right.
+            Hold::Both => usize::from(push_b_m < 0.0),
+        };
+        let g = grippers_world_m[arm];
+        let taken = pose.body_from_world(Point2::new(g.x, g.y));
+        let other = 1 - arm;
+        self.spin = Some(Spin {
+            hairpin,
+            arm,
+            t0_s: t_s,
+            taken_b_m: Vector3::new(taken.x, taken.y, g.z),
+            target_yaw_rad,
+            push_b_m,
+            reached_s: None,
+            last: None,
+            bracing: self.hold.holds(other),
+            reversals: 0,
+            pushed_from_yaw_rad: None,
+            lifted_b_m: None,
+        });
+    }
+
+    /// One step of the spin gesture: the forces of the hand that holds the raised gripper
+    /// and of the other (bracing the robot while the raised arm is below the spin
+    /// threshold, letting go while it pushes), or `None` once the gesture is over and the
+    /// person walks on (this step then goes on as a walking one).
+    fn spin_step(
+        &mut self,
+        t_s: f64,
+        pose: &Pose2,
+        grippers_world_m: &[Vector3<f64>; 2],
+        grippers_vel_world_mps: &[Vector3<f64>; 2],
+    ) -> Option<[Option<Vector3<f64>>; 2]> {
+        let p = self.params;
+        let mut spin = self.spin?;
+        // The robot's rates, from its last pose.
+        let (yaw_rate, centre_vel) = match spin.last {
+            Some((t0, q)) if t_s > t0 => {
+                let dt = t_s - t0;
+                (
+                    wrap_angle(pose.yaw_rad - q.yaw_rad) / dt,
+                    (pose.position() - q.position()) / dt,
+                )
+            }
+            _ => (0.0, Vector2::zeros()),
+        };
+        spin.last = Some((t_s, *pose));
+        let t_lift = spin.t0_s + SPIN_SETTLE_S;
+        let t_over = t_lift + SPIN_LIFT_S;
+        let t_push = t_over + SPIN_OVER_S;
+        let done = |t: f64| {
+            let ramp = |from: f64, len: f64| ((t - from) / len).clamp(0.0, 1.0);
+            [
+                ramp(t_lift, SPIN_LIFT_S),
+                ramp(t_over, SPIN_OVER_S),
+                ramp(t_push, SPIN_PUSH_S),
+            ]
+        };
+        let other = 1 - spin.arm;
+        if spin.reached_s.is_none() {
+            // What they see of the heading is a reaction delay old: they stop that much early.
+            let left = wrap_angle(spin.target_yaw_rad - pose.yaw_rad);
+            let close = left.abs() < SPIN_DONE_RAD + yaw_rate.abs() * p.reaction_delay_s;
+            let pushed = t_s >= t_push + SPIN_PUSH_S;
+            if (pushed && close) || t_s - spin.t0_s > SPIN_GIVE_UP_S {
+                spin.reached_s = Some(t_s);
+                // The other hand takes its gripper again, to brace the robot while the arm
+                // comes down.
+                spin.bracing = self.hold.holds(other);
+            } else if pushed {
+                // Pushing, the other hand lets go (a lowered arm does not count in a spin).
+                spin.bracing = false;
+                // Turning the wrong way (the raised hand is not where they think): they push
+                // the other way.
+                // Judged by how far it has turned since they pushed, not by its rate (the
+                // wheels take a second to steer round for a rotation).
+                let wanted = -spin.push_b_m.signum();
+                let from = *spin.pushed_from_yaw_rad.get_or_insert(pose.yaw_rad);
+                if wrap_angle(pose.yaw_rad - from) * wanted < -SPIN_WRONG_WAY_RAD
+                    && spin.reversals < SPIN_MAX_REVERSALS
+                {
+                    spin.push_b_m = -spin.push_b_m;
+                    spin.reversals += 1;
+                    spin.pushed_from_yaw_rad = Some(pose.yaw_rad);
+                }
+            }
+        }
+        let [lift, over, push] = match spin.reached_s {
+            None => done(t_s),
+            // Undone in reverse: the push, then over the shoulder, then the lift.
+            Some(r) => {
+                let [l, o, u] = done(r);
+                let ramp = |from: f64, len: f64| ((t_s - from) / len).clamp(0.0, 1.0);
+                let t_back = r + SPIN_PUSH_S;
+                let t_down = t_back + SPIN_OVER_S;
+                if t_s >= t_down + SPIN_LIFT_S {
+                    self.end_spin(t_s, pose, spin.hairpin, grippers_world_m);
+                    return None;
+                }
+                [
+                    l * (1.0 - ramp(t_down, SPIN_LIFT_S)),
+                    o * (1.0 - ramp(t_back, SPIN_OVER_S)),
+                    u * (1.0 - ramp(r, SPIN_PUSH_S)),
+                ]
+            }
+        };
+        // The hand holds the gripper through a grip as stiff as the person's arm, moving
+        // with the robot (they walk round with it): the gripper's position and velocity
+        // relative to the robot, in {B}.
+        let i = spin.arm;
+        let g = grippers_world_m[i];
+        let g_b = pose.body_from_world(Point2::new(g.x, g.y)).coords;
+        // Horizontally: from where the hand took it to where the gripper rests (latched at
+        // the start) during the settle, held there while lifting (as the scripted gesture;
+        // letting the arm swing free while lifting, or moving it back as it rises, ends in
+        // raised poses whose short lever about the pan axis turns the robot at a third of
+        // the rate or the wrong way), then from where the lift left it to over the
+        // shoulder, then the push. Undone in reverse.
+        if lift >= 1.0 && spin.lifted_b_m.is_none() {
+            spin.lifted_b_m = Some(Vector3::new(g_b.x, g_b.y, g.z));
+        }
+        self.spin = Some(spin);
+        let settle = ((t_s - spin.t0_s) / SPIN_SETTLE_S).clamp(0.0, 1.0);
+        let rest = self.offsets_base[i];
+        let taken = spin.taken_b_m.xy();
+        let lifted = spin.lifted_b_m.map_or(g_b, |l| l.xy());
+        let raised = rest + Vector2::from(SPIN_OVER_B_M);
+        let target_xy = if over > 0.0 || push > 0.0 {
+            lifted + (raised - lifted) * over + Vector2::new(0.0, spin.push_b_m) * push
+        } else {
+            taken + (rest - taken) * settle
+        };
+        // Vertically: up by the lift (as far as the arm goes), then at the height reached.
+        let z0 = spin.taken_b_m.z;
+        let z = match spin.lifted_b_m {
+            Some(l) if over > 0.0 || push > 0.0 => l.z,
+            Some(l) => z0 + (l.z - z0) * lift,
+            None => z0 + SPIN_LIFT_M * lift,
+        };
+        let held_b = Vector3::new(target_xy.x, target_xy.y, z);
+        let r_w = Vector2::new(g.x, g.y) - pose.position().coords;
+        let v = grippers_vel_world_mps[i];
+        let v_rel_w = Vector2::new(v.x, v.y) - centre_vel - Vector2::new(-r_w.y, r_w.x) * yaw_rate;
+        let (sn, cs) = pose.yaw_rad.sin_cos();
+        let v_rel_b = Vector3::new(
+            cs * v_rel_w.x + sn * v_rel_w.y,
+            -sn * v_rel_w.x + cs * v_rel_w.y,
+            v.z,
+        );
+        let grip = Grip {
+            stiffness_n_per_m: p.spring_n_per_m,
+            damping_ns_per_m: p.damping_ns_per_m,
+            planar_stiffness_n_per_m: p.spring_n_per_m,
+            planar_damping_ns_per_m: p.damping_ns_per_m,
+        };
+        let mut f_b = grip.force_base_n(&Vector3::new(g_b.x, g_b.y, g.z), &held_b, &v_rel_b);
+        let n = f_b.norm();
+        if n > p.max_force_n {
+            f_b *= p.max_force_n / n;
+        }
+        let f_w = Vector3::new(cs * f_b.x - sn * f_b.y, sn * f_b.x + cs * f_b.y, f_b.z);
+        let held_w = pose.world_from_body(Point2::new(held_b.x, held_b.y));
+        self.peak_force_n = self.peak_force_n.max(f_w.norm());
+        self.hands = [None; 2];
+        self.forces = [None; 2];
+        self.hands[i] = Some(Vector3::new(held_w.x, held_w.y, held_b.z));
+        self.forces[i] = Some(f_w);
+        // The other hand braces the robot: it pushes or pulls its gripper against the
+        // raised hand's horizontal force, so that the raised arm's pull below the spin
+        // threshold does not walk the robot off (the arm is too soft for a hand merely
+        // holding still to resist). The pair's moment turns the robot the way the push
+        // will: the raised arm is the one pushed outward.
+        if spin.bracing {
+            let g = grippers_world_m[other];
+            let mut f = Vector3::new(-f_w.x, -f_w.y, 0.0);
+            let n = f.norm();
+            if n > p.max_force_n {
+                f *= p.max_force_n / n;
+            }
+            self.peak_force_n = self.peak_force_n.max(f.norm());
+            self.hands[other] = Some(g);
+            self.forces[other] = Some(f);
+        }
+        Some(self.forces)
+    }
+
+    /// The gesture is over: the person walks on (see [`Guide`]), taking the grippers again
+    /// where they are (as at the start).
+    fn end_spin(
+        &mut self,
+        t_s: f64,
+        pose: &Pose2,
+        hairpin: Hairpin,
+        grippers_world_m: &[Vector3<f64>; 2],
+    ) {
+        let p = self.params;
+        self.spin = None;
+        self.spins += 1;
+        self.next_hairpin += 1;
+        // They walk on from the point of the rest of the path nearest the robot among those
+        // it now faces (heading within 0.4 rad): not back round the turn, not from the
+        // hairpin's exit with a yank.
+        let mut s = hairpin.exit_m;
+        let mut best = f64::INFINITY;
+        let mut k = 0u32;
+        loop {
+            let c = hairpin.apex_m + f64::from(k) * RESUME_SEARCH_STEP_M;
+            if c > (hairpin.exit_m + RESUME_SEARCH_BEYOND_M).min(self.path.length_m()) {
+                break;
+            }
+            k += 1;
+            let facing =
+                wrap_angle(self.path.chord_heading(c, HEADING_CHORD_HALF_M) - pose.yaw_rad).abs()
+                    < RESUME_FACING_RAD;
+            let d = (self.path.point_at(c) - pose.position()).norm();
+            if facing && d < best {
+                best = d;
+                s = c;
+            }
+        }
+        self.s_person_m = s;
+        self.s_robot_m = s;
+        self.s_ref_m = s;
+        // Their lead frame starts on the robot as it stands and joins the path (the offset
+        // fades, the heading turns at their turn rate).
+        self.heading_rad = pose.yaw_rad;
+        self.lead_offset_m = pose.position() - self.path.point_at(s);
+        self.s_floor_m = s;
+        self.walk_mps = 0.0;
+        self.progress_rate_mps = 0.0;
+        self.sluggish_for_s = 0.0;
+        self.effort = 0.0;
+        self.expected_mps = p.walking_speed_mps;
+        self.lead_now_m = (p.comfortable_pull_n / p.spring_n_per_m).min(p.lead_m);
+        self.last_hands_xy = None;
+        self.intents.clear();
+        self.intents.push_back(Intent {
+            t_s,
+            hands_xy: grippers_world_m.map(|g| Point2::new(g.x, g.y)),
+            hands_vel_xy: [Vector2::zeros(); 2],
+        });
+    }
+
+    /// How many times the person has turned the robot on the spot with the spin gesture.
+    pub fn spins(&self) -> u32 {
+        self.spins
+    }
+
+    /// Whether the person is doing the spin gesture now.
+    pub fn spinning(&self) -> bool {
+        self.spin.is_some()
+    }
+
     /// Where the robot is along the path as the held grippers show it: the path projection
     /// of the mean, over the held grippers, of `gripper − R(heading) offset` (the centre
     /// the robot would have if it were turned like the person's lead frame). With one hand,
@@ -624,7 +1043,7 @@ impl Guide {
         self.path
             .project_within(
                 Point2::from(centre),
-                self.s_person_m - self.params.lead_m - PROJECTION_WINDOW_M.0,
+                (self.s_person_m - self.params.lead_m - PROJECTION_WINDOW_M.0).max(self.s_floor_m),
                 self.s_person_m + PROJECTION_WINDOW_M.1,
             )
             .0
@@ -685,7 +1104,7 @@ impl Guide {
 
     /// The pose where the person wants the robot's centre now (before the reaction delay).
     pub fn lead_pose(&self) -> Pose2 {
-        let p = self.path.point_at(self.s_person_m);
+        let p = self.path.point_at(self.s_person_m) + self.lead_offset_m;
         Pose2::new(p.x, p.y, self.heading_rad)
     }
 

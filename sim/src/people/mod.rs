@@ -26,8 +26,8 @@ pub use gamepad::{
     F710_DEAD_ZONE, GamepadOperator, GamepadParams, GamepadState, OperatorMode, SimulatedF710,
     f710_axis, f710_twist,
 };
-pub use guide::{Guide, GuideParams, Hold, bounded_pull};
-pub use path::PathTrack;
+pub use guide::{Guide, GuideParams, HAIRPIN_WINDOW_M, Hold, bounded_pull};
+pub use path::{Hairpin, PathTrack};
 pub use scripted::{ForceFrame, ForceSegment, Grip, HandMove, ScriptedForces};
 
 /// A person's parameters, path or script that cannot be used.

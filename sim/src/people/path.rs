@@ -5,6 +5,24 @@ use nalgebra::{Point2, Vector2};
 
 use super::{PeopleError, invalid};
 
+/// Where a path doubles back: it turns by more than a given angle within a given length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hairpin {
+    /// The middle of the turn: the middle of the window centres that turn the most.
+    pub apex_m: f64,
+    /// Where the path goes on after it (half a window past the apex), m.
+    pub exit_m: f64,
+    /// How far the path turns over the window, counter-clockwise positive, rad.
+    pub turn_rad: f64,
+}
+
+/// Half-length of the chords whose headings a hairpin's turn is measured between.
+const HAIRPIN_CHORD_HALF_M: f64 = 0.1;
+/// Windows turning within this of a hairpin's largest turn count as its plateau.
+const HAIRPIN_PLATEAU_RAD: f64 = 0.02;
+/// Arc-length step of the hairpin search.
+const HAIRPIN_STEP_M: f64 = 0.02;
+
 /// A path to follow: a polyline with its cumulative arc length.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PathTrack {
@@ -96,6 +114,60 @@ impl PathTrack {
             t.y.atan2(t.x)
         } else {
             d.y.atan2(d.x)
+        }
+    }
+
+    /// The places where the path turns by more than `above_rad` within `window_m` of arc
+    /// length (measured between the headings of short chords at the window's ends, wholly
+    /// inside the path), in order: one per run of windows above the angle, at the middle
+    /// of the windows that turn the most. None for a non-positive or non-finite angle or window.
+    pub fn hairpins(&self, window_m: f64, above_rad: f64) -> Vec<Hairpin> {
+        let mut out = Vec::new();
+        let half = window_m / 2.0;
+        if !(window_m.is_finite() && above_rad.is_finite() && window_m > 0.0 && above_rad > 0.0) {
+            return out;
+        }
+        let turn_at = |s: f64| {
+            let a = self.chord_heading(s - half, HAIRPIN_CHORD_HALF_M);
+            let b = self.chord_heading(s + half, HAIRPIN_CHORD_HALF_M);
+            super::wrap_angle(b - a)
+        };
+        let (lo, hi) = (
+            half + HAIRPIN_CHORD_HALF_M,
+            self.length_m() - half - HAIRPIN_CHORD_HALF_M,
+        );
+        // A run of windows above the angle: the largest turn, and the first and last window
+        // within `HAIRPIN_PLATEAU_RAD` of it (a turn between two straights is the largest over
+        // a range of window centres: its apex is their middle).
+        let mut run: Option<(f64, f64, f64)> = None;
+        let mut k = 0u32;
+        loop {
+            let s = lo + f64::from(k) * HAIRPIN_STEP_M;
+            k += 1;
+            let turn = if s <= hi { turn_at(s) } else { 0.0 };
+            if turn.abs() > above_rad {
+                run = Some(match run {
+                    None => (turn, s, s),
+                    Some((best, _, _)) if turn.abs() > best.abs() + HAIRPIN_PLATEAU_RAD => {
+                        (turn, s, s)
+                    }
+                    Some((best, first, _)) if turn.abs() >= best.abs() - HAIRPIN_PLATEAU_RAD => {
+                        let best = if turn.abs() > best.abs() { turn } else { best };
+                        (best, first, s)
+                    }
+                    Some(r) => r,
+                });
+            } else if let Some((turn_rad, first, last)) = run.take() {
+                let apex_m = 0.5 * (first + last);
+                out.push(Hairpin {
+                    apex_m,
+                    exit_m: apex_m + half,
+                    turn_rad,
+                });
+            }
+            if s > hi {
+                return out;
+            }
         }
     }
 

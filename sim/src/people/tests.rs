@@ -66,6 +66,70 @@ fn path_track_points_and_local_projection() {
     }
 }
 
+/// Hairpins are where the path doubles back within the window, measured against the turn
+/// drawn: the U-turn world's semicircle (π, at its apex), none in the doorway's loop at the
+/// shown threshold, none on a straight or L-shaped path, none for a window or angle that is
+/// not positive.
+#[test]
+fn hairpins_are_found_where_the_path_doubles_back() {
+    let uturn = World::shipped("u-turn").expect("u-turn");
+    let path = PathTrack::new(uturn.path("guide").expect("guide").points().collect()).expect("ok");
+    let h = path.hairpins(HAIRPIN_WINDOW_M, GuideParams::SHOWN_SPIN_ABOVE_RAD);
+    assert_eq!(h.len(), 1, "{h:?}");
+    assert_abs_diff_eq!(h[0].turn_rad, std::f64::consts::PI, epsilon = 0.1);
+    // The apex is the semicircle's far point (4.25, 0.75), the exit on the way back.
+    let apex = path.point_at(h[0].apex_m);
+    assert!((apex - Point2::new(4.25, 0.75)).norm() < 0.05, "{apex}");
+    let exit = path.point_at(h[0].exit_m);
+    assert!(exit.x < 3.95 && (exit.y - 1.1).abs() < 0.02, "{exit}");
+    let doorway = PathTrack::new(doorway_path()).expect("ok");
+    assert!(
+        doorway
+            .hairpins(HAIRPIN_WINDOW_M, GuideParams::SHOWN_SPIN_ABOVE_RAD)
+            .is_empty()
+    );
+    let l = PathTrack::new(vec![
+        Point2::new(0.0, 0.0),
+        Point2::new(3.0, 0.0),
+        Point2::new(3.0, 3.0),
+    ])
+    .expect("ok");
+    assert!(l.hairpins(1.5, 2.0).is_empty());
+    // The same corner is a hairpin for a threshold below a quarter turn, turning left.
+    let corner = l.hairpins(1.5, 1.2);
+    assert_eq!(corner.len(), 1);
+    assert_abs_diff_eq!(corner[0].turn_rad, FRAC_PI_2, epsilon = 1e-6);
+    assert_abs_diff_eq!(corner[0].apex_m, 3.0, epsilon = 0.15);
+    for (w, a) in [
+        (0.0, 1.0),
+        (1.5, 0.0),
+        (f64::NAN, 1.0),
+        (1.5, f64::INFINITY),
+    ] {
+        assert!(path.hairpins(w, a).is_empty(), "{w} {a}");
+    }
+}
+
+#[test]
+fn spin_parameters_are_validated() {
+    for (field, bad) in [
+        ("spin_above_rad", -0.1),
+        ("spin_above_rad", 4.0),
+        ("spin_push_m", 0.0),
+        ("spin_push_m", f64::NAN),
+    ] {
+        let mut p = GuideParams::default();
+        match field {
+            "spin_above_rad" => p.spin_above_rad = bad,
+            _ => p.spin_push_m = bad,
+        }
+        match p.validate() {
+            Err(PeopleError::Invalid { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field} = {bad}: {other:?}"),
+        }
+    }
+}
+
 // ----- guide -----------------------------------------------------------------------------------
 
 #[test]

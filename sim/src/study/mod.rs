@@ -114,11 +114,17 @@ pub enum Feature {
     SlowSteer,
     /// The base compensates the drive speed of an offset wheel for its steer rate.
     SteerComp,
+    /// Not a controller feature but what the participants were shown: where the path
+    /// doubles back they turn the robot on the spot with the spin gesture
+    /// (`GuideParams::spin_above_rad`, [`GuideParams::SHOWN_SPIN_ABOVE_RAD`]) instead of
+    /// walking it round the turn. Off in `improved` (the committed study was run without
+    /// it); `improved+spin_turns` measures it.
+    SpinTurns,
 }
 
 impl Feature {
     /// Every feature, in the order conditions print them.
-    pub const ALL: [Feature; 8] = [
+    pub const ALL: [Feature; 9] = [
         Feature::Exact,
         Feature::Gains,
         Feature::Admittance,
@@ -127,6 +133,7 @@ impl Feature {
         Feature::OneHand,
         Feature::SlowSteer,
         Feature::SteerComp,
+        Feature::SpinTurns,
     ];
 
     /// The word in a condition (`min_radius`).
@@ -140,6 +147,7 @@ impl Feature {
             Feature::OneHand => "one_hand",
             Feature::SlowSteer => "slow_steer",
             Feature::SteerComp => "steer_comp",
+            Feature::SpinTurns => "spin_turns",
         }
     }
 
@@ -147,8 +155,8 @@ impl Feature {
         Feature::ALL.into_iter().find(|f| f.word() == word)
     }
 
-    fn bit(self) -> u8 {
-        1 << (self as u8)
+    fn bit(self) -> u16 {
+        1 << (self as u16)
     }
 }
 
@@ -164,19 +172,19 @@ pub enum Interface {
 
 /// A set of [`Feature`]s.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub struct Features(u8);
+pub struct Features(u16);
 
 impl Features {
     /// The project's defaults (`improved`): every feature but [`Feature::SteerComp`] (off by
-    /// default in the base node too).
+    /// default in the base node too) and [`Feature::SpinTurns`].
     pub const IMPROVED: Features = Features(
-        (1 << Feature::Exact as u8)
-            | (1 << Feature::Gains as u8)
-            | (1 << Feature::Admittance as u8)
-            | (1 << Feature::MinRadius as u8)
-            | (1 << Feature::Spin as u8)
-            | (1 << Feature::OneHand as u8)
-            | (1 << Feature::SlowSteer as u8),
+        (1 << Feature::Exact as u16)
+            | (1 << Feature::Gains as u16)
+            | (1 << Feature::Admittance as u16)
+            | (1 << Feature::MinRadius as u16)
+            | (1 << Feature::Spin as u16)
+            | (1 << Feature::OneHand as u16)
+            | (1 << Feature::SlowSteer as u16),
     );
     /// The paper's: none.
     pub const PAPER: Features = Features(0);
@@ -711,7 +719,16 @@ pub fn trial_scenario(
         Operator::Guide { hold, path, .. } => Operator::Guide {
             hold,
             path,
-            params: participant.guide,
+            // A participant shown how to turn on the spot uses the spin gesture where the
+            // path doubles back.
+            params: GuideParams {
+                spin_above_rad: if condition.features.has(Feature::SpinTurns) {
+                    GuideParams::SHOWN_SPIN_ABOVE_RAD
+                } else {
+                    0.0
+                },
+                ..participant.guide
+            },
         },
         Operator::Gamepad { path, .. } => Operator::Gamepad {
             path,
