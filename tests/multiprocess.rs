@@ -6,15 +6,22 @@
 //!   seed write the same summary, field for field, and so does the embedded run.
 //! - A node SIGKILLed mid-run and restarted comes back stopped and rejoins (lockstep, a
 //!   steady scripted pull).
+//! - SIGTERM or SIGINT stops every node safely: the base's last frames command zero speed
+//!   with the power stages off, the arm's zero torque with them off, every node exits with
+//!   success and takes its liveliness token with it; the simulator exits interrupted (130).
 
 #![allow(missing_docs, clippy::unwrap_used, clippy::expect_used)]
 
 mod support;
 
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
+use handguide_protocol::BusName;
+use handguide_protocol::can::any::{AnyFrame, decode_any};
 use handguide_protocol::codec;
-use handguide_protocol::msg::{BaseState, CmdSource, CmdVel};
+use handguide_protocol::keys::{CanDirection, KeySpace};
+use handguide_protocol::msg::{BaseState, CanFrames, CmdSource, CmdVel};
 use support::{NodeProc, Robot, differences, read_summary};
 use zenoh::sample::SampleKind;
 
@@ -392,5 +399,130 @@ async fn a_restarted_guide_or_arm_rejoins_and_the_base_follows_again() {
     );
     w.restart(&mut robot, "arm").await;
     w.until_moving(&robot, "after the arm's restart").await;
+    drop(obs);
+}
+
+type Ring = zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
+
+/// The last setpoint and enable flag each device was sent, by node id.
+type LastCommands = BTreeMap<u8, (f64, bool)>;
+
+/// The last command each device was sent in the batches still in `ring` (the newest 256):
+/// wheels `(drive, enable)`, joints `(torque, enable)`.
+fn last_commands(ring: &Ring) -> (LastCommands, LastCommands) {
+    let (mut wheels, mut joints) = (BTreeMap::new(), BTreeMap::new());
+    while let Ok(Some(s)) = ring.try_recv() {
+        let Ok(batch) = codec::decode::<CanFrames>(&s.payload().to_bytes()) else {
+            continue;
+        };
+        for f in &batch.frames {
+            match decode_any(&f.frame) {
+                Ok(AnyFrame::WheelCommand(n, c)) => {
+                    wheels.insert(n.get(), (c.drive_mps, c.enable));
+                }
+                Ok(AnyFrame::JointCommand(n, c)) => {
+                    joints.insert(n.get(), (c.torque_nm, c.enable));
+                }
+                _ => {}
+            }
+        }
+    }
+    (wheels, joints)
+}
+
+/// `count` devices, each last sent a zero setpoint with its power stage off.
+fn all_off(what: &str, last: &LastCommands, count: usize) {
+    assert_eq!(last.len(), count, "{what}s: {last:?}");
+    for (n, (setpoint, enable)) in last {
+        assert!(
+            *setpoint == 0.0 && !*enable,
+            "{what} {n}: setpoint {setpoint}, enable {enable}"
+        );
+    }
+}
+
+/// SIGTERM / SIGINT → a safe stop, for every node, while the robot walks under the guide:
+/// each node exits with success within 10 s and its liveliness token goes; the guide
+/// (signalled first, while it commands) publishes nothing after it is gone; the base's last
+/// frames on its bus command zero speed with the power stages off (every wheel), the arm's
+/// zero torque with the power stages off (every joint); the simulator, signalled last,
+/// exits with the interrupted status 130.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_or_sigint_stops_every_node_safely() {
+    let mut robot = Robot::new("signals", "hgmp5");
+    let obs = robot.observer().await;
+    let mut w = Watch::new(&robot, &obs).await;
+    let keys = KeySpace::new(&robot.ns).unwrap();
+    let ring = |bus: &str| {
+        let key = keys.can_bus(&BusName::new(bus).unwrap(), CanDirection::ToDevices);
+        obs.declare_subscriber(key)
+            .with(zenoh::handlers::RingChannel::new(256))
+    };
+    let base_bus = ring("base").await.unwrap();
+    let torso_bus = ring("torso").await.unwrap();
+    // The long pull made an hour long, so that the simulator, left alone, is still running
+    // when it is signalled last.
+    let hour = robot.dir.join("pull-forward-hour.toml");
+    let text = std::fs::read_to_string(support::root().join(LONG)).unwrap();
+    std::fs::write(&hour, text.replace("20.0", "3600.0")).unwrap();
+    robot.start_all(&["--scenario", &hour.display().to_string()]);
+    w.until_moving(&robot, "start").await;
+
+    // The guide first, while it commands the robot; then the base, the arm, the teleop node.
+    for (node, sig) in [
+        ("guide", "TERM"),
+        ("base", "INT"),
+        ("arm", "TERM"),
+        ("teleop", "INT"),
+    ] {
+        let asked = Instant::now();
+        robot.proc(node).signal(sig);
+        let status = robot.proc(node).wait_timeout(Duration::from_secs(10));
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "{node} after SIG{sig}: {status:?}\n{}",
+            robot.logs()
+        );
+        let ok = w
+            .until(Duration::from_secs(10), |w| {
+                w.token_since(asked, node, SampleKind::Delete)
+            })
+            .await;
+        assert!(
+            ok,
+            "{node}: its token stayed after SIG{sig}\n{}",
+            robot.logs()
+        );
+        eprintln!(
+            "{node}: SIG{sig} → exit {status:?} in {:.0} ms",
+            asked.elapsed().as_secs_f64() * 1e3
+        );
+        // What the node last told its devices (nothing else sends on its bus).
+        match node {
+            "base" => all_off("wheel", &last_commands(&base_bus).0, 4),
+            "arm" => all_off("joint", &last_commands(&torso_bus).1, 8),
+            "guide" => {
+                // What it put before it left may still be arriving: then nothing more.
+                w.until(Duration::from_millis(300), |_| false).await;
+                let before = w.guide_cmds.len();
+                assert!(before > 0, "the guide never commanded");
+                w.until(Duration::from_millis(500), |_| false).await;
+                assert_eq!(
+                    w.guide_cmds.len(),
+                    before,
+                    "the guide published after it left"
+                );
+            }
+            _ => {}
+        }
+    }
+    robot.proc("sim").signal("TERM");
+    let status = robot.proc("sim").wait_timeout(Duration::from_secs(10));
+    assert_eq!(
+        status.and_then(|s| s.code()),
+        Some(130),
+        "sim after SIGTERM: {status:?}\n{}",
+        robot.logs()
+    );
     drop(obs);
 }

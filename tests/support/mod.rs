@@ -98,6 +98,15 @@ impl NodeProc {
     }
 
     /// SIGKILL, then reap.
+    /// Sends signal `sig` (`TERM`, `INT`, ...) to the process.
+    pub fn signal(&self, sig: &str) {
+        let status = Command::new("kill")
+            .args(["-s", sig, &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success(), "kill -s {sig} {}: {status}", self.name);
+    }
+
     pub fn kill(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();

@@ -349,6 +349,12 @@ pub async fn run_sim_node(
     let mut pace_origin = wall_start;
 
     'run: loop {
+        // Asked to stop: at once, whatever the pacing and whoever is still there (with no
+        // live participant the lockstep wait below never runs, and with it its watch for
+        // the signal).
+        if shutdown.is_triggered() {
+            break;
+        }
         let t = hw.now_ns();
         // 1. What the devices sent, then the gamepad, then the clock (this order: a node that
         //    hears the clock has everything the simulator published before it).
@@ -440,9 +446,6 @@ pub async fn run_sim_node(
                 }
             }
         } else {
-            if shutdown.is_triggered() {
-                break;
-            }
             // Not waited for, but drained: a full subscriber queue would stall this
             // session's receive path (zenoh's FIFO handler blocks when full).
             while let Ok(Some(s)) = ack_sub.try_recv() {
