@@ -528,6 +528,33 @@ mod tests {
         assert_eq!(net.steps["base"], every(10, 0, 50));
     }
 
+    /// Runs all three nodes to `killed_ms`, kills `node`, runs on without it to
+    /// `restart_ms`, restarts it out of its peers' reach until the clock's first repeat
+    /// (what they put before it subscribed is lost to it), and runs to `end_ms`. Then every
+    /// node stepped at every multiple of its period from `from_ms` on, `node` none while it
+    /// was gone.
+    fn restart_and_check(node: &str, from_ms: u64, killed_ms: u64, restart_ms: u64, end_ms: u64) {
+        let mut net = Net::default();
+        for n in ORDER {
+            net.start(n);
+        }
+        net.run(0, killed_ms);
+        net.kill(node);
+        net.run(killed_ms, restart_ms);
+        net.start(node);
+        net.unreachable.insert(node.into());
+        net.run(restart_ms, end_ms);
+        for n in ORDER {
+            let p = period_of(n) / MS;
+            let expected = if n == node {
+                [every(p, from_ms, killed_ms), every(p, restart_ms, end_ms)].concat()
+            } else {
+                every(p, from_ms, end_ms)
+            };
+            assert_eq!(net.steps_from(n, from_ms), expected, "{n}");
+        }
+    }
+
     /// The stall `tests/multiprocess.rs` found: a guide restarted at 700 ms has never heard
     /// the base's acknowledgement of 699.999999 ms (put before the guide existed). The base
     /// waits for the guide's step at 700 ms, the guide for the base's acknowledgement of
@@ -535,43 +562,13 @@ mod tests {
     /// although it has not acknowledged the repeated tick itself.
     #[test]
     fn a_restarted_middle_node_rejoins_although_it_missed_its_successors_acknowledgement() {
-        let mut net = Net::default();
-        for n in ORDER {
-            net.start(n);
-        }
-        net.run(0, 695);
-        net.kill("guide");
-        net.run(695, 700);
-        net.start("guide");
-        net.unreachable.insert("guide".into());
-        net.run(700, 800);
-        assert_eq!(
-            net.steps_from("guide", 0),
-            [every(10, 0, 695), every(10, 700, 800)].concat()
-        );
-        assert_eq!(net.steps_from("base", 690), every(10, 690, 800));
-        assert_eq!(net.steps_from("arm", 690), every(1, 690, 800));
+        restart_and_check("guide", 690, 695, 700, 800);
     }
 
     /// The same for the first node in the order (an arm restarted at 1.75 s).
     #[test]
     fn a_restarted_first_node_rejoins_although_it_missed_every_acknowledgement() {
-        let mut net = Net::default();
-        for n in ORDER {
-            net.start(n);
-        }
-        net.run(0, 1740);
-        net.kill("arm");
-        net.run(1740, 1750);
-        net.start("arm");
-        net.unreachable.insert("arm".into());
-        net.run(1750, 1800);
-        assert_eq!(
-            net.steps_from("arm", 1700),
-            [every(1, 1700, 1740), every(1, 1750, 1800)].concat()
-        );
-        assert_eq!(net.steps_from("guide", 1700), every(10, 1700, 1800));
-        assert_eq!(net.steps_from("base", 1700), every(10, 1700, 1800));
+        restart_and_check("arm", 1700, 1740, 1750, 1800);
     }
 
     #[test]
