@@ -10,15 +10,19 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use handguide::base::{BaseNodeConfig, run_base_node};
-use handguide::can_backend::LoopbackBackend;
+use handguide::can_backend::{CanEvent, LoopbackBackend, ideal_wheel_replies};
 use handguide::clock::{Clock, WallClock};
 use handguide::runtime::{NodeContext, ShutdownTrigger, shutdown_pair};
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
+use handguide_protocol::can::id::split_id;
 use handguide_protocol::can::{AnyFrame, WheelCommand, decode_any};
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::diag::names;
-use handguide_protocol::msg::{CmdSource, CmdVel, Diagnostics, EStop, EStopAction};
+use handguide_protocol::msg::{
+    BaseState, CmdSource, CmdVel, Diagnostics, EStop, EStopAction, OdometryStatus, WheelFaultKind,
+    WheelFaultState,
+};
 use handguide_protocol::{Header, NodeName};
 use tokio::task::JoinHandle;
 
@@ -47,6 +51,8 @@ struct Base {
     trigger: ShutdownTrigger,
     batches: Arc<Mutex<Vec<Batch>>>,
     session: zenoh::Session,
+    /// CAN nodes of the wheel modules that do not answer (silent, unplugged).
+    silent: Arc<Mutex<Vec<u8>>>,
 }
 
 impl Base {
@@ -68,6 +74,11 @@ fn keys() -> KeySpace {
 /// Starts a base node connected to the commander's port, with a loopback CAN bus whose
 /// wheel command frames are logged with their arrival time.
 async fn start_base(commander_port: u16, clock: Arc<WallClock>) -> Base {
+    start_base_with_silent(commander_port, clock, &[]).await
+}
+
+/// [`start_base`] with the wheel modules of `silent` (CAN nodes) never answering.
+async fn start_base_with_silent(commander_port: u16, clock: Arc<WallClock>, silent: &[u8]) -> Base {
     let session = zenoh::open(loopback_config(None, &[commander_port]).unwrap())
         .await
         .unwrap();
@@ -85,10 +96,19 @@ async fn start_base(commander_port: u16, clock: Arc<WallClock>) -> Base {
     let batches = Arc::new(Mutex::new(Vec::new()));
     let log = batches.clone();
     let c = clock.clone();
+    let silent = Arc::new(Mutex::new(silent.to_vec()));
+    let quiet = silent.clone();
     tokio::spawn(async move {
         let mut cur: Vec<WheelCommand> = Vec::new();
         let mut t0 = 0;
         while let Some(f) = peer.from_node.recv().await {
+            // Ideal wheel modules answer, so the base hears every wheel it drives.
+            for r in ideal_wheel_replies(&[f]) {
+                let (_, node) = split_id(r.id());
+                if !quiet.lock().unwrap().contains(&node) {
+                    let _ = peer.to_node.send(CanEvent::Frame(r));
+                }
+            }
             if let Ok(AnyFrame::WheelCommand(node, cmd)) = decode_any(&f) {
                 if node.get() == 9 {
                     cur.clear();
@@ -111,6 +131,7 @@ async fn start_base(commander_port: u16, clock: Arc<WallClock>) -> Base {
         trigger,
         batches,
         session,
+        silent,
     }
 }
 
@@ -178,6 +199,38 @@ async fn diag_watch(session: &zenoh::Session) -> Arc<Mutex<Option<Diagnostics>>>
         }
     });
     latest
+}
+
+/// Every base state the base publishes, with its receive time, via a subscriber on `session`.
+async fn state_watch(
+    session: &zenoh::Session,
+    clock: Arc<WallClock>,
+) -> Arc<Mutex<Vec<(u64, BaseState)>>> {
+    let all = Arc::new(Mutex::new(Vec::new()));
+    let a = all.clone();
+    let sub = session
+        .declare_subscriber(keys().base_state())
+        .await
+        .unwrap();
+    tokio::spawn(async move {
+        while let Ok(s) = sub.recv_async().await {
+            if let Ok(m) = codec::decode::<BaseState>(&s.payload().to_bytes()) {
+                a.lock().unwrap().push((clock.now_ns(), m));
+            }
+        }
+    });
+    all
+}
+
+fn counter(d: &Diagnostics, name: &str) -> u64 {
+    d.counters
+        .iter()
+        .find(|c| c.name == name)
+        .map_or(0, |c| c.value)
+}
+
+fn gauge(d: &Diagnostics, name: &str) -> Option<f64> {
+    d.gauges.iter().find(|g| g.name == name).map(|g| g.value)
 }
 
 fn moving(base: &Base) -> bool {
@@ -446,4 +499,123 @@ async fn a_restarted_base_comes_back_stopped() {
     let last = *second.batches().last().unwrap();
     assert_eq!(last.max_speed(), 0.0);
     assert!(last.cmds.iter().all(|c| !c.enable));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn odometry_holds_and_says_stale_when_the_wheel_modules_fall_silent() {
+    let clock = Arc::new(WallClock::new());
+    let port = free_loopback_port().unwrap();
+    let cmdr = commander(port).await;
+    let states = state_watch(&cmdr, clock.clone()).await;
+    let base = start_base(port, clock.clone()).await;
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let guide = guide_at_50hz(cmdr.clone(), clock.clone(), stop.clone(), (0.3, 0.0));
+    wait_until("base moving", Duration::from_secs(5), || moving(&base)).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let tracking = states.lock().unwrap().last().unwrap().1.clone();
+    assert_eq!(tracking.odometry, Some(OdometryStatus::Tracking));
+    assert!(tracking.twist.x_mps > 0.2, "{tracking:?}");
+    // Every module falls silent while the guide keeps commanding 0.3 m/s.
+    *base.silent.lock().unwrap() = vec![9, 10, 11, 12];
+    let t_silent = clock.now_ns();
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    guide.await.unwrap();
+    let after: Vec<(u64, BaseState)> = states
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(t, _)| *t > t_silent)
+        .cloned()
+        .collect();
+    let (t_stale, held) = after
+        .iter()
+        .find(|(_, s)| s.odometry == Some(OdometryStatus::Stale))
+        .cloned()
+        .expect("odometry never said stale");
+    let x_then = after.first().unwrap().1.pose.x_m;
+    println!(
+        "stale reported {} ms after the silence; x {:.4} -> {:.4} m, last {:.4} m",
+        (t_stale - t_silent) / MS,
+        x_then,
+        held.pose.x_m,
+        after.last().unwrap().1.pose.x_m
+    );
+    // Reported within the 50 ms age limit plus two periods and scheduling slack.
+    assert!(
+        t_stale - t_silent < 120 * MS,
+        "{} ms",
+        (t_stale - t_silent) / MS
+    );
+    assert_eq!(held.twist.x_mps, 0.0);
+    // From then on the pose never moves, stale or latched (the wheel fault at 300 ms).
+    for (_, s) in after.iter().filter(|(t, _)| *t >= t_stale) {
+        assert_eq!(s.pose, held.pose, "odometry moved on stale feedback");
+        assert_ne!(s.odometry, Some(OdometryStatus::Tracking));
+    }
+    let last = &after.last().unwrap().1;
+    assert_eq!(
+        last.wheel_fault.map(|f| f.kind),
+        Some(WheelFaultKind::Silent)
+    );
+    // At most the 50 ms age limit plus two periods of 0.3 m/s integrated after the silence.
+    assert!(held.pose.x_m - x_then <= 0.3 * 0.08, "{held:?}");
+    base.trigger.trigger();
+    base.task.await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_base_started_with_a_wheel_module_missing_says_so_and_never_drives() {
+    let clock = Arc::new(WallClock::new());
+    let port = free_loopback_port().unwrap();
+    let cmdr = commander(port).await;
+    let states = state_watch(&cmdr, clock.clone()).await;
+    let diag = diag_watch(&cmdr).await;
+    // Front-right (node 12) is not plugged in; the guide commands from the start.
+    let base = start_base_with_silent(port, clock.clone(), &[12]).await;
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let guide = guide_at_50hz(cmdr.clone(), clock.clone(), stop.clone(), (0.3, 0.0));
+    wait_until(
+        "the missing module reported",
+        Duration::from_secs(5),
+        || {
+            states.lock().unwrap().last().is_some_and(|(_, s)| {
+                s.wheel_fault
+                    == Some(WheelFaultState {
+                        kind: WheelFaultKind::Missing,
+                        can_node: Some(12),
+                    })
+            })
+        },
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    guide.await.unwrap();
+    let batches = base.batches();
+    assert!(batches.len() > 50);
+    assert!(
+        batches.iter().all(|b| b.max_speed() == 0.0),
+        "a wheel was driven with a module missing"
+    );
+    let states = states.lock().unwrap().clone();
+    assert!(states.iter().all(|(_, s)| s.active_source.is_none()));
+    assert!(
+        states
+            .iter()
+            .all(|(_, s)| s.odometry == Some(OdometryStatus::NoFeedback))
+    );
+    wait_until("diagnostics", Duration::from_secs(2), || {
+        diag.lock()
+            .unwrap()
+            .as_ref()
+            .is_some_and(|d| gauge(d, "base.wheel_fault_latched") == Some(1.0))
+    })
+    .await;
+    let d = diag.lock().unwrap().clone().unwrap();
+    assert!(counter(&d, "cmd_vel.ignored_wheels_unheard") > 0);
+    assert!(counter(&d, "cmd_vel.ignored_wheel_fault") > 0);
+    assert_eq!(counter(&d, names::CAN_DEVICE_SILENT), 1);
+    base.trigger.trigger();
+    base.task.await.unwrap();
 }

@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use handguide::base::{BaseNodeConfig, run_base_node};
-use handguide::can_backend::LoopbackBackend;
+use handguide::can_backend::{CanEvent, LoopbackBackend, ideal_wheel_replies};
 use handguide::clock::{Clock, WallClock};
 use handguide::guide::{GuideNodeConfig, run_guide_node};
 use handguide::runtime::{NodeContext, ShutdownTrigger, shutdown_pair};
@@ -351,6 +351,10 @@ async fn start_base(
         let mut cur: Vec<WheelCommand> = Vec::new();
         let mut t0 = 0;
         while let Some(f) = peer.from_node.recv().await {
+            // Ideal wheel modules answer, so the base hears every wheel it drives.
+            for r in ideal_wheel_replies(&[f]) {
+                let _ = peer.to_node.send(CanEvent::Frame(r));
+            }
             if let Ok(AnyFrame::WheelCommand(node, cmd)) = decode_any(&f) {
                 if node.get() == 9 {
                     cur.clear();

@@ -370,6 +370,8 @@ fn base_state(x_m: f64) -> BaseState {
         reorientation_count: 0,
         active_source: None,
         estop_latched: false,
+        odometry: None,
+        wheel_fault: None,
     }
 }
 

@@ -359,6 +359,8 @@ fn state(node: &str, seq: u64) -> Vec<u8> {
         reorientation_count: 0,
         active_source: None,
         estop_latched: false,
+        odometry: None,
+        wheel_fault: None,
     })
     .unwrap()
 }

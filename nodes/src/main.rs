@@ -22,7 +22,8 @@ use clap::{Parser, Subcommand};
 use handguide::arm::{ArmNodeConfig, run_arm_node};
 use handguide::base::{BaseNodeConfig, run_base_node};
 use handguide::can_backend::{
-    AnyCanBackend, CanBackendSpec, LoopbackBackend, SimZenohCanBackend, SocketCanBackend,
+    AnyCanBackend, CanBackendSpec, IdealWheelsBackend, LoopbackBackend, SimZenohCanBackend,
+    SocketCanBackend,
 };
 use handguide::clock::{Clock, ClockKind, WallClock};
 use handguide::guide::{GuideNodeConfig, run_guide_node};
@@ -270,8 +271,12 @@ async fn open_can(
             SimZenohCanBackend::open(session, keys, bus, node.clone(), clock).await?,
         )),
         CanBackendSpec::Loopback => {
-            tracing::warn!("CAN backend `loopback`: frames go nowhere");
+            tracing::warn!("CAN backend `loopback`: frames go nowhere, no device answers");
             AnyCanBackend::Loopback(LoopbackBackend::pair().0)
+        }
+        CanBackendSpec::Ideal => {
+            tracing::warn!("CAN backend `ideal`: emulated wheel modules, no robot");
+            AnyCanBackend::Ideal(IdealWheelsBackend::new())
         }
     })
 }

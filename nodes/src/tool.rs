@@ -279,6 +279,8 @@ async fn watch(a: WatchArgs) -> Result<(), NodeError> {
                         "mode": format!("{:?}", b.mode),
                         "active": b.active_source.map(|c| c.as_str()),
                         "x_m": b.pose.x_m, "y_m": b.pose.y_m, "yaw_rad": b.pose.yaw_rad,
+                        "odometry": b.odometry,
+                        "wheel_fault": b.wheel_fault,
                     })),
                     Err(e) => line(&json!({"kind": "state_bad", "t_ns": t, "error": e.to_string()})),
                 }

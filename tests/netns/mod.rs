@@ -211,14 +211,14 @@ impl Net {
         }
     }
 
-    /// Writes a base node config (wall clock, CAN frames going nowhere, diagnostics every
-    /// 100 ms, the deployed watchdog settings) and returns its path.
+    /// Writes a base node config (wall clock, ideal wheel modules on an in-process bus,
+    /// diagnostics every 100 ms, the deployed watchdog settings) and returns its path.
     pub fn base_config(&self) -> PathBuf {
         let path = self.dir.join("base.toml");
         std::fs::write(
             &path,
             "namespace = \"irl1\"\nnode = \"base\"\nrobot = \"deploy/robots/irl1.toml\"\n\
-             can = \"loopback\"\nzenoh = \"deploy/zenoh/secure/base.json5\"\n\
+             can = \"ideal\"\nzenoh = \"deploy/zenoh/secure/base.json5\"\n\
              clock = \"wall\"\nrate_hz = 100.0\nwatchdog_ms = 100\n\
              stop_ramp_ms = 50\nmax_age_ms = 100\nmax_future_ms = 20\ndiag_period_ms = 100\n",
         )
@@ -235,8 +235,8 @@ impl Net {
             .is_ok_and(|o| !o.stdout.is_empty())
     }
 
-    /// The base node on the base host (wheels on a loopback bus, the secured base config:
-    /// TLS on 7447, deny-by-default ACL), and the watcher on the monitor host (a TLS client
+    /// The base node on the base host (ideal wheel modules on an in-process bus, the secured
+    /// base config: TLS on 7447, deny-by-default ACL), and the watcher on the monitor host (a TLS client
     /// of the base with the CN=monitor certificate) once the base listens and publishes.
     pub fn base_and_watcher(&self) -> (Proc, Proc) {
         let cfg = self.base_config();

@@ -77,9 +77,15 @@ impl ArmNodeConfig {
 
     /// The CAN backend asked for.
     pub fn can_spec(&self) -> Result<CanBackendSpec, NodeError> {
-        self.can
-            .parse()
-            .map_err(|e: crate::can_backend::BadCanSpec| NodeError::Config(format!("`can`: {e}")))
+        match self.can.parse() {
+            Ok(CanBackendSpec::Ideal) => Err(NodeError::Config(
+                "`can`: `ideal` emulates wheel modules only (the base's); an arm needs \
+                 `socketcan:<ifname>`, `sim:<bus>` or `loopback`"
+                    .into(),
+            )),
+            Ok(spec) => Ok(spec),
+            Err(e) => Err(NodeError::Config(format!("`can`: {e}"))),
+        }
     }
 
     /// The core's configuration, validated.
@@ -120,5 +126,27 @@ impl ArmNodeConfig {
             feedback_timeout_ns: timeout_ns,
             arms,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ideal_wheel_bus_is_refused_for_an_arm_by_name() {
+        let c = ArmNodeConfig {
+            can: "ideal".into(),
+            ..ArmNodeConfig::default()
+        };
+        let e = c.can_spec().unwrap_err().to_string();
+        assert!(e.contains("`ideal` emulates wheel modules only"), "{e}");
+        for ok in ["loopback", "sim:torso", "socketcan:can1"] {
+            let c = ArmNodeConfig {
+                can: ok.into(),
+                ..ArmNodeConfig::default()
+            };
+            assert!(c.can_spec().is_ok(), "{ok}");
+        }
     }
 }

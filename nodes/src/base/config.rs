@@ -25,7 +25,7 @@ pub struct BaseNodeConfig {
     pub node: String,
     /// Robot description file; absent: the built-in IRL-1.
     pub robot: Option<PathBuf>,
-    /// CAN backend: `socketcan:<ifname>`, `sim:<bus>` or `loopback`.
+    /// CAN backend: `socketcan:<ifname>`, `sim:<bus>`, `ideal` or `loopback`.
     pub can: String,
     /// Zenoh JSON5 config file (the `--zenoh-config` flag overrides it).
     pub zenoh: Option<PathBuf>,
@@ -45,9 +45,13 @@ pub struct BaseNodeConfig {
     pub max_future_ms: u64,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
-    /// A wheel module silent for longer than this latches a wheel fault, ms (default 300,
-    /// the protocol's heartbeat timeout; 20..=1000).
+    /// A wheel module silent for longer than this latches a wheel fault, as does one never
+    /// heard this long after the start, ms (default 300, the protocol's heartbeat timeout;
+    /// two control periods to 2000).
     pub wheel_timeout_ms: u64,
+    /// Odometry integrates only while every wheel's latest feedback is at most this old, ms
+    /// (default 50; two control periods to `wheel_timeout_ms`).
+    pub odometry_max_age_ms: u64,
 }
 
 impl Default for BaseNodeConfig {
@@ -67,6 +71,7 @@ impl Default for BaseNodeConfig {
             max_future_ms: 20,
             diag_period_ms: 1000,
             wheel_timeout_ms: 300,
+            odometry_max_age_ms: 50,
         }
     }
 }
@@ -160,6 +165,7 @@ impl BaseNodeConfig {
         c.stop_ramp_ns = self.stop_ramp_ms.saturating_mul(MS);
         c.source_timeout_ns = [c.watchdog_ns; 4];
         c.wheel_timeout_ns = self.wheel_timeout_ms.saturating_mul(MS);
+        c.odometry_max_age_ns = self.odometry_max_age_ms.saturating_mul(MS);
         for (name, ms) in &self.source_timeout_ms {
             let s: CmdSource =
                 name.parse()
@@ -216,6 +222,14 @@ mod tests {
             },
             BaseNodeConfig {
                 source_timeout_ms: [("estop".to_string(), 50)].into(),
+                ..base.clone()
+            },
+            BaseNodeConfig {
+                odometry_max_age_ms: 5,
+                ..base.clone()
+            },
+            BaseNodeConfig {
+                odometry_max_age_ms: 400,
                 ..base.clone()
             },
         ] {

@@ -1,7 +1,9 @@
 //! Where a node's CAN frames go: the robot's SocketCAN interface, the simulated bus tunnelled
-//! over Zenoh, or an in-process loopback for tests. The node logic never knows which; the
-//! node config picks one with a string (`socketcan:can0`, `sim:base`, `loopback`).
+//! over Zenoh, an in-process bus of ideal wheel modules, or an in-process loopback for
+//! tests. The node logic never knows which; the node config picks one with a string
+//! (`socketcan:can0`, `sim:base`, `ideal`, `loopback`).
 
+mod ideal;
 mod loopback;
 mod sim_zenoh;
 mod socketcan;
@@ -12,6 +14,7 @@ use std::str::FromStr;
 use handguide_protocol::BusName;
 use handguide_protocol::can::CanFrame;
 
+pub use ideal::{IdealWheelsBackend, ideal_wheel_replies};
 pub use loopback::{LoopbackBackend, LoopbackPeer};
 pub use sim_zenoh::SimZenohCanBackend;
 pub use socketcan::{SocketCanBackend, from_socketcan, to_socketcan};
@@ -57,13 +60,16 @@ pub enum CanBackendSpec {
     SocketCan(String),
     /// `sim:<bus>`: the simulated bus `<bus>` over Zenoh (`<ns>/sim/can/<bus>/...`).
     Sim(BusName),
+    /// `ideal`: an in-process bus of ideal wheel modules (they answer every wheel command
+    /// with feedback measuring exactly what it asked; base node only).
+    Ideal,
     /// `loopback`: an in-process bus with nothing on it (tests supply the peer).
     Loopback,
 }
 
 /// A backend string that is not one of the forms above.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("CAN backend {0:?}: expected `socketcan:<ifname>`, `sim:<bus>` or `loopback`")]
+#[error("CAN backend {0:?}: expected `socketcan:<ifname>`, `sim:<bus>`, `ideal` or `loopback`")]
 pub struct BadCanSpec(pub String);
 
 impl FromStr for CanBackendSpec {
@@ -72,6 +78,7 @@ impl FromStr for CanBackendSpec {
         let bad = || BadCanSpec(s.to_owned());
         match s.split_once(':') {
             None if s == "loopback" => Ok(CanBackendSpec::Loopback),
+            None if s == "ideal" => Ok(CanBackendSpec::Ideal),
             Some(("socketcan", ifname))
                 if !ifname.is_empty()
                     && ifname.len() < 16
@@ -95,11 +102,12 @@ impl std::fmt::Display for CanBackendSpec {
             CanBackendSpec::SocketCan(i) => write!(f, "socketcan:{i}"),
             CanBackendSpec::Sim(b) => write!(f, "sim:{}", b.as_str()),
             CanBackendSpec::Loopback => f.write_str("loopback"),
+            CanBackendSpec::Ideal => f.write_str("ideal"),
         }
     }
 }
 
-/// Any backend, chosen at run time (static dispatch over the three kinds).
+/// Any backend, chosen at run time (static dispatch over the four kinds).
 #[derive(Debug)]
 pub enum AnyCanBackend {
     /// Real bus.
@@ -108,6 +116,8 @@ pub enum AnyCanBackend {
     Sim(Box<SimZenohCanBackend>),
     /// In-process loopback.
     Loopback(LoopbackBackend),
+    /// In-process ideal wheel modules.
+    Ideal(IdealWheelsBackend),
 }
 
 impl CanBackend for AnyCanBackend {
@@ -116,6 +126,7 @@ impl CanBackend for AnyCanBackend {
             AnyCanBackend::SocketCan(b) => b.name(),
             AnyCanBackend::Sim(b) => b.name(),
             AnyCanBackend::Loopback(b) => b.name(),
+            AnyCanBackend::Ideal(b) => b.name(),
         }
     }
 
@@ -124,6 +135,7 @@ impl CanBackend for AnyCanBackend {
             AnyCanBackend::SocketCan(b) => b.send(frames).await,
             AnyCanBackend::Sim(b) => b.send(frames).await,
             AnyCanBackend::Loopback(b) => b.send(frames).await,
+            AnyCanBackend::Ideal(b) => b.send(frames).await,
         }
     }
 
@@ -132,6 +144,7 @@ impl CanBackend for AnyCanBackend {
             AnyCanBackend::SocketCan(b) => b.recv().await,
             AnyCanBackend::Sim(b) => b.recv().await,
             AnyCanBackend::Loopback(b) => b.recv().await,
+            AnyCanBackend::Ideal(b) => b.recv().await,
         }
     }
 
@@ -140,6 +153,7 @@ impl CanBackend for AnyCanBackend {
             AnyCanBackend::SocketCan(b) => b.try_recv(),
             AnyCanBackend::Sim(b) => b.try_recv(),
             AnyCanBackend::Loopback(b) => b.try_recv(),
+            AnyCanBackend::Ideal(b) => b.try_recv(),
         }
     }
 }
@@ -150,7 +164,13 @@ mod tests {
 
     #[test]
     fn specs_parse_and_print() {
-        for s in ["socketcan:can0", "sim:base", "loopback", "socketcan:vcan_1"] {
+        for s in [
+            "socketcan:can0",
+            "sim:base",
+            "loopback",
+            "ideal",
+            "socketcan:vcan_1",
+        ] {
             assert_eq!(s.parse::<CanBackendSpec>().unwrap().to_string(), s);
         }
         for bad in [

@@ -703,6 +703,8 @@ mod tests {
             reorientation_count: 0,
             active_source: None,
             estop_latched: false,
+            odometry: None,
+            wheel_fault: None,
         };
         let t = executed_twist(&g, &state).unwrap();
         assert!(

@@ -251,7 +251,34 @@ fn arbitrary_base_state() -> BaseState {
         reorientation_count: 0,
         active_source: None,
         estop_latched: false,
+        odometry: Some(OdometryStatus::Tracking),
+        wheel_fault: None,
     }
+}
+
+/// A base state from a sender that predates `odometry` and `wheel_fault` (docs/PROTOCOL.md
+/// "Versioning": adding an `Option` field keeps the schema) decodes, the new fields unknown;
+/// a bad node id in a reported wheel fault is refused by name.
+#[test]
+fn base_state_without_the_later_fields_decodes_and_a_bad_fault_node_is_refused() {
+    let mut m: BTreeMap<String, cbor4ii::core::Value> =
+        cbor4ii::serde::from_slice(&encode(&arbitrary_base_state()).unwrap()).unwrap();
+    m.remove("odometry");
+    m.remove("wheel_fault");
+    let old = decode::<BaseState>(&raw(&m)).unwrap();
+    assert_eq!(old.odometry, None);
+    assert_eq!(old.wheel_fault, None);
+
+    let mut bad = arbitrary_base_state();
+    bad.wheel_fault = Some(WheelFaultState {
+        kind: WheelFaultKind::Missing,
+        can_node: Some(0),
+    });
+    let e = decode::<BaseState>(&raw(&bad)).unwrap_err();
+    assert!(
+        matches!(&e, DecodeError::Invalid(v) if v.field() == "wheel_fault.can_node"),
+        "{e:?}"
+    );
 }
 
 #[test]

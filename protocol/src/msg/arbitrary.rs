@@ -158,19 +158,47 @@ pub(crate) fn base_state() -> impl Strategy<Value = BaseState> {
         any::<u32>(),
         proptest::option::of(cmd_source()),
         any::<bool>(),
+        proptest::option::of(proptest::sample::select(vec![
+            OdometryStatus::Tracking,
+            OdometryStatus::Stale,
+            OdometryStatus::NoFeedback,
+        ])),
+        proptest::option::of(wheel_fault()),
     )
         .prop_map(
-            |(header, pose, twist, wheels, mode, count, active, latched)| BaseState {
-                header,
-                pose,
-                twist,
-                wheels,
-                mode,
-                reorientation_count: count,
-                active_source: active,
-                estop_latched: latched,
+            |(header, pose, twist, wheels, mode, count, active, latched, odometry, fault)| {
+                BaseState {
+                    header,
+                    pose,
+                    twist,
+                    wheels,
+                    mode,
+                    reorientation_count: count,
+                    active_source: active,
+                    estop_latched: latched,
+                    odometry,
+                    wheel_fault: fault,
+                }
             },
         )
+}
+
+/// Any valid [`WheelFaultState`].
+fn wheel_fault() -> impl Strategy<Value = WheelFaultState> {
+    prop_oneof![
+        (1u8..=127).prop_map(|n| WheelFaultState {
+            kind: WheelFaultKind::Silent,
+            can_node: Some(n),
+        }),
+        (1u8..=127).prop_map(|n| WheelFaultState {
+            kind: WheelFaultKind::Missing,
+            can_node: Some(n),
+        }),
+        Just(WheelFaultState {
+            kind: WheelFaultKind::BusOff,
+            can_node: None,
+        }),
+    ]
 }
 
 /// Any valid [`EStop`].

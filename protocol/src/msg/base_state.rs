@@ -24,6 +24,56 @@ pub enum SteeringMode {
     EStopped,
 }
 
+/// Whether the base's odometry is being integrated (docs/PROTOCOL.md §4.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OdometryStatus {
+    /// Integrated this step from fresh feedback of every wheel. Wire: `"tracking"`.
+    Tracking,
+    /// Held: some wheel's latest feedback is older than the base's odometry age limit, so
+    /// the pose is frozen at its last integrated value and the twist reads zero.
+    /// Wire: `"stale"`.
+    Stale,
+    /// No complete feedback yet (not every wheel has been heard since the node started):
+    /// the pose is the start pose. Wire: `"no_feedback"`.
+    NoFeedback,
+}
+
+/// What latched the base's wheel-module stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WheelFaultKind {
+    /// A module heard before fell silent for longer than the wheel timeout. Wire: `"silent"`.
+    Silent,
+    /// A module was never heard from within the wheel timeout of the node's start.
+    /// Wire: `"missing"`.
+    Missing,
+    /// The base's own CAN controller went bus-off. Wire: `"bus_off"`.
+    BusOff,
+}
+
+/// A latched wheel-module stop, as the base reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct WheelFaultState {
+    /// What happened.
+    pub kind: WheelFaultKind,
+    /// The module's CAN node id (1..=127), for `silent` and `missing`.
+    pub can_node: Option<u8>,
+}
+
+impl WheelFaultState {
+    /// Checks the node id.
+    pub fn validate(&self) -> Result<(), ValidationError> {
+        match self.can_node {
+            Some(n) if !(1..=127).contains(&n) => Err(ValidationError::Invalid {
+                field: "can_node".into(),
+                reason: format!("{n} is outside 1..=127"),
+            }),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// One steerable, drivable wheel module.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct WheelState {
@@ -71,6 +121,14 @@ pub struct BaseState {
     pub active_source: Option<CmdSource>,
     /// Whether the emergency stop is latched (until an explicit reset).
     pub estop_latched: bool,
+    /// Whether the odometry (`pose`, `twist`) is being integrated. Absent (null) from
+    /// senders that predate the field: then unknown.
+    #[serde(default)]
+    pub odometry: Option<OdometryStatus>,
+    /// The latched wheel-module stop, if any (every command is ignored until an e-stop
+    /// reset clears it).
+    #[serde(default)]
+    pub wheel_fault: Option<WheelFaultState>,
 }
 
 impl Message for BaseState {
@@ -92,6 +150,9 @@ impl Message for BaseState {
         for (i, w) in self.wheels.iter().enumerate() {
             w.validate()
                 .map_err(|e| e.within(&format!("wheels[{i}]")))?;
+        }
+        if let Some(f) = &self.wheel_fault {
+            f.validate().map_err(|e| e.within("wheel_fault"))?;
         }
         Ok(())
     }

@@ -28,7 +28,9 @@ use crate::header::Header;
 use crate::validate::ValidationError;
 
 pub use crate::robot::ArmSide;
-pub use base_state::{BaseState, SteeringMode, WheelState};
+pub use base_state::{
+    BaseState, OdometryStatus, SteeringMode, WheelFaultKind, WheelFaultState, WheelState,
+};
 pub use can_tunnel::{CanFrames, StampedCanFrame};
 pub use cmd_vel::{CmdSource, CmdVel, UnknownSource};
 pub use diag::{Counter, Diagnostics, Gauge};

@@ -6,7 +6,7 @@
 
 use handguide_protocol::can::CanFrame;
 use handguide_protocol::msg::diag::names;
-use handguide_protocol::msg::{BaseState, CmdSource, CmdVel};
+use handguide_protocol::msg::{BaseState, CmdSource, CmdVel, OdometryStatus};
 
 use super::{BaseCore, WheelFault};
 use crate::can::CanEvent;
@@ -111,7 +111,18 @@ impl BaseLoop {
                 CanEvent::Unsupported(_) => self.counters.incr(names::CAN_RX_INVALID),
             }
         }
+        let odometry_before = self.core.odometry_status();
         let out = self.core.step(now_ns);
+        let odometry = self.core.odometry_status();
+        if odometry != odometry_before {
+            match odometry {
+                OdometryStatus::Stale => {
+                    tracing::warn!("wheel feedback stale: odometry held, twist reads zero")
+                }
+                OdometryStatus::Tracking => tracing::info!("odometry tracking"),
+                OdometryStatus::NoFeedback => {}
+            }
+        }
         if out.refused {
             tracing::error!("wheel command refused by the output check; stop sent");
         }
@@ -120,6 +131,11 @@ impl BaseLoop {
                 wheel_node = node.get(),
                 silent_ms = silent_ns / MS,
                 "wheel module silent: all wheels stopped, latched until an e-stop reset"
+            ),
+            Some(WheelFault::Missing { node }) => tracing::error!(
+                wheel_node = node.get(),
+                "wheel module never heard from: the base refuses to drive, latched until an \
+                 e-stop reset with every module heard"
             ),
             Some(WheelFault::BusOff) => tracing::warn!(
                 "base CAN controller bus-off: all wheels stopped, latched until an e-stop reset"

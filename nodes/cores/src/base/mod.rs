@@ -41,12 +41,19 @@
 //!   would drag it), so the stop is immediate, not ramped. Only an e-stop `Reset` clears
 //!   the latch, and only if every watched module has been heard within the timeout (else the
 //!   reset is refused and counted); motion then needs commands stamped after the reset.
-//!   A module never heard at all is not watched (a base on a loopback bus still runs).
+//!   A module never heard from within `wheel_timeout` of the core's first step latches the
+//!   same fault (`Missing`), and until every module has been heard at least once the base
+//!   obeys no command (counted as `cmd_vel.ignored_wheels_unheard`): a base started with a
+//!   device missing says so and never drives the others against it.
 //!   A module that is heard but reports a fault *caused by the host* (`CommandTimeout`,
 //!   `HostSilent`: this host's frames were late, e.g. a stalled process) is sent
 //!   reset-fault + start, at most once a second per module, while no e-stop or wheel fault
 //!   is latched; it then follows the current commands (zero while stopped). Other faults
 //!   are left to the operator.
+//! - **Odometry**: integrated only from fresh feedback: every wheel's latest feedback frame
+//!   must be no older than `odometry_max_age` (50 ms, ten 200 Hz feedback periods). Otherwise
+//!   the pose is held, the measured twist reads zero and the state says `stale`; integration
+//!   resumes from the first step with fresh feedback again, without integrating the gap.
 //! - **Output check**: every wheel command is checked finite and inside the wheel's limits
 //!   before encoding, and encoding refuses what does not fit the frame; on any refusal the
 //!   whole batch is replaced by a stop (zero speed, last sent headings).
@@ -87,6 +94,14 @@ pub const WHEEL_FAULT_RESETS: &str = "base.wheel_fault_resets";
 const RESET_INTERVAL_NS: u64 = 1_000 * MS;
 /// Counter: wheel faults latched (silent module or bus-off).
 pub const WHEEL_FAULTS: &str = "base.wheel_faults";
+/// Default [`BaseCoreConfig::odometry_max_age_ns`]: ten feedback periods of a 200 Hz module.
+pub const DEFAULT_ODOMETRY_MAX_AGE_NS: u64 = 50 * MS;
+/// Counter: commands ignored because some wheel module has not been heard from yet.
+pub const IGNORED_WHEELS_UNHEARD: &str = "cmd_vel.ignored_wheels_unheard";
+/// Counter: steps whose time was earlier than the previous step's.
+pub const CLOCK_BACKWARD: &str = "base.clock_backward";
+/// Counter: steps at which the odometry was held for stale feedback.
+pub const ODOMETRY_STALE_STEPS: &str = "base.odometry_stale_steps";
 /// Counter: e-stop resets refused because a wheel module is still silent.
 pub const WHEEL_FAULT_RESET_REFUSED: &str = "base.wheel_fault_reset_refused";
 
@@ -100,8 +115,34 @@ pub enum WheelFault {
         /// How long it had been silent when noticed.
         silent_ns: u64,
     },
+    /// A wheel module was never heard from within the wheel timeout of the first step.
+    Missing {
+        /// Its CAN node.
+        node: NodeId,
+    },
     /// The base's CAN controller went bus-off.
     BusOff,
+}
+
+impl WheelFault {
+    /// How the base state reports it.
+    pub fn report(&self) -> msg::WheelFaultState {
+        use msg::{WheelFaultKind as K, WheelFaultState as S};
+        match *self {
+            WheelFault::Silent { node, .. } => S {
+                kind: K::Silent,
+                can_node: Some(node.get()),
+            },
+            WheelFault::Missing { node } => S {
+                kind: K::Missing,
+                can_node: Some(node.get()),
+            },
+            WheelFault::BusOff => S {
+                kind: K::BusOff,
+                can_node: None,
+            },
+        }
+    }
 }
 
 /// What the core needs to know, validated.
@@ -119,8 +160,11 @@ pub struct BaseCoreConfig {
     pub limits: TwistLimits,
     /// Steering options.
     pub steering: SteeringConfig,
-    /// A watched wheel module silent for longer than this latches a wheel fault.
+    /// A watched wheel module silent for longer than this latches a wheel fault (as does
+    /// one never heard this long after the first step).
     pub wheel_timeout_ns: u64,
+    /// Odometry integrates only while every wheel's latest feedback is at most this old.
+    pub odometry_max_age_ns: u64,
 }
 
 /// A core configuration that would break a safety bound.
@@ -157,6 +201,7 @@ impl BaseCoreConfig {
             limits,
             steering: SteeringConfig::default(),
             wheel_timeout_ns: handguide_protocol::can::heartbeat::HEARTBEAT_TIMEOUT_NS,
+            odometry_max_age_ns: DEFAULT_ODOMETRY_MAX_AGE_NS,
         })
     }
 
@@ -212,6 +257,17 @@ impl BaseCoreConfig {
                 format!(
                     "{} ms must be in [2 control periods, 2000 ms]",
                     self.wheel_timeout_ns / MS
+                ),
+            ));
+        }
+        if self.odometry_max_age_ns < 2 * self.period_ns
+            || self.odometry_max_age_ns > self.wheel_timeout_ns
+        {
+            return Err(invalid(
+                "odometry_max_age",
+                format!(
+                    "{} ms must be in [2 control periods, wheel_timeout]",
+                    self.odometry_max_age_ns / MS
                 ),
             ));
         }
@@ -283,6 +339,15 @@ pub struct BaseCore {
     last_step_ns: Option<u64>,
     last_sent: [WheelCommand; WHEEL_COUNT],
     feedback: [Option<WheelFeedback>; WHEEL_COUNT],
+    /// A feedback frame arrived since the last step.
+    feedback_new: [bool; WHEEL_COUNT],
+    /// The step at which each wheel's latest feedback was taken in.
+    feedback_at_ns: [Option<u64>; WHEEL_COUNT],
+    /// The step of the last odometry integration (None: start, or after a stale gap).
+    odometry_last_ns: Option<u64>,
+    odometry_status: msg::OdometryStatus,
+    /// The first step (the start of the never-heard grace).
+    start_ns: Option<u64>,
     heard: [bool; WHEEL_COUNT],
     host_fault: [bool; WHEEL_COUNT],
     last_reset_ns: [Option<u64>; WHEEL_COUNT],
@@ -331,6 +396,11 @@ impl BaseCore {
                 enable: true,
             }),
             feedback: [None; WHEEL_COUNT],
+            feedback_new: [false; WHEEL_COUNT],
+            feedback_at_ns: [None; WHEEL_COUNT],
+            odometry_last_ns: None,
+            odometry_status: msg::OdometryStatus::NoFeedback,
+            start_ns: None,
             heard: [false; WHEEL_COUNT],
             host_fault: [false; WHEEL_COUNT],
             last_reset_ns: [None; WHEEL_COUNT],
@@ -364,6 +434,11 @@ impl BaseCore {
         self.estop_latched
     }
 
+    /// Whether the odometry was integrated at the last step.
+    pub fn odometry_status(&self) -> msg::OdometryStatus {
+        self.odometry_status
+    }
+
     /// The latched wheel fault, if any.
     pub fn wheel_fault(&self) -> Option<WheelFault> {
         self.wheel_fault
@@ -379,6 +454,10 @@ impl BaseCore {
         }
         if self.wheel_fault.is_some() {
             self.counters.incr("cmd_vel.ignored_wheel_fault");
+            return;
+        }
+        if !self.every_wheel_heard() {
+            self.counters.incr(IGNORED_WHEELS_UNHEARD);
             return;
         }
         if self
@@ -412,7 +491,7 @@ impl BaseCore {
                 }
                 if self.wheel_fault.is_some() {
                     let now = self.last_step_ns.unwrap_or(0);
-                    if self.silent_wheel(now).is_some() {
+                    if self.unavailable_wheel(now).is_some() {
                         self.counters.incr(WHEEL_FAULT_RESET_REFUSED);
                     } else {
                         self.wheel_fault = None;
@@ -434,6 +513,7 @@ impl BaseCore {
             Ok(AnyFrame::WheelFeedback(node, fb)) => {
                 if let Some(i) = self.wheel_nodes.iter().position(|n| *n == node) {
                     self.feedback[i] = Some(fb);
+                    self.feedback_new[i] = true;
                     self.heard[i] = true;
                 }
             }
@@ -458,14 +538,30 @@ impl BaseCore {
         }
     }
 
-    /// The first watched wheel silent for longer than the timeout at `now_ns`.
-    fn silent_wheel(&self, now_ns: u64) -> Option<(NodeId, u64)> {
+    /// Whether every wheel module has been heard from at least once.
+    fn every_wheel_heard(&self) -> bool {
+        self.last_heard_ns
+            .iter()
+            .zip(&self.heard)
+            .all(|(t, heard)| t.is_some() || *heard)
+    }
+
+    /// The first wheel module unavailable at `now_ns`: heard before and silent for longer
+    /// than the timeout, or never heard this long after the first step.
+    fn unavailable_wheel(&self, now_ns: u64) -> Option<WheelFault> {
+        let timeout = self.config.wheel_timeout_ns;
+        let start = self.start_ns?;
         self.last_heard_ns
             .iter()
             .zip(self.wheel_nodes)
-            .find_map(|(t, node)| {
-                let silent = now_ns.saturating_sub((*t)?);
-                (silent > self.config.wheel_timeout_ns).then_some((node, silent))
+            .find_map(|(t, node)| match t {
+                Some(t) => {
+                    let silent_ns = now_ns.saturating_sub(*t);
+                    (silent_ns > timeout).then_some(WheelFault::Silent { node, silent_ns })
+                }
+                None => {
+                    (now_ns.saturating_sub(start) > timeout).then_some(WheelFault::Missing { node })
+                }
             })
     }
 
@@ -480,11 +576,10 @@ impl BaseCore {
         let fault = if std::mem::take(&mut self.pending_bus_off) {
             Some(WheelFault::BusOff)
         } else {
-            self.silent_wheel(now_ns)
-                .map(|(node, silent_ns)| WheelFault::Silent { node, silent_ns })
+            self.unavailable_wheel(now_ns)
         };
         let fault = fault.filter(|_| self.wheel_fault.is_none())?;
-        if let WheelFault::Silent { .. } = fault {
+        if let WheelFault::Silent { .. } | WheelFault::Missing { .. } = fault {
             self.counters.incr(names::CAN_DEVICE_SILENT);
         }
         self.counters.incr(WHEEL_FAULTS);
@@ -492,6 +587,19 @@ impl BaseCore {
         self.slots = [None; 4];
         self.ramp = None;
         Some(fault)
+    }
+
+    /// The step time went backward (the nodes' clocks never do; defence in depth):
+    /// every command's age is unknown, so every slot is cleared, and the wheels are stopped
+    /// at once (a ramp counted in the old time base could not be trusted to end).
+    fn clock_went_backward(&mut self) {
+        self.counters.incr(CLOCK_BACKWARD);
+        self.slots = [None; 4];
+        self.ramp = None;
+        self.controller.estop();
+        if !self.estop_latched {
+            self.controller.release_estop();
+        }
     }
 
     fn live_source(&self, now_ns: u64) -> Option<(CmdSource, Twist2)> {
@@ -507,12 +615,16 @@ impl BaseCore {
 
     /// One control step at `now_ns`.
     pub fn step(&mut self, now_ns: u64) -> BaseOutput {
+        if self.last_step_ns.is_some_and(|t| now_ns < t) {
+            self.clock_went_backward();
+        }
         let dt_s = match self.last_step_ns {
             Some(t) => (now_ns.saturating_sub(t) as f64 * 1e-9).min(0.1),
             None => self.config.period_ns as f64 * 1e-9,
         };
         self.last_step_ns = Some(now_ns);
-        self.update_odometry(dt_s);
+        self.start_ns.get_or_insert(now_ns);
+        self.update_odometry(now_ns);
         self.sync_headings();
         let new_wheel_fault = self.supervise_wheels(now_ns);
 
@@ -711,13 +823,41 @@ impl BaseCore {
         Some(frames)
     }
 
-    fn update_odometry(&mut self, dt_s: f64) {
+    /// Integrates the odometry over the time since its last integration, from fresh
+    /// feedback only (see the module docs).
+    fn update_odometry(&mut self, now_ns: u64) {
+        for (at, new) in self.feedback_at_ns.iter_mut().zip(&mut self.feedback_new) {
+            if std::mem::take(new) {
+                *at = Some(now_ns);
+            }
+        }
         let Some(fb) = self.full_feedback() else {
+            self.odometry_status = msg::OdometryStatus::NoFeedback;
             return;
         };
+        let max_age = self.config.odometry_max_age_ns;
+        let fresh = self
+            .feedback_at_ns
+            .iter()
+            .all(|t| t.is_some_and(|t| now_ns.saturating_sub(t) <= max_age));
+        if !fresh {
+            self.counters.incr(ODOMETRY_STALE_STEPS);
+            self.odometry_status = msg::OdometryStatus::Stale;
+            self.odometry_last_ns = None;
+            self.twist = Twist2::ZERO;
+            return;
+        }
+        let dt_s = self
+            .odometry_last_ns
+            .map_or(0.0, |t| (now_ns.saturating_sub(t) as f64 * 1e-9).min(0.1));
+        self.odometry_last_ns = Some(now_ns);
         let fb = fb.map(|f| OdomFeedback::new(f.steer_rad, f.drive_mps));
         if let Some(u) = self.odometry.update(&self.geometry, &fb, dt_s) {
             self.twist = u.estimate.twist;
+            self.odometry_status = msg::OdometryStatus::Tracking;
+        } else {
+            self.odometry_status = msg::OdometryStatus::Stale;
+            self.twist = Twist2::ZERO;
         }
     }
 
@@ -797,6 +937,8 @@ impl BaseCore {
                 .unwrap_or(u32::MAX),
             active_source: self.active,
             estop_latched: self.estop_latched,
+            odometry: Some(self.odometry_status),
+            wheel_fault: self.wheel_fault.map(|f| f.report()),
         }
     }
 

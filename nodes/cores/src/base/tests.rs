@@ -50,6 +50,13 @@ fn max_speed(out: &BaseOutput) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// One step with every wheel module heard just before it (feedback, and a heartbeat every
+/// 100 ms): the bus of a base whose modules are all there.
+fn step(c: &mut BaseCore, t: u64) -> BaseOutput {
+    feed_wheels(c, t, &[]);
+    c.step(t)
+}
+
 /// Drives `c` with a command every 20 ms from `t0` for `n` ticks; returns the time.
 fn drive(c: &mut BaseCore, t0: u64, n: u64, x: f64, w: f64) -> u64 {
     let mut t = t0;
@@ -57,7 +64,7 @@ fn drive(c: &mut BaseCore, t0: u64, n: u64, x: f64, w: f64) -> u64 {
         if k % 2 == 0 {
             c.on_cmd(&cmd(CmdSource::Guide, t / P, t, x, w), t);
         }
-        let out = c.step(t);
+        let out = step(c, t);
         assert_safe(c, &out);
         t += P;
     }
@@ -68,7 +75,7 @@ fn drive(c: &mut BaseCore, t0: u64, n: u64, x: f64, w: f64) -> u64 {
 fn starts_stopped_and_never_moves_without_commands() {
     let mut c = core();
     for k in 0..100 {
-        let out = c.step(k * P);
+        let out = step(&mut c, k * P);
         assert_safe(&c, &out);
         assert_eq!(max_speed(&out), 0.0);
         assert_eq!(out.mode, SteeringMode::Stopped);
@@ -88,14 +95,14 @@ fn watchdog_stops_within_the_bound_from_full_speed_at_every_phase() {
     for phase_ms in 0..10u64 {
         let mut c = BaseCore::new(&robot, cfg.clone()).unwrap();
         let t = drive(&mut c, 0, 200, 0.45, 0.3);
-        let out = c.step(t);
+        let out = step(&mut c, t);
         let headings = out.commands.map(|w| w.steer_rad);
         assert!(max_speed(&out) > 0.4, "{out:?}");
         let t_last = t + phase_ms * MS;
         c.on_cmd(&cmd(CmdSource::Guide, 1000, t_last, 0.45, 0.3), t_last);
         let mut now = t + P;
         let zero_at = loop {
-            let out = c.step(now);
+            let out = step(&mut c, now);
             assert_safe(&c, &out);
             assert_eq!(out.commands.map(|w| w.steer_rad), headings, "headings kept");
             if max_speed(&out) == 0.0 {
@@ -111,7 +118,7 @@ fn watchdog_stops_within_the_bound_from_full_speed_at_every_phase() {
         // Stopped afterwards, headings kept, until a fresh command.
         for _ in 0..20 {
             now += P;
-            let out = c.step(now);
+            let out = step(&mut c, now);
             assert_eq!(max_speed(&out), 0.0);
             assert_eq!(out.commands.map(|w| w.steer_rad), headings);
             assert_eq!(out.mode, SteeringMode::Stopped);
@@ -131,7 +138,7 @@ fn a_late_message_cannot_extend_its_own_life() {
     c.on_cmd(&cmd(CmdSource::Guide, 999, t - 90 * MS, 0.3, 0.0), t);
     let mut now = t;
     loop {
-        let out = c.step(now);
+        let out = step(&mut c, now);
         if max_speed(&out) == 0.0 {
             break;
         }
@@ -145,12 +152,13 @@ fn priority_and_per_source_freshness() {
     let mut c = core();
     let mut t = 0;
     for k in 0..50 {
+        feed_wheels(&mut c, t, &[]);
         c.on_cmd(&cmd(CmdSource::Guide, k, t, 0.3, 0.0), t);
         c.on_cmd(&cmd(CmdSource::Scripted, k, t, -0.3, 0.0), t);
         if k < 20 {
             c.on_cmd(&cmd(CmdSource::Teleop, k, t, 0.0, 0.2), t);
         }
-        let out = c.step(t);
+        let out = step(&mut c, t);
         let expect = if k < 20 || t < 20 * P + 100 * MS {
             CmdSource::Teleop
         } else {
@@ -165,9 +173,9 @@ fn priority_and_per_source_freshness() {
 fn estop_latches_and_reset_needs_newer_commands() {
     let mut c = core();
     let mut t = drive(&mut c, 0, 100, 0.3, 0.0);
-    let headings = c.step(t).commands.map(|w| w.steer_rad);
+    let headings = step(&mut c, t).commands.map(|w| w.steer_rad);
     c.on_estop(&estop(EStopAction::Engage, t));
-    let out = c.step(t);
+    let out = step(&mut c, t);
     assert_eq!(max_speed(&out), 0.0, "zero in the same step");
     assert!(out.commands.iter().all(|w| !w.enable));
     assert_eq!(out.mode, SteeringMode::EStopped);
@@ -176,7 +184,7 @@ fn estop_latches_and_reset_needs_newer_commands() {
     for k in 0..100 {
         t += P;
         c.on_cmd(&cmd(CmdSource::Guide, 500 + k, t, 0.3, 0.0), t);
-        let out = c.step(t);
+        let out = step(&mut c, t);
         assert_eq!(max_speed(&out), 0.0);
         assert!(c.state().estop_latched);
     }
@@ -186,12 +194,15 @@ fn estop_latches_and_reset_needs_newer_commands() {
     c.on_cmd(&cmd(CmdSource::Guide, 700, t_reset - MS, 0.3, 0.0), t_reset);
     for _ in 0..10 {
         t += P;
-        let out = c.step(t);
+        let out = step(&mut c, t);
         assert_eq!(max_speed(&out), 0.0);
         assert_eq!(out.mode, SteeringMode::Stopped);
     }
     t = drive(&mut c, t, 20, 0.3, 0.0);
-    assert!(max_speed(&c.step(t)) > 0.0, "fresh commands move it again");
+    assert!(
+        max_speed(&step(&mut c, t)) > 0.0,
+        "fresh commands move it again"
+    );
     assert_eq!(c.counters().get("cmd_vel.older_than_reset"), 1);
 }
 
@@ -206,7 +217,7 @@ fn non_finite_and_huge_commands_never_reach_the_wheels() {
         m.y_mps = wild[((k + 1) % 6) as usize];
         m.yaw_radps = wild[((k + 2) % 6) as usize];
         c.on_cmd(&m, t);
-        let out = c.step(t);
+        let out = step(&mut c, t);
         assert_safe(&c, &out);
         t += P;
     }
@@ -362,12 +373,162 @@ fn a_silent_wheel_module_stops_every_wheel_and_latches_until_a_reset() {
 }
 
 #[test]
-fn bus_off_latches_a_wheel_fault_and_unheard_modules_are_not_watched() {
-    // A core that never hears a wheel (loopback bus) is not stopped by the supervision.
-    let mut quiet = core();
-    let t = drive(&mut quiet, 0, 200, 0.3, 0.0);
-    assert!(max_speed(&quiet.step(t)) > 0.25);
-    assert_eq!(quiet.wheel_fault(), None);
+fn a_wheel_module_never_heard_is_reported_missing_and_the_base_never_drives() {
+    let robot = RobotDescription::irl1();
+    let timeout = BaseCoreConfig::for_robot(&robot).unwrap().wheel_timeout_ns;
+    let missing = robot.base.wheels[3].can_node;
+    let mut c = core();
+    let mut t = 0;
+    // Three modules talk, the fourth never does: fresh commands all along are not obeyed.
+    let fault_at = loop {
+        feed_wheels(&mut c, t, &[missing]);
+        c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
+        let out = c.step(t);
+        assert_safe(&c, &out);
+        assert_eq!(max_speed(&out), 0.0, "t = {} ms", t / MS);
+        assert_eq!(out.active_source, None);
+        if let Some(f) = out.new_wheel_fault {
+            assert_eq!(
+                f,
+                WheelFault::Missing {
+                    node: NodeId::new(missing).unwrap()
+                }
+            );
+            break t;
+        }
+        t += P;
+        assert!(t <= 2 * timeout, "never reported missing");
+    };
+    assert!(fault_at > timeout && fault_at <= timeout + P, "{fault_at}");
+    let state = c.state();
+    assert_eq!(
+        state.wheel_fault,
+        Some(msg::WheelFaultState {
+            kind: msg::WheelFaultKind::Missing,
+            can_node: Some(missing),
+        })
+    );
+    assert!(msg::Message::validate(&state).is_ok());
+    assert_eq!(c.counters().get(names::CAN_DEVICE_SILENT), 1);
+    assert!(c.counters().get(IGNORED_WHEELS_UNHEARD) >= 30);
+    // A reset while it is still missing is refused.
+    c.on_estop(&estop(EStopAction::Reset, t));
+    assert_eq!(c.counters().get(WHEEL_FAULT_RESET_REFUSED), 1);
+    assert!(c.wheel_fault().is_some());
+    // Once it is plugged in and heard, a reset clears the latch and fresh commands drive.
+    t += P;
+    step(&mut c, t);
+    c.on_estop(&estop(EStopAction::Reset, t));
+    assert_eq!(c.wheel_fault(), None);
+    let t = drive(&mut c, t + P, 100, 0.3, 0.0);
+    assert!(max_speed(&step(&mut c, t)) > 0.25);
+    assert_eq!(c.state().wheel_fault, None);
+
+    // A module that is only late (heard within the timeout of the start) is no fault: the
+    // base waits for it, then drives.
+    let mut c = core();
+    let mut t = 0;
+    let mut outs = Vec::new();
+    for _ in 0..100 {
+        let silent: &[u8] = if t < 200 * MS { &[missing] } else { &[] };
+        feed_wheels(&mut c, t, silent);
+        c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
+        outs.push((t, c.step(t)));
+        t += P;
+    }
+    assert!(outs.iter().all(|(_, o)| o.new_wheel_fault.is_none()));
+    assert!(
+        outs.iter()
+            .all(|(t, o)| *t >= 200 * MS || max_speed(o) == 0.0)
+    );
+    assert!(max_speed(&outs.last().unwrap().1) > 0.25);
+}
+
+/// Feedback of every module for a body moving straight ahead at `v_mps` (wheels at 0 rad,
+/// every contact point at `v_mps`), and a heartbeat every 100 ms.
+fn feed_straight(c: &mut BaseCore, t: u64, v_mps: f64) {
+    let robot = RobotDescription::irl1();
+    for w in &robot.base.wheels {
+        let node = NodeId::new(w.can_node).unwrap();
+        let fb = WheelFeedback {
+            steer_rad: 0.0,
+            drive_mps: v_mps,
+            ..WheelFeedback::default()
+        };
+        c.on_can_frame(&fb.encode(node).unwrap());
+        if t.is_multiple_of(100 * MS) {
+            c.on_can_frame(&Heartbeat::default().encode(node).unwrap());
+        }
+    }
+}
+
+#[test]
+fn odometry_integrates_only_fresh_feedback_and_says_when_it_is_held() {
+    use msg::OdometryStatus as S;
+    let v = 0.3;
+    let mut c = core();
+    assert_eq!(c.state().odometry, Some(S::NoFeedback));
+    c.step(0);
+    assert_eq!(c.state().odometry, Some(S::NoFeedback));
+    // 1 s of feedback of a body rolling straight at 0.3 m/s: the pose advances v·t (rigid
+    // motion), integrated from the first step with feedback on.
+    let mut t = P;
+    for _ in 0..100 {
+        feed_straight(&mut c, t, v);
+        c.step(t);
+        assert_eq!(c.state().odometry, Some(S::Tracking));
+        t += P;
+    }
+    let x_fresh = c.state().pose.x_m;
+    assert!((x_fresh - v * 0.99).abs() < 1e-3, "x {x_fresh}");
+    assert!((c.state().twist.x_mps - v).abs() < 1e-3);
+    // The modules fall silent (for less than the wheel timeout): the last feedback still says
+    // 0.3 m/s, but after the age limit the pose holds and the twist reads zero.
+    let max_age = c.config().odometry_max_age_ns;
+    let silent_from = t;
+    let mut held_at = None;
+    for _ in 0..20 {
+        c.step(t);
+        let st = c.state();
+        if st.odometry == Some(S::Stale) && held_at.is_none() {
+            held_at = Some(t);
+            assert_eq!(st.twist.x_mps, 0.0);
+        }
+        t += P;
+    }
+    let held_at = held_at.expect("odometry never held");
+    // The last feedback was taken in at `silent_from - P`; held at the first step past the age.
+    assert!(held_at - (silent_from - P) > max_age && held_at - (silent_from - P) <= max_age + P);
+    let x_held = c.state().pose.x_m;
+    assert!(
+        x_held - x_fresh <= v * (max_age + P) as f64 * 1e-9 + 1e-9,
+        "drifted {} m on stale feedback",
+        x_held - x_fresh
+    );
+    assert_eq!(
+        c.wheel_fault(),
+        None,
+        "silent for less than the wheel timeout"
+    );
+    assert!(c.counters().get(ODOMETRY_STALE_STEPS) > 0);
+    // Feedback returns: tracking again from that step, the silent gap not integrated.
+    for _ in 0..50 {
+        feed_straight(&mut c, t, v);
+        c.step(t);
+        assert_eq!(c.state().odometry, Some(S::Tracking));
+        t += P;
+    }
+    let x_back = c.state().pose.x_m;
+    assert!(
+        (x_back - x_held - v * 0.49).abs() < 1e-3,
+        "{x_back} {x_held}"
+    );
+    let st = c.state();
+    assert!(msg::Message::validate(&st).is_ok());
+}
+
+#[test]
+fn bus_off_latches_a_wheel_fault() {
     // Bus-off of the base's own controller: zero speed at the next step, latched.
     let mut c = core();
     let (t, _) = drive_with_wheels(&mut c, 0, 200, &[]);
@@ -455,7 +616,7 @@ fn run_time_limits_bound_the_wheels_and_never_exceed_the_start_envelope() {
         if k % 2 == 0 {
             c.on_cmd(&cmd(CmdSource::Guide, k, t, 1.0, 0.0), t);
         }
-        let out = c.step(t);
+        let out = step(&mut c, t);
         assert_safe(&c, &out);
         peak = peak.max(max_speed(&out));
         t += P;
@@ -506,7 +667,7 @@ fn a_run_time_watchdog_keeps_the_stop_bound() {
     let last_cmd = t - 2 * P;
     let mut now = t;
     loop {
-        let out = c.step(now);
+        let out = step(&mut c, now);
         if max_speed(&out) == 0.0 {
             break;
         }
@@ -549,7 +710,7 @@ fn a_pure_yaw_command_rotates_on_the_spot_and_a_turn_while_moving_keeps_the_radi
     let mut last = None;
     for k in 0..400u64 {
         c.on_cmd(&cmd(CmdSource::Teleop, k, t, 0.0, 0.3), t);
-        let out = c.step(t);
+        let out = step(&mut c, t);
         assert_safe(&c, &out);
         last = Some(out);
         t += P;
@@ -570,7 +731,7 @@ fn a_pure_yaw_command_rotates_on_the_spot_and_a_turn_while_moving_keeps_the_radi
     let mut last = None;
     for k in 0..400u64 {
         c.on_cmd(&cmd(CmdSource::Guide, k, t, 0.1, 0.5), t);
-        last = Some(c.step(t));
+        last = Some(step(&mut c, t));
         t += P;
     }
     let out = last.unwrap();
@@ -582,4 +743,39 @@ fn a_pure_yaw_command_rotates_on_the_spot_and_a_turn_while_moving_keeps_the_radi
             "contact {p:?} moves {v:?}, the radius-limited turn asks {rigid:?}"
         );
     }
+}
+
+#[test]
+fn a_clock_that_jumps_never_keeps_a_command_alive_and_never_freezes_the_base() {
+    // Backward by 0.5 s at full speed: every command's age is unknown, so zero speed in that
+    // very step (a command received "in the future" would otherwise stay live for 0.6 s).
+    let mut c = core();
+    let t = drive(&mut c, 0, 200, 0.3, 0.0);
+    assert!(max_speed(&step(&mut c, t)) > 0.25);
+    let back = t - 500 * MS;
+    let out = step(&mut c, back);
+    assert_safe(&c, &out);
+    assert_eq!(max_speed(&out), 0.0, "{out:?}");
+    assert_eq!(c.counters().get(CLOCK_BACKWARD), 1);
+    for k in 1..20 {
+        assert_eq!(max_speed(&step(&mut c, back + k * P)), 0.0);
+    }
+    // Commands stamped on the new time base move it again: it is not frozen.
+    let t = drive(&mut c, back + 20 * P, 100, 0.3, 0.0);
+    assert!(max_speed(&step(&mut c, t)) > 0.25);
+
+    // Forward by 1 s: the last command is 1 s old, the watchdog stop runs (ramp from full
+    // speed, zero within the stop ramp), and fresh commands drive again.
+    let fwd = t + 1_000 * MS;
+    let mut now = fwd;
+    while max_speed(&step(&mut c, now)) > 0.0 {
+        now += P;
+        assert!(
+            now - fwd <= c.config().stop_ramp_ns,
+            "no stop after a forward jump"
+        );
+    }
+    assert_eq!(c.counters().get(CLOCK_BACKWARD), 1);
+    let t = drive(&mut c, now + P, 100, 0.3, 0.0);
+    assert!(max_speed(&step(&mut c, t)) > 0.25);
 }
