@@ -232,17 +232,24 @@ impl Participant {
                 self.follower.advance_to(t);
                 return;
             };
-            if !t.is_multiple_of(p) {
+            // The latest step due by `t`. In lockstep it is `t` itself or a step already
+            // taken; when the simulator paces to wall time it may have moved past a step
+            // before this node was ready for it: the step is then taken late, at its own
+            // time, rather than skipped (a skipped step left the node's clock periods behind
+            // its predecessors', whose commands it then refused as future-stamped).
+            let s = t / p * p;
+            if self.acked.is_some_and(|a| a >= s) {
+                // Between steps: nothing of ours is due before the next one.
                 let through = self.done_through(t);
                 self.ack(through);
                 continue;
             }
-            if !self.ready(t) {
+            if !self.ready(s) {
                 return;
             }
             // The clock moves when the node loop takes the step (`Ticker::tick`).
-            self.in_step = Some(t);
-            if self.release.send(t).is_err() {
+            self.in_step = Some(s);
+            if self.release.send(s).is_err() {
                 return;
             }
         }
@@ -593,5 +600,46 @@ mod tests {
         p.on_clock(700 * MS); // the simulator waits and says it again
         p.progress();
         assert_eq!(p.outbox, [700 * MS - 1]);
+    }
+
+    /// Pacing to wall time, the simulator does not wait: tick 701 ms may come before the
+    /// guide has acknowledged 700 ms. The base must still take its 700 ms step when the
+    /// guide's acknowledgement comes (it used to skip it, acknowledging through 709.999 ms,
+    /// and its clock fell periods behind the guide's).
+    #[test]
+    fn a_step_overtaken_by_the_clock_is_taken_late_not_skipped() {
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let mut p = Participant::new("base", &ORDER, SimClockFollower::new(), tx);
+        p.on_register(10 * MS);
+        for n in ORDER {
+            p.on_alive(n, true);
+        }
+        p.on_clock(690 * MS);
+        p.on_ack("arm", 690 * MS);
+        p.on_ack("guide", 700 * MS - 1);
+        p.progress();
+        assert_eq!(rx.try_recv().unwrap(), 690 * MS);
+        p.on_done(690 * MS);
+        p.outbox.clear();
+        p.on_clock(700 * MS);
+        p.on_ack("arm", 700 * MS);
+        p.progress();
+        assert!(rx.try_recv().is_err(), "the guide has not done 700 ms yet");
+        p.on_clock(701 * MS);
+        p.progress();
+        assert!(rx.try_recv().is_err());
+        assert!(
+            p.outbox.is_empty(),
+            "acknowledged past a step it did not take"
+        );
+        p.on_ack("guide", 710 * MS - 1);
+        p.progress();
+        assert_eq!(
+            rx.try_recv().unwrap(),
+            700 * MS,
+            "the late step, at its own time"
+        );
+        p.on_done(700 * MS);
+        assert_eq!(p.outbox, [710 * MS - 1]);
     }
 }
