@@ -6,6 +6,7 @@
 
 #![allow(clippy::unwrap_used)]
 
+use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -79,6 +80,18 @@ async fn start_base(commander_port: u16, clock: Arc<WallClock>) -> Base {
 
 /// [`start_base`] with the wheel modules of `silent` (CAN nodes) never answering.
 async fn start_base_with_silent(commander_port: u16, clock: Arc<WallClock>, silent: &[u8]) -> Base {
+    let node_clock: Arc<dyn Clock> = clock.clone();
+    start_base_on(commander_port, clock, node_clock, silent).await
+}
+
+/// [`start_base_with_silent`] with the node reading `node_clock` (the frames are still
+/// timed with `clock`).
+async fn start_base_on(
+    commander_port: u16,
+    clock: Arc<WallClock>,
+    node_clock: Arc<dyn Clock>,
+    silent: &[u8],
+) -> Base {
     let session = zenoh::open(loopback_config(None, &[commander_port]).unwrap())
         .await
         .unwrap();
@@ -90,7 +103,7 @@ async fn start_base_with_silent(commander_port: u16, clock: Arc<WallClock>, sile
     let (can, mut peer) = LoopbackBackend::pair();
     let (trigger, shutdown) = shutdown_pair();
     let ctx = NodeContext {
-        clock: clock.clone(),
+        clock: node_clock,
         shutdown,
     };
     let batches = Arc::new(Mutex::new(Vec::new()));
@@ -149,6 +162,19 @@ fn guide_at_50hz(
     stop: Arc<std::sync::atomic::AtomicBool>,
     twist: (f64, f64),
 ) -> JoinHandle<u64> {
+    let offset = Arc::new(AtomicI64::new(0));
+    guide_at_50hz_offset(session, clock, stop, twist, offset)
+}
+
+/// [`guide_at_50hz`] from a commander whose clock is `offset` ns off the true time (set at
+/// any moment: a clock step, or drift).
+fn guide_at_50hz_offset(
+    session: zenoh::Session,
+    clock: Arc<WallClock>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    twist: (f64, f64),
+    offset: Arc<AtomicI64>,
+) -> JoinHandle<u64> {
     tokio::spawn(async move {
         let publisher = session
             .declare_publisher(keys().cmd_vel(CmdSource::Guide))
@@ -159,7 +185,9 @@ fn guide_at_50hz(
         let mut tick = tokio::time::interval(Duration::from_millis(20));
         while !stop.load(std::sync::atomic::Ordering::SeqCst) {
             tick.tick().await;
-            let now = clock.now_ns();
+            let now = clock
+                .now_ns()
+                .saturating_add_signed(offset.load(Ordering::SeqCst));
             let cmd = CmdVel {
                 header: Header::new(NodeName::new("guide").unwrap(), seq, now),
                 source: CmdSource::Guide,
@@ -618,4 +646,178 @@ async fn a_base_started_with_a_wheel_module_missing_says_so_and_never_drives() {
     assert_eq!(counter(&d, names::CAN_DEVICE_SILENT), 1);
     base.trigger.trigger();
     base.task.await.unwrap();
+}
+
+/// A node clock a test can step (forward or backward) or leave alone: true time + offset.
+#[derive(Debug)]
+struct SteppedClock {
+    wall: Arc<WallClock>,
+    offset_ns: AtomicI64,
+}
+
+impl Clock for SteppedClock {
+    fn now_ns(&self) -> u64 {
+        self.wall
+            .now_ns()
+            .saturating_add_signed(self.offset_ns.load(Ordering::SeqCst))
+    }
+}
+
+/// The first batch at zero speed after `t_ns`, and how long after it.
+fn stopped_after(base: &Base, t_ns: u64) -> Option<u64> {
+    base.since(t_ns)
+        .iter()
+        .find(|b| b.max_speed() == 0.0)
+        .map(|b| b.t_ns - t_ns)
+}
+
+/// Clock trouble on the commander's side: its clock steps forward 1 s, back to true, back
+/// 1 s, then drifts (10 % fast). Whatever it does, the base never acts on a command outside
+/// its freshness window (stale or future), stops within 200 ms of the last one inside it,
+/// keeps running at its rate (never frozen), and moves again on fresh commands.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_commander_whose_clock_steps_or_drifts_never_moves_the_base_on_bad_stamps() {
+    let clock = Arc::new(WallClock::new());
+    let port = free_loopback_port().unwrap();
+    let cmdr = commander(port).await;
+    let states = state_watch(&cmdr, clock.clone()).await;
+    let diag = diag_watch(&cmdr).await;
+    let base = start_base(port, clock.clone()).await;
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let offset = Arc::new(AtomicI64::new(0));
+    let guide = guide_at_50hz_offset(
+        cmdr.clone(),
+        clock.clone(),
+        stop.clone(),
+        (0.3, 0.0),
+        offset.clone(),
+    );
+    let ms = |v: i64| v * MS as i64;
+    for (what, step_ns) in [("forward", ms(1_000)), ("backward", ms(-1_000))] {
+        wait_until("base moving", Duration::from_secs(5), || moving(&base)).await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let t_jump = clock.now_ns();
+        offset.store(step_ns, Ordering::SeqCst);
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        let stop_ns = stopped_after(&base, t_jump).expect("never stopped");
+        // The last good command was sent at most 20 ms before the jump.
+        println!(
+            "commander clock stepped {what}: zero speed {} ms after",
+            stop_ns / MS
+        );
+        assert!(stop_ns <= 180 * MS, "{what}: {} ms", stop_ns / MS);
+        let after = base.since(t_jump + stop_ns);
+        assert!(
+            after.iter().all(|b| b.max_speed() == 0.0),
+            "{what}: moved again"
+        );
+        // Not frozen: the base kept publishing its state at ~100 Hz all along.
+        let n = states
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(t, _)| *t > t_jump)
+            .count();
+        assert!(n >= 45, "{what}: {n} states in 600 ms");
+        offset.store(0, Ordering::SeqCst);
+    }
+    // Drift: 10 % fast from now on; accepted while the offset is inside the 20 ms future
+    // allowance (~200 ms), refused after.
+    wait_until("base moving", Duration::from_secs(5), || moving(&base)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t_drift = clock.now_ns();
+    let drifting = {
+        let (o, c, stop) = (offset.clone(), clock.clone(), stop.clone());
+        tokio::spawn(async move {
+            while !stop.load(Ordering::SeqCst) {
+                let elapsed = c.now_ns().saturating_sub(t_drift) as i64;
+                o.store(elapsed / 10, Ordering::SeqCst);
+                tokio::time::sleep(Duration::from_millis(2)).await;
+            }
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(900)).await;
+    let stop_ns = stopped_after(&base, t_drift).expect("never stopped on drift");
+    println!(
+        "commander clock drifting 10 %: zero speed {} ms after the drift began",
+        stop_ns / MS
+    );
+    // Refused from ~200 ms on (20 ms allowance / 10 %), zero ≤ 160 ms after that.
+    assert!(stop_ns <= 400 * MS, "{} ms", stop_ns / MS);
+    assert!(
+        stop_ns >= 150 * MS,
+        "refused too early: {} ms",
+        stop_ns / MS
+    );
+    stop.store(true, Ordering::SeqCst);
+    guide.await.unwrap();
+    drifting.await.unwrap();
+    wait_until("diagnostics", Duration::from_secs(2), || {
+        diag.lock()
+            .unwrap()
+            .as_ref()
+            .is_some_and(|d| counter(d, names::RX_FUTURE) > 0 && counter(d, names::RX_STALE) > 0)
+    })
+    .await;
+    let d = diag.lock().unwrap().clone().unwrap();
+    println!(
+        "rx.future {}, rx.stale {}, rx.accepted {}",
+        counter(&d, names::RX_FUTURE),
+        counter(&d, names::RX_STALE),
+        counter(&d, "rx.accepted")
+    );
+    base.trigger.trigger();
+    base.task.await.unwrap();
+}
+
+/// Clock trouble on the base's own side: its clock steps forward 1 s (every command now
+/// looks 1 s old) or backward 1 s (from the future, and its own step time goes back). It
+/// stops within 200 ms either way, never acts on the commands it now sees as stale or
+/// future, and keeps stepping.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_base_whose_own_clock_steps_stops_and_keeps_running() {
+    for (what, step_ns) in [
+        ("forward", 1_000 * MS as i64),
+        ("backward", -1_000 * MS as i64),
+    ] {
+        let clock = Arc::new(WallClock::new());
+        let node_clock = Arc::new(SteppedClock {
+            wall: clock.clone(),
+            offset_ns: AtomicI64::new(0),
+        });
+        let port = free_loopback_port().unwrap();
+        let cmdr = commander(port).await;
+        let states = state_watch(&cmdr, clock.clone()).await;
+        let base = start_base_on(port, clock.clone(), node_clock.clone(), &[]).await;
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let guide = guide_at_50hz(cmdr.clone(), clock.clone(), stop.clone(), (0.3, 0.0));
+        wait_until("base moving", Duration::from_secs(5), || moving(&base)).await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let t_jump = clock.now_ns();
+        node_clock.offset_ns.store(step_ns, Ordering::SeqCst);
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        stop.store(true, Ordering::SeqCst);
+        guide.await.unwrap();
+        let stop_ns = stopped_after(&base, t_jump).expect("never stopped");
+        println!(
+            "base clock stepped {what}: zero speed {} ms after",
+            stop_ns / MS
+        );
+        assert!(stop_ns <= 180 * MS, "{what}: {} ms", stop_ns / MS);
+        assert!(
+            base.since(t_jump + stop_ns)
+                .iter()
+                .all(|b| b.max_speed() == 0.0),
+            "{what}: moved again on commands outside its window"
+        );
+        let n = states
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(t, _)| *t > t_jump)
+            .count();
+        assert!(n >= 45, "{what}: {n} states in 600 ms");
+        base.trigger.trigger();
+        base.task.await.unwrap();
+    }
 }

@@ -159,3 +159,120 @@ fn a_plain_run_prints_the_result_alone_on_stdout() {
     assert_result_only(&stdout);
     assert!(stderr.contains("sim node running"), "{stderr}");
 }
+
+/// The latest diagnostics of each node of `nodes`, decoded, by node name.
+type LatestDiag =
+    std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, serde_json::Value>>>;
+
+fn diag_counter(d: &serde_json::Value, name: &str) -> u64 {
+    d["counters"]
+        .as_array()
+        .and_then(|cs| cs.iter().find(|c| c["name"] == name))
+        .and_then(|c| c["value"].as_u64())
+        .unwrap_or(0)
+}
+
+/// `handguide sim --realtime` on the doorway for a minute of wall time: the nodes follow
+/// the simulator's clock, and no node refuses a message as future-stamped or stale (they
+/// used to: the base's clock fell periods behind the guide's, so it refused about 40 % of
+/// the guide's commands as from the future; docs/NODES.md, "Realtime").
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_realtime_minute_refuses_no_message_as_future_or_stale() {
+    use handguide_protocol::codec;
+    use handguide_protocol::msg::Diagnostics;
+
+    let dir = support::scratch("realtime-minute");
+    // The doorway walk, held for 60 s of simulated (here: wall) time whatever it reaches.
+    let text = std::fs::read_to_string(support::root().join("sim/scenarios/doorway.toml"))
+        .unwrap()
+        .replace("duration_s = 180.0", "duration_s = 60.0")
+        .replace(
+            "[end]\noperator_finished = true\nin_region = \"return_goal\"\nafter_visiting = [\"goal\"]\n",
+            "",
+        );
+    assert!(
+        !text.contains("[end]"),
+        "the doorway scenario's end changed: update this test"
+    );
+    let scenario = dir.join("doorway-minute.toml");
+    std::fs::write(&scenario, text).unwrap();
+    let summary = dir.join("summary.json");
+    let port = handguide::zenoh_config::free_loopback_port().unwrap();
+    let err = std::fs::File::create(dir.join("stderr.log")).unwrap();
+    let mut child = Command::new(support::bin())
+        .args(["sim", "--realtime", "--scenario"])
+        .arg(&scenario)
+        .arg("--summary")
+        .arg(&summary)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .current_dir(support::root())
+        .env("RUST_LOG", "info")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(err)
+        .spawn()
+        .unwrap();
+    let session = loop {
+        let cfg = handguide::zenoh_config::loopback_config(None, &[port]).unwrap();
+        if let Ok(s) = zenoh::open(cfg).await {
+            break s;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "exited early");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let latest: LatestDiag = Default::default();
+    let l = latest.clone();
+    let sub = session.declare_subscriber("irl1/diag/*").await.unwrap();
+    tokio::spawn(async move {
+        while let Ok(s) = sub.recv_async().await {
+            if let Ok(d) = codec::decode::<Diagnostics>(&s.payload().to_bytes()) {
+                let name = d.header.source.as_str().to_owned();
+                l.lock()
+                    .unwrap()
+                    .insert(name, serde_json::to_value(&d).unwrap());
+            }
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(150);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "the realtime minute did not end");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap();
+    assert!(status.success(), "{status:?}\n{log}");
+    let s = support::read_summary(&summary);
+    let t = s["duration_s"].as_f64().unwrap();
+    assert!((t - 60.0).abs() < 0.5, "ran {t} s");
+    assert!(
+        s["path_length_m"].as_f64().unwrap() > 3.0,
+        "the robot hardly moved: {s}"
+    );
+    let latest = latest.lock().unwrap().clone();
+    for node in ["base", "guide", "arm"] {
+        let d = latest
+            .get(node)
+            .unwrap_or_else(|| panic!("no diagnostics from {node}"));
+        let (future, stale) = (diag_counter(d, "rx.future"), diag_counter(d, "rx.stale"));
+        let stale_topics: u64 = d["counters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| {
+                let n = c["name"].as_str().unwrap_or("");
+                n.ends_with("rx.future") || n.ends_with("rx.stale")
+            })
+            .map(|c| c["value"].as_u64().unwrap_or(0))
+            .sum();
+        println!(
+            "{node}: rx.accepted {}, rx.future {future}, rx.stale {stale}, per-topic {stale_topics}",
+            diag_counter(d, "rx.accepted")
+        );
+        assert_eq!(stale_topics, 0, "{node} refused messages by freshness: {d}");
+    }
+    // The base obeyed the guide at its 100 Hz rate all along (~59 s of diagnostics).
+    let accepted = diag_counter(&latest["base"], "rx.accepted");
+    assert!(accepted > 5_000, "base accepted only {accepted} commands");
+}

@@ -31,7 +31,10 @@
 //!   needs its successors' acknowledgements of the previous tick to step.
 //!
 //! The same clock works when the simulator paces to wall time (`--realtime`): it simply
-//! does not wait for the acknowledgements.
+//! does not wait for the acknowledgements. The clock may then overtake a step before the
+//! node could take it; the node takes it late, at its own time (never skips it), and takes
+//! the latest step its predecessors have covered, not the latest the clock has reached
+//! (docs/NODES.md, "Running the simulation": both rules were once wrong).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
@@ -197,6 +200,16 @@ impl Participant {
         }
     }
 
+    /// The latest instant every live predecessor has acknowledged (`u64::MAX` with none);
+    /// `None` while one has acknowledged nothing yet.
+    fn predecessors_covered(&self) -> Option<u64> {
+        let mine = self.position(&self.me)?;
+        self.order[..mine]
+            .iter()
+            .filter(|p| self.alive.contains(*p))
+            .try_fold(u64::MAX, |m, p| self.acks.get(p).map(|a| m.min(*a)))
+    }
+
     fn ready(&self, t: u64) -> bool {
         let mine = self.position(&self.me);
         self.order.iter().enumerate().all(|(i, p)| {
@@ -233,18 +246,26 @@ impl Participant {
                 return;
             };
             // The latest step due by `t`. In lockstep it is `t` itself or a step already
-            // taken; when the simulator paces to wall time it may have moved past a step
-            // before this node was ready for it: the step is then taken late, at its own
-            // time, rather than skipped (a skipped step left the node's clock periods behind
-            // its predecessors', whose commands it then refused as future-stamped).
-            let s = t / p * p;
-            if self.acked.is_some_and(|a| a >= s) {
+            // taken.
+            let due = t / p * p;
+            if self.acked.is_some_and(|a| a >= due) {
                 // Between steps: nothing of ours is due before the next one.
                 let through = self.done_through(t);
                 self.ack(through);
                 continue;
             }
-            if !self.ready(s) {
+            // When the simulator paces to wall time it does not wait: the clock may be past
+            // a step before this node could take it. The step is then taken late, not
+            // skipped (a skipped step left the node's clock periods behind its
+            // predecessors', whose commands it then refused as future-stamped), and it is
+            // the latest step the predecessors have covered, not the latest the clock has
+            // reached (which the predecessors, waiting for this node's acknowledgement of
+            // its previous step, may never reach first). In lockstep both are `t`.
+            let Some(covered) = self.predecessors_covered() else {
+                return;
+            };
+            let s = due.min(covered / p * p);
+            if self.acked.is_some_and(|a| a >= s) || !self.ready(s) {
                 return;
             }
             // The clock moves when the node loop takes the step (`Ticker::tick`).
@@ -641,5 +662,82 @@ mod tests {
         );
         p.on_done(700 * MS);
         assert_eq!(p.outbox, [710 * MS - 1]);
+    }
+
+    /// The four nodes of the stack with the simulator pacing to wall time: a clock tick every
+    /// 1 ms that nobody waits for, every acknowledgement arriving `delay_ms` ticks after it
+    /// was put. Returns the steps each node took in 2 s and how far each node's
+    /// acknowledgements are behind the clock at the end.
+    fn realtime(delay_ms: u64) -> ([usize; 4], [u64; 4]) {
+        let order = ["arm", "teleop", "guide", "base"];
+        let periods = [MS, 20 * MS, 10 * MS, 10 * MS];
+        let mut nodes: Vec<(Participant, mpsc::UnboundedReceiver<u64>)> = order
+            .iter()
+            .zip(periods)
+            .map(|(n, period)| {
+                let (tx, rx) = mpsc::unbounded_channel();
+                let mut p = Participant::new(n, &order, SimClockFollower::new(), tx);
+                p.on_register(period);
+                for m in order {
+                    p.on_alive(m, true);
+                }
+                (p, rx)
+            })
+            .collect();
+        let mut steps = [0; 4];
+        let mut in_flight: Vec<(u64, usize, u64)> = Vec::new();
+        let end_ms = 2000;
+        for k in 0..end_ms {
+            let (due, later) = in_flight.into_iter().partition(|(at, _, _)| *at <= k);
+            in_flight = later;
+            let due: Vec<(u64, usize, u64)> = due;
+            for (_, from, a) in due {
+                for (j, (p, _)) in nodes.iter_mut().enumerate() {
+                    if j != from {
+                        p.on_ack(order[from], a);
+                    }
+                }
+            }
+            for (i, (p, rx)) in nodes.iter_mut().enumerate() {
+                p.on_clock(k * MS);
+                p.progress();
+                while let Ok(t) = rx.try_recv() {
+                    steps[i] += 1;
+                    p.on_done(t);
+                    p.progress();
+                }
+                for a in std::mem::take(&mut p.outbox) {
+                    in_flight.push((k + delay_ms, i, a));
+                }
+            }
+        }
+        let lag = std::array::from_fn(|i| {
+            ((end_ms - 1) * MS).saturating_sub(nodes[i].0.acked.unwrap_or(0))
+        });
+        (steps, lag)
+    }
+
+    /// Realtime pacing with slow links (3 ms per acknowledgement): every 10 and 20 ms node
+    /// keeps (almost) every step, and nobody is left behind. The earlier rule skipped the
+    /// steps the clock overtook, and a late step at the clock's latest time deadlocked
+    /// (the base waited for the guide to reach it, the arm for the base's previous step).
+    #[test]
+    fn realtime_pacing_keeps_the_slower_nodes_steps_and_never_deadlocks() {
+        for delay_ms in [0, 1, 3, 5] {
+            let (steps, lag) = realtime(delay_ms);
+            println!("ack delay {delay_ms} ms: steps {steps:?}, lag {lag:?} ns");
+            assert!(steps[1] >= 70, "teleop {steps:?} at {delay_ms} ms");
+            assert!(
+                steps[2] >= 120 && steps[3] >= 120,
+                "{steps:?} at {delay_ms} ms"
+            );
+            if delay_ms <= 3 {
+                assert!(
+                    steps[2] >= 195 && steps[3] >= 195,
+                    "{steps:?} at {delay_ms} ms"
+                );
+            }
+            assert!(lag.iter().all(|l| *l < 60 * MS), "left behind: {lag:?}");
+        }
     }
 }
