@@ -31,14 +31,13 @@ use serde_json::json;
 use zenoh::Session;
 use zenoh::qos::CongestionControl;
 
-/// Commands each publisher sends.
+/// Commands each publisher sends; an authorised one gets every one through. (Not always:
+/// when this test was written, 1 or 2 of 20 were lost in about one run in four, each time
+/// with one `TX task failed: handshake not complete` in zenoh's transport log: the TLS
+/// link's reader and writer raced on one rustls connection and the transport closed,
+/// zenoh#2557. The vendored zenoh-link-tls fix, third_party/zenoh-link-tls/PATCH.md, ended
+/// it; docs/DEPLOYMENT.md.)
 const N: usize = 20;
-/// The least an authorised publisher must get through of its `N`. Not `N`: on this
-/// 2-CPU machine, loaded by parallel builds, Zenoh 1.10 was seen to lose 1 or 2 of 20
-/// messages in about one full run in ten (reliable TLS links, blocking congestion control,
-/// publisher matched; the message never reaches the receiver's ACL check). Refused traffic
-/// must still be exactly 0, which is the property under test. See docs/DEPLOYMENT.md.
-const MIN_OK: usize = N - N / 10;
 /// Time between two commands.
 const PERIOD: Duration = Duration::from_millis(10);
 /// Longest wait for a connection, a subscriber match or a positive count.
@@ -372,12 +371,9 @@ fn now_ns() -> u64 {
         .as_nanos() as u64
 }
 
-/// Waits (bounded) until `count` reaches `N`, giving up a second after it reached
-/// [`MIN_OK`]; returns the count.
+/// Waits (bounded) until `count` reaches [`N`]; returns the count.
 async fn arrived(count: impl Fn() -> usize) -> usize {
-    if wait_for(WAIT, async || count() >= MIN_OK).await {
-        wait_for(Duration::from_secs(1), async || count() >= N).await;
-    }
+    wait_for(WAIT, async || count() >= N).await;
     count()
 }
 
@@ -444,7 +440,7 @@ async fn torso_control(base: &Base, node: &str) -> Session {
     assert!(send_cmds(&torso, &guide, node, CmdSource::Guide).await);
     let got = arrived(|| base.count(&guide, node)).await;
     assert!(
-        (MIN_OK..=N).contains(&got),
+        got == N,
         "control: base received {got} of {N} torso guide commands: {:?}",
         base.seqs(&guide, node)
     );
@@ -511,7 +507,7 @@ async fn torso_identity_commands_reach_the_base() {
     let got = base.count(&guide, "guide");
     let forged = *base.state_in.lock().unwrap();
     println!("torso: {got}/{N} guide commands received, {forged}/{N} forged base states");
-    assert!((MIN_OK..=N).contains(&got));
+    assert_eq!(got, N);
     assert_eq!(base.count_source("<undecodable>"), 0);
     assert_eq!(forged, 0);
     torso.close().await.unwrap();
@@ -661,7 +657,7 @@ async fn monitor_identity_may_watch_but_not_command() {
         "the base accepted a base state from CN=monitor"
     );
     assert!(
-        seen.iter().all(|n| (MIN_OK..=N).contains(n)),
+        seen.iter().all(|n| *n == N),
         "the monitors saw {seen:?} of {N} base states"
     );
     torso.close().await.unwrap();
@@ -718,7 +714,7 @@ async fn teleop_identity_commands_teleop_only() {
         counts[0], counts[2], counts[1], counts[3]
     );
     assert!(
-        (MIN_OK..=N).contains(&counts[0]) && (MIN_OK..=N).contains(&counts[2]),
+        counts[0] == N && counts[2] == N,
         "teleop commands received: {:?} (bare) {:?} (deployed)",
         base.seqs(&teleop_key, "teleop"),
         base.seqs(&teleop_key, "teleop2")
