@@ -593,7 +593,7 @@ async fn odometry_holds_and_says_stale_when_the_wheel_modules_fall_silent() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn a_base_started_with_a_wheel_module_missing_says_so_and_never_drives() {
+async fn a_base_started_with_a_wheel_module_missing_says_so_and_drives_only_once_it_is_heard() {
     let clock = Arc::new(WallClock::new());
     let port = free_loopback_port().unwrap();
     let cmdr = commander(port).await;
@@ -637,13 +637,29 @@ async fn a_base_started_with_a_wheel_module_missing_says_so_and_never_drives() {
         diag.lock()
             .unwrap()
             .as_ref()
-            .is_some_and(|d| gauge(d, "base.wheel_fault_latched") == Some(1.0))
+            .is_some_and(|d| gauge(d, "base.wheel_missing") == Some(1.0))
     })
     .await;
     let d = diag.lock().unwrap().clone().unwrap();
     assert!(counter(&d, "cmd_vel.ignored_wheels_unheard") > 0);
-    assert!(counter(&d, "cmd_vel.ignored_wheel_fault") > 0);
-    assert_eq!(counter(&d, names::CAN_DEVICE_SILENT), 1);
+    assert_eq!(counter(&d, "base.wheel_missing"), 1);
+    assert_eq!(
+        gauge(&d, "base.wheel_fault_latched"),
+        Some(0.0),
+        "reported, not latched"
+    );
+    // Plugged in: the report clears and the guide's fresh commands drive the base.
+    base.silent.lock().unwrap().clear();
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let guide = guide_at_50hz(cmdr.clone(), clock.clone(), stop.clone(), (0.3, 0.0));
+    wait_until(
+        "moving once every module is heard",
+        Duration::from_secs(5),
+        || moving(&base),
+    )
+    .await;
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    guide.await.unwrap();
     base.trigger.trigger();
     base.task.await.unwrap();
 }

@@ -150,6 +150,10 @@ pub async fn run_base_node<B: CanBackend>(
                         "base.wheel_fault_latched",
                         f64::from(u8::from(base.core().wheel_fault().is_some())),
                     ));
+                    g.push((
+                        "base.wheel_missing",
+                        f64::from(u8::from(base.core().wheel_missing().is_some())),
+                    ));
                     shell.publish_diag(&counters(&base), &g, now).await;
                 }
             }

@@ -45,8 +45,8 @@ pub enum OdometryStatus {
 pub enum WheelFaultKind {
     /// A module heard before fell silent for longer than the wheel timeout. Wire: `"silent"`.
     Silent,
-    /// A module was never heard from within the wheel timeout of the node's start.
-    /// Wire: `"missing"`.
+    /// A module was never heard from within the wheel timeout of the node's start (not
+    /// latched: it clears when the module is heard). Wire: `"missing"`.
     Missing,
     /// The base's own CAN controller went bus-off. Wire: `"bus_off"`.
     BusOff,
@@ -125,8 +125,9 @@ pub struct BaseState {
     /// senders that predate the field: then unknown.
     #[serde(default)]
     pub odometry: Option<OdometryStatus>,
-    /// The latched wheel-module stop, if any (every command is ignored until an e-stop
-    /// reset clears it).
+    /// The latched wheel-module stop (every command is ignored until an e-stop reset clears
+    /// it), or a module never heard since the start (nothing is driven until it is heard;
+    /// not latched), if any.
     #[serde(default)]
     pub wheel_fault: Option<WheelFaultState>,
 }

@@ -134,8 +134,8 @@ impl BaseLoop {
             ),
             Some(WheelFault::Missing { node }) => tracing::error!(
                 wheel_node = node.get(),
-                "wheel module never heard from: the base refuses to drive, latched until an \
-                 e-stop reset with every module heard"
+                "wheel module never heard from: the base drives nothing until every module \
+                 has been heard"
             ),
             Some(WheelFault::BusOff) => tracing::warn!(
                 "base CAN controller bus-off: all wheels stopped, latched until an e-stop reset"

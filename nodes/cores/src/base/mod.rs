@@ -41,10 +41,13 @@
 //!   would drag it), so the stop is immediate, not ramped. Only an e-stop `Reset` clears
 //!   the latch, and only if every watched module has been heard within the timeout (else the
 //!   reset is refused and counted); motion then needs commands stamped after the reset.
-//!   A module never heard from within `wheel_timeout` of the core's first step latches the
-//!   same fault (`Missing`), and until every module has been heard at least once the base
-//!   obeys no command (counted as `cmd_vel.ignored_wheels_unheard`): a base started with a
-//!   device missing says so and never drives the others against it.
+//!   Until every module has been heard at least once the base obeys no command (counted as
+//!   `cmd_vel.ignored_wheels_unheard`), and a module not heard within `wheel_timeout` of the
+//!   core's first step is reported `Missing` (state, counter, log): a base started with a
+//!   device missing says so and never drives the others against it. `Missing` is not
+//!   latched: a module heard for the first time is a start-up (the modules powered after
+//!   the host), not an intermittent one, and nothing was obeyed before it, so the base drives
+//!   on the first fresh commands once every module has been heard.
 //!   A module that is heard but reports a fault *caused by the host* (`CommandTimeout`,
 //!   `HostSilent`: this host's frames were late, e.g. a stalled process) is sent
 //!   reset-fault + start, at most once a second per module, while no e-stop or wheel fault
@@ -98,6 +101,8 @@ pub const WHEEL_FAULTS: &str = "base.wheel_faults";
 pub const DEFAULT_ODOMETRY_MAX_AGE_NS: u64 = 50 * MS;
 /// Counter: commands ignored because some wheel module has not been heard from yet.
 pub const IGNORED_WHEELS_UNHEARD: &str = "cmd_vel.ignored_wheels_unheard";
+/// Counter: times a wheel module was found missing (never heard past the start-up grace).
+pub const WHEEL_MISSING: &str = "base.wheel_missing";
 /// Counter: steps whose time was earlier than the previous step's.
 pub const CLOCK_BACKWARD: &str = "base.clock_backward";
 /// Counter: steps at which the odometry was held for stale feedback.
@@ -115,7 +120,8 @@ pub enum WheelFault {
         /// How long it had been silent when noticed.
         silent_ns: u64,
     },
-    /// A wheel module was never heard from within the wheel timeout of the first step.
+    /// A wheel module was never heard from within the wheel timeout of the first step (not
+    /// latched: it clears when the module is first heard).
     Missing {
         /// Its CAN node.
         node: NodeId,
@@ -317,7 +323,8 @@ pub struct BaseOutput {
     pub watchdog_stopping: bool,
     /// The checked commands were refused and a stop was sent instead.
     pub refused: bool,
-    /// A wheel fault latched in this very step (the node logs it).
+    /// A wheel fault latched in this very step, or a module found missing in it (the node
+    /// logs it).
     pub new_wheel_fault: Option<WheelFault>,
 }
 
@@ -353,6 +360,8 @@ pub struct BaseCore {
     last_reset_ns: [Option<u64>; WHEEL_COUNT],
     last_heard_ns: [Option<u64>; WHEEL_COUNT],
     wheel_fault: Option<WheelFault>,
+    /// A module never heard, past the start-up grace (reported, not latched).
+    missing: Option<WheelFault>,
     pending_bus_off: bool,
     headings_synced: bool,
     ever_commanded: bool,
@@ -406,6 +415,7 @@ impl BaseCore {
             last_reset_ns: [None; WHEEL_COUNT],
             last_heard_ns: [None; WHEEL_COUNT],
             wheel_fault: None,
+            missing: None,
             pending_bus_off: false,
             headings_synced: false,
             ever_commanded: false,
@@ -437,6 +447,11 @@ impl BaseCore {
     /// Whether the odometry was integrated at the last step.
     pub fn odometry_status(&self) -> msg::OdometryStatus {
         self.odometry_status
+    }
+
+    /// A wheel module never heard from, once the start-up grace is over (not latched).
+    pub fn wheel_missing(&self) -> Option<WheelFault> {
+        self.missing
     }
 
     /// The latched wheel fault, if any.
@@ -546,40 +561,54 @@ impl BaseCore {
             .all(|(t, heard)| t.is_some() || *heard)
     }
 
-    /// The first wheel module unavailable at `now_ns`: heard before and silent for longer
-    /// than the timeout, or never heard this long after the first step.
+    /// The first watched wheel module (heard before) silent for longer than the timeout at
+    /// `now_ns`.
     fn unavailable_wheel(&self, now_ns: u64) -> Option<WheelFault> {
         let timeout = self.config.wheel_timeout_ns;
-        let start = self.start_ns?;
         self.last_heard_ns
             .iter()
             .zip(self.wheel_nodes)
-            .find_map(|(t, node)| match t {
-                Some(t) => {
-                    let silent_ns = now_ns.saturating_sub(*t);
-                    (silent_ns > timeout).then_some(WheelFault::Silent { node, silent_ns })
-                }
-                None => {
-                    (now_ns.saturating_sub(start) > timeout).then_some(WheelFault::Missing { node })
-                }
+            .find_map(|(t, node)| {
+                let silent_ns = now_ns.saturating_sub((*t)?);
+                (silent_ns > timeout).then_some(WheelFault::Silent { node, silent_ns })
             })
     }
 
-    /// Updates the wheels' last-heard times and latches a wheel fault when one is due;
-    /// returns the newly latched fault.
+    /// The first wheel module never heard, once the timeout since the first step is over.
+    fn missing_wheel(&self, now_ns: u64) -> Option<WheelFault> {
+        let start = self.start_ns?;
+        if now_ns.saturating_sub(start) <= self.config.wheel_timeout_ns {
+            return None;
+        }
+        self.last_heard_ns
+            .iter()
+            .zip(self.wheel_nodes)
+            .find_map(|(t, node)| t.is_none().then_some(WheelFault::Missing { node }))
+    }
+
+    /// Updates the wheels' last-heard times, reports a missing module and latches a wheel
+    /// fault when one is due; returns the newly latched (or newly missing) fault.
     fn supervise_wheels(&mut self, now_ns: u64) -> Option<WheelFault> {
         for (t, heard) in self.last_heard_ns.iter_mut().zip(&mut self.heard) {
             if std::mem::take(heard) {
                 *t = Some(now_ns);
             }
         }
+        let missing = self.missing_wheel(now_ns);
+        let newly_missing = missing.filter(|m| self.missing != Some(*m));
+        self.missing = missing;
+        if newly_missing.is_some() {
+            self.counters.incr(WHEEL_MISSING);
+        }
         let fault = if std::mem::take(&mut self.pending_bus_off) {
             Some(WheelFault::BusOff)
         } else {
             self.unavailable_wheel(now_ns)
         };
-        let fault = fault.filter(|_| self.wheel_fault.is_none())?;
-        if let WheelFault::Silent { .. } | WheelFault::Missing { .. } = fault {
+        let Some(fault) = fault.filter(|_| self.wheel_fault.is_none()) else {
+            return newly_missing;
+        };
+        if let WheelFault::Silent { .. } = fault {
             self.counters.incr(names::CAN_DEVICE_SILENT);
         }
         self.counters.incr(WHEEL_FAULTS);
@@ -938,7 +967,7 @@ impl BaseCore {
             active_source: self.active,
             estop_latched: self.estop_latched,
             odometry: Some(self.odometry_status),
-            wheel_fault: self.wheel_fault.map(|f| f.report()),
+            wheel_fault: self.wheel_fault.or(self.missing).map(|f| f.report()),
         }
     }
 

@@ -409,20 +409,25 @@ fn a_wheel_module_never_heard_is_reported_missing_and_the_base_never_drives() {
         })
     );
     assert!(msg::Message::validate(&state).is_ok());
-    assert_eq!(c.counters().get(names::CAN_DEVICE_SILENT), 1);
+    assert_eq!(c.counters().get(WHEEL_MISSING), 1);
+    assert_eq!(c.wheel_fault(), None, "reported, not latched");
     assert!(c.counters().get(IGNORED_WHEELS_UNHEARD) >= 30);
-    // A reset while it is still missing is refused.
-    c.on_estop(&estop(EStopAction::Reset, t));
-    assert_eq!(c.counters().get(WHEEL_FAULT_RESET_REFUSED), 1);
-    assert!(c.wheel_fault().is_some());
-    // Once it is plugged in and heard, a reset clears the latch and fresh commands drive.
-    t += P;
-    step(&mut c, t);
-    c.on_estop(&estop(EStopAction::Reset, t));
-    assert_eq!(c.wheel_fault(), None);
+    // Still missing: reported once, and still nothing driven.
+    for _ in 0..20 {
+        t += P;
+        feed_wheels(&mut c, t, &[missing]);
+        c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
+        let out = c.step(t);
+        assert_eq!(max_speed(&out), 0.0);
+        assert_eq!(out.new_wheel_fault, None);
+    }
+    assert_eq!(c.counters().get(WHEEL_MISSING), 1);
+    // Plugged in at last: heard, the report clears, and the next fresh commands drive (no
+    // reset needed: nothing was obeyed before, and a first appearance is a start-up).
     let t = drive(&mut c, t + P, 100, 0.3, 0.0);
     assert!(max_speed(&step(&mut c, t)) > 0.25);
     assert_eq!(c.state().wheel_fault, None);
+    assert_eq!(c.counters().get(WHEEL_FAULTS), 0);
 
     // A module that is only late (heard within the timeout of the start) is no fault: the
     // base waits for it, then drives.
