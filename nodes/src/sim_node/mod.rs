@@ -39,6 +39,10 @@ use crate::runtime::{NodeError, Shutdown};
 /// origin rather than catch up (see the realtime branch of [`run_sim_node`]).
 const MAX_REALTIME_LAG: Duration = Duration::from_millis(2);
 
+/// Realtime pacing: a slip longer than this is logged as a stall (the hosts saw their
+/// simulated devices fall silent for that long).
+const SLIP_WARNING: Duration = Duration::from_millis(50);
+
 /// Lockstep: while the simulator waits for acknowledgements it publishes the tick's clock
 /// again this often (for a node that joined or missed it; every participant then repeats
 /// its latest acknowledgement, for a peer that joined after it was put).
@@ -464,6 +468,14 @@ pub async fn run_sim_node(
                 let slip = now - due;
                 pace_origin += slip;
                 counters.add("realtime.slipped_ms", slip.as_millis() as u64);
+                if slip > SLIP_WARNING {
+                    // The simulated devices fell silent for that long, as the hosts see it.
+                    tracing::warn!(
+                        slip_ms = slip.as_millis() as u64,
+                        sim_s = t as f64 * 1e-9,
+                        "realtime pacing slipped: the simulator stalled"
+                    );
+                }
                 due = now;
             }
             tokio::select! {

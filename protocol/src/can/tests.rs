@@ -338,3 +338,76 @@ fn irl1_nodes_are_valid_and_do_not_use_host_ids() {
         assert_ne!(n, BASE_HOST);
     }
 }
+
+/// Cases for the frame fuzzer: `HG_FUZZ_CASES` × 10 (frames are cheap), default 20,000.
+fn frame_cases() -> u32 {
+    std::env::var("HG_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse::<u32>().ok())
+        .unwrap_or(2_000)
+        .saturating_mul(10)
+}
+
+/// Decodes `frame` with `decode_any` and with every layout's own decoder: no panic, a
+/// refusal is a typed error with a description, and what `decode_any` accepts re-encodes
+/// to the same bytes (nothing is read that was not there).
+fn check_frame(frame: &CanFrame, tally: &mut std::collections::BTreeMap<&'static str, u64>) {
+    match decode_any(frame) {
+        Ok(any) => {
+            let again = match any {
+                AnyFrame::NodeCommand(c) => c.encode(),
+                AnyFrame::WheelCommand(n, m) => m.encode(n).unwrap(),
+                AnyFrame::JointCommand(n, m) => m.encode(n).unwrap(),
+                AnyFrame::WheelFeedback(n, m) => m.encode(n).unwrap(),
+                AnyFrame::JointFeedback(n, m) => m.encode(n).unwrap(),
+                AnyFrame::JointGains(n, m) => m.encode(n).unwrap(),
+                AnyFrame::Heartbeat(n, m) => m.encode(n).unwrap(),
+            };
+            assert_eq!(again, *frame, "{any:?}");
+            *tally.entry("accepted").or_default() += 1;
+        }
+        Err(e) => {
+            assert!(!e.to_string().is_empty(), "{e:?}");
+            *tally.entry("refused").or_default() += 1;
+        }
+    }
+    let _ = WheelCommand::decode(frame);
+    let _ = WheelFeedback::decode(frame);
+    let _ = JointCommand::decode(frame);
+    let _ = JointFeedback::decode(frame);
+    let _ = JointGains::decode(frame);
+    let _ = Heartbeat::decode(frame);
+    let _ = NodeCommand::decode(frame);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: frame_cases(), failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Any identifier and any 0..=8 data bytes, and valid frames with a few bits flipped
+    /// (structure-aware: mostly the right function and length, wrong values or flags).
+    #[test]
+    fn fuzzed_frames_never_panic_and_refusals_are_typed(
+        id in 0u16..0x800,
+        data in proptest::collection::vec(any::<u8>(), 0..=8),
+        n in node(),
+        fb in (signed(fixed::JOINT_POSITION_RAD), signed(fixed::JOINT_VELOCITY_RADPS), signed(fixed::JOINT_TORQUE_NM)),
+        flips in proptest::collection::vec((0usize..8, 0u8..8), 1..4),
+    ) {
+        let mut tally = std::collections::BTreeMap::new();
+        check_frame(&CanFrame::new(CanId::new(id).unwrap(), &data).unwrap(), &mut tally);
+        let valid = JointFeedback {
+            position_rad: fb.0,
+            velocity_radps: fb.1,
+            torque_nm: fb.2,
+            status: DeviceStatus::default(),
+        }
+        .encode(n)
+        .unwrap();
+        let mut bytes = valid.data().to_vec();
+        for (i, bit) in flips {
+            let i = i % bytes.len();
+            bytes[i] ^= 1 << bit;
+        }
+        check_frame(&CanFrame::new(valid.id(), &bytes).unwrap(), &mut tally);
+    }
+}

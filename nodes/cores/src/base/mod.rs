@@ -214,7 +214,12 @@ impl BaseCoreConfig {
     /// Worst-case time from the last valid command to zero commanded speed (see the module
     /// docs): `watchdog + period + stop_ramp`.
     pub fn stop_bound_ns(&self) -> u64 {
-        self.watchdog_ns + self.period_ns + self.stop_ramp_ns
+        // Saturating: a huge setting must fail the bound, not wrap around under it (with
+        // wrapping arithmetic a 2^64 ms ramp summed to ~110 ms and passed validation, and the
+        // watchdog's stop would never have ended).
+        self.watchdog_ns
+            .saturating_add(self.period_ns)
+            .saturating_add(self.stop_ramp_ns)
     }
 
     /// Checks every bound.

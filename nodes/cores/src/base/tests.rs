@@ -262,6 +262,11 @@ fn config_validation_keeps_the_bound() {
     assert!(bad(&|c| c.stop_ramp_ns = MS));
     assert!(bad(&|c| c.source_timeout_ns[1] = 150 * MS));
     assert!(bad(&|c| c.period_ns = 0));
+    // Found by tests/fuzz_files.rs (`stop_ramp_ms = 0x7fffffffffffffff`): the sum must not
+    // wrap under the bound.
+    assert!(bad(&|c| c.stop_ramp_ns = u64::MAX));
+    assert!(bad(&|c| c.stop_ramp_ns = u64::MAX - 100 * MS));
+    assert!(bad(&|c| c.watchdog_ns = u64::MAX));
     let mut fast = ok.clone();
     fast.watchdog_ns = 120 * MS;
     fast.stop_ramp_ns = 60 * MS;
