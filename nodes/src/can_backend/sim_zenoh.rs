@@ -25,7 +25,13 @@ pub struct SimZenohCanBackend {
     clock: Arc<dyn Clock>,
     /// Tunnel payloads that did not decode, by counter name.
     pub counters: Counters,
+    /// When the last batch from the devices arrived (monotonic), for the silence warning.
+    last_rx: Option<std::time::Instant>,
 }
+
+/// A gap between two batches from the simulated devices longer than this is logged: the
+/// devices send at least every 5 ms, so such a gap is the tunnel (or the simulator) stalling.
+const TUNNEL_GAP_WARNING: std::time::Duration = std::time::Duration::from_millis(100);
 
 impl std::fmt::Debug for SimZenohCanBackend {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -60,10 +66,22 @@ impl SimZenohCanBackend {
             subscriber,
             clock,
             counters: Counters::default(),
+            last_rx: None,
         })
     }
 
     fn unpack(&mut self, sample: &Sample, out: &mut Vec<CanEvent>) {
+        let now = std::time::Instant::now();
+        if let Some(gap) = self.last_rx.map(|t| now - t)
+            && gap > TUNNEL_GAP_WARNING
+        {
+            tracing::warn!(
+                bus = self.bus.as_str(),
+                gap_ms = gap.as_millis() as u64,
+                "simulated CAN tunnel was silent"
+            );
+        }
+        self.last_rx = Some(now);
         let bytes = sample.payload().to_bytes();
         if let Some(batch) = decode_counted::<CanFrames>(&bytes, &mut self.counters) {
             if batch.bus == self.bus {

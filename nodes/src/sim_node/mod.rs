@@ -379,8 +379,17 @@ pub async fn run_sim_node(
                         })
                         .collect(),
                 };
+                let put_at = Instant::now();
                 if publisher.put(batch, t).await.is_err() {
                     counters.incr("can.tx_dropped");
+                }
+                let took = put_at.elapsed();
+                if took > SLIP_WARNING / 5 {
+                    tracing::warn!(
+                        bus = bus.as_str(),
+                        took_ms = took.as_millis() as u64,
+                        "a CAN tunnel publication blocked the simulator"
+                    );
                 }
             }
         }
