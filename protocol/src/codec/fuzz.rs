@@ -213,6 +213,11 @@ fn fuzz<M: Message + std::fmt::Debug>(strategy: impl Strategy<Value = M>) -> Tal
     let config = Config {
         cases: cases(),
         failure_persistence: None,
+        // Some strategies filter (a parameter reply's value must fit its name): at a million
+        // cases their rejections exceed proptest's default limits, which are for tests, not
+        // fuzzing.
+        max_local_rejects: u32::MAX,
+        max_global_rejects: u32::MAX,
         ..Config::default()
     };
     let rng = TestRng::deterministic_rng(RngAlgorithm::ChaCha);
