@@ -679,6 +679,32 @@ impl Clock for SteppedClock {
     }
 }
 
+/// After a clock step at `t_jump` (`what`): zero speed within 180 ms, no motion after it,
+/// and the base still publishing its state at ~100 Hz (≥ 45 states in the 600 ms after).
+fn assert_stopped_and_running(
+    base: &Base,
+    states: &Mutex<Vec<(u64, BaseState)>>,
+    t_jump: u64,
+    what: &str,
+) {
+    let stop_ns = stopped_after(base, t_jump).expect("never stopped");
+    println!("clock stepped {what}: zero speed {} ms after", stop_ns / MS);
+    assert!(stop_ns <= 180 * MS, "{what}: {} ms", stop_ns / MS);
+    assert!(
+        base.since(t_jump + stop_ns)
+            .iter()
+            .all(|b| b.max_speed() == 0.0),
+        "{what}: moved again on commands outside its window"
+    );
+    let n = states
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(t, _)| *t > t_jump)
+        .count();
+    assert!(n >= 45, "{what}: {n} states in 600 ms");
+}
+
 /// The first batch at zero speed after `t_ns`, and how long after it.
 fn stopped_after(base: &Base, t_ns: u64) -> Option<u64> {
     base.since(t_ns)
@@ -715,26 +741,8 @@ async fn a_commander_whose_clock_steps_or_drifts_never_moves_the_base_on_bad_sta
         let t_jump = clock.now_ns();
         offset.store(step_ns, Ordering::SeqCst);
         tokio::time::sleep(Duration::from_millis(600)).await;
-        let stop_ns = stopped_after(&base, t_jump).expect("never stopped");
         // The last good command was sent at most 20 ms before the jump.
-        println!(
-            "commander clock stepped {what}: zero speed {} ms after",
-            stop_ns / MS
-        );
-        assert!(stop_ns <= 180 * MS, "{what}: {} ms", stop_ns / MS);
-        let after = base.since(t_jump + stop_ns);
-        assert!(
-            after.iter().all(|b| b.max_speed() == 0.0),
-            "{what}: moved again"
-        );
-        // Not frozen: the base kept publishing its state at ~100 Hz all along.
-        let n = states
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|(t, _)| *t > t_jump)
-            .count();
-        assert!(n >= 45, "{what}: {n} states in 600 ms");
+        assert_stopped_and_running(&base, &states, t_jump, &format!("commander {what}"));
         offset.store(0, Ordering::SeqCst);
     }
     // Drift: 10 % fast from now on; accepted while the offset is inside the 20 ms future
@@ -814,25 +822,7 @@ async fn a_base_whose_own_clock_steps_stops_and_keeps_running() {
         tokio::time::sleep(Duration::from_millis(600)).await;
         stop.store(true, Ordering::SeqCst);
         guide.await.unwrap();
-        let stop_ns = stopped_after(&base, t_jump).expect("never stopped");
-        println!(
-            "base clock stepped {what}: zero speed {} ms after",
-            stop_ns / MS
-        );
-        assert!(stop_ns <= 180 * MS, "{what}: {} ms", stop_ns / MS);
-        assert!(
-            base.since(t_jump + stop_ns)
-                .iter()
-                .all(|b| b.max_speed() == 0.0),
-            "{what}: moved again on commands outside its window"
-        );
-        let n = states
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|(t, _)| *t > t_jump)
-            .count();
-        assert!(n >= 45, "{what}: {n} states in 600 ms");
+        assert_stopped_and_running(&base, &states, t_jump, &format!("base {what}"));
         base.trigger.trigger();
         base.task.await.unwrap();
     }

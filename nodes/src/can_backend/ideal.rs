@@ -8,12 +8,12 @@
 //! disables the power stages) and an `Operational` heartbeat. Nothing else is answered, and
 //! nothing is sent unprompted: a node that stops commanding stops hearing its modules.
 
+use tokio::sync::mpsc;
+
+use super::{CanBackend, CanEvent, CanIoError, LoopbackBackend, LoopbackPeer};
 use handguide_protocol::can::{
     AnyFrame, CanFrame, DeviceFrame, DeviceStatus, Heartbeat, NodeState, WheelFeedback, decode_any,
 };
-use tokio::sync::mpsc;
-
-use super::{CanBackend, CanEvent, CanIoError};
 
 /// The replies of ideal wheel modules to the frames a host sent, in order.
 pub fn ideal_wheel_replies(sent: &[CanFrame]) -> Vec<CanFrame> {
@@ -44,18 +44,22 @@ pub fn ideal_wheel_replies(sent: &[CanFrame]) -> Vec<CanFrame> {
     out
 }
 
-/// The node's end of a bus of ideal wheel modules.
+/// The node's end of a bus of ideal wheel modules: a loopback bus whose peer is the modules.
 #[derive(Debug)]
 pub struct IdealWheelsBackend {
-    to_self: mpsc::UnboundedSender<CanEvent>,
-    replies: mpsc::UnboundedReceiver<CanEvent>,
+    bus: LoopbackBackend,
+    /// The modules' replies into the bus (the host's frames are answered, not queued).
+    replies: mpsc::UnboundedSender<CanEvent>,
 }
 
 impl IdealWheelsBackend {
     /// A bus with an ideal module behind every wheel node the host commands.
     pub fn new() -> Self {
-        let (to_self, replies) = mpsc::unbounded_channel();
-        IdealWheelsBackend { to_self, replies }
+        let (bus, LoopbackPeer { to_node, .. }) = LoopbackBackend::pair();
+        IdealWheelsBackend {
+            bus,
+            replies: to_node,
+        }
     }
 }
 
@@ -72,7 +76,7 @@ impl CanBackend for IdealWheelsBackend {
 
     async fn send(&mut self, frames: &[CanFrame]) -> Result<(), CanIoError> {
         for f in ideal_wheel_replies(frames) {
-            self.to_self
+            self.replies
                 .send(CanEvent::Frame(f))
                 .map_err(|_| CanIoError::Closed)?;
         }
@@ -80,18 +84,11 @@ impl CanBackend for IdealWheelsBackend {
     }
 
     async fn recv(&mut self) -> Result<Vec<CanEvent>, CanIoError> {
-        let first = self.replies.recv().await.ok_or(CanIoError::Closed)?;
-        let mut out = vec![first];
-        out.extend(self.try_recv()?);
-        Ok(out)
+        self.bus.recv().await
     }
 
     fn try_recv(&mut self) -> Result<Vec<CanEvent>, CanIoError> {
-        let mut out = Vec::new();
-        while let Ok(e) = self.replies.try_recv() {
-            out.push(e);
-        }
-        Ok(out)
+        self.bus.try_recv()
     }
 }
 

@@ -599,14 +599,20 @@ mod tests {
         restart_and_check("arm", 1700, 1740, 1750, 1800);
     }
 
-    #[test]
-    fn a_waiting_node_repeats_its_latest_acknowledgement_when_the_clock_repeats() {
-        let (tx, _rx) = mpsc::unbounded_channel();
+    /// The base (10 ms) of the three-node order, every node alive, and its released steps.
+    fn base_participant() -> (Participant, mpsc::UnboundedReceiver<u64>) {
+        let (tx, rx) = mpsc::unbounded_channel();
         let mut p = Participant::new("base", &ORDER, SimClockFollower::new(), tx);
         p.on_register(10 * MS);
         for n in ORDER {
             p.on_alive(n, true);
         }
+        (p, rx)
+    }
+
+    #[test]
+    fn a_waiting_node_repeats_its_latest_acknowledgement_when_the_clock_repeats() {
+        let (mut p, _rx) = base_participant();
         p.on_clock(690 * MS);
         p.on_ack("arm", 690 * MS);
         p.on_ack("guide", 690 * MS);
@@ -629,12 +635,7 @@ mod tests {
     /// and its clock fell periods behind the guide's).
     #[test]
     fn a_step_overtaken_by_the_clock_is_taken_late_not_skipped() {
-        let (tx, mut rx) = mpsc::unbounded_channel();
-        let mut p = Participant::new("base", &ORDER, SimClockFollower::new(), tx);
-        p.on_register(10 * MS);
-        for n in ORDER {
-            p.on_alive(n, true);
-        }
+        let (mut p, mut rx) = base_participant();
         p.on_clock(690 * MS);
         p.on_ack("arm", 690 * MS);
         p.on_ack("guide", 700 * MS - 1);
