@@ -127,6 +127,11 @@ impl LoopMeter {
         }
     }
 
+    /// The loop's period.
+    pub fn period(&self) -> Duration {
+        self.period
+    }
+
     /// A tick at `now`: the periods missed since the previous tick (a gap of at least 1.5
     /// periods counts, rounded), 0 otherwise.
     pub fn tick(&mut self, now: Instant) -> u64 {

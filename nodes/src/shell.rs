@@ -17,6 +17,10 @@ use crate::io::{Counters, Publisher};
 use crate::params::{ParamServer, merge_counters};
 use crate::runtime::NodeError;
 
+/// A gap between two control steps at least this long (in wall time) is logged as a stall:
+/// a node that stops stepping this long is noticed by its consumers' watchdogs.
+const STALL_WARNING: Duration = Duration::from_millis(100);
+
 /// One node's session-level set-up and its diagnostics (see the module docs).
 pub struct NodeShell {
     keys: KeySpace,
@@ -121,6 +125,18 @@ impl NodeShell {
         let missed = self.meter.tick(Instant::now());
         if missed > 0 {
             self.counters.add(names::LOOP_MISSED_PERIODS, missed);
+        }
+        if self
+            .meter
+            .period()
+            .saturating_mul(missed.min(u64::from(u32::MAX)) as u32)
+            >= STALL_WARNING
+        {
+            tracing::warn!(
+                node = self.node.as_str(),
+                missed_periods = missed,
+                "control loop stalled"
+            );
         }
     }
 

@@ -27,6 +27,10 @@ pub struct SimZenohCanBackend {
     pub counters: Counters,
     /// When the last batch from the devices arrived (monotonic), for the silence warning.
     last_rx: Option<std::time::Instant>,
+    /// The sender's stamp of the last batch that decoded, to tell, after a silence, whether
+    /// the devices stopped sending (their stamps jump too) or the tunnel held their batches
+    /// back (consecutive stamps arriving late, in a burst).
+    last_sent_ns: Option<u64>,
 }
 
 /// A gap between two batches from the simulated devices longer than this is logged: the
@@ -67,30 +71,53 @@ impl SimZenohCanBackend {
             clock,
             counters: Counters::default(),
             last_rx: None,
+            last_sent_ns: None,
         })
     }
 
-    fn unpack(&mut self, sample: &Sample, out: &mut Vec<CanEvent>) {
+    /// Unpacks one batch; returns the silence before it when that was longer than the
+    /// warning threshold, with how far the sender's stamps moved over it.
+    fn unpack(&mut self, sample: &Sample, out: &mut Vec<CanEvent>) -> Option<Silence> {
         let now = std::time::Instant::now();
-        if let Some(gap) = self.last_rx.map(|t| now - t)
-            && gap > TUNNEL_GAP_WARNING
-        {
-            tracing::warn!(
-                bus = self.bus.as_str(),
-                gap_ms = gap.as_millis() as u64,
-                "simulated CAN tunnel was silent"
-            );
-        }
+        let gap = self
+            .last_rx
+            .map(|t| now - t)
+            .filter(|gap| *gap > TUNNEL_GAP_WARNING);
         self.last_rx = Some(now);
         let bytes = sample.payload().to_bytes();
+        let mut sent_gap_ns = None;
         if let Some(batch) = decode_counted::<CanFrames>(&bytes, &mut self.counters) {
+            let sent = batch.header.stamp_ns;
+            sent_gap_ns = self.last_sent_ns.map(|last| sent.saturating_sub(last));
+            self.last_sent_ns = Some(sent);
             if batch.bus == self.bus {
                 out.extend(batch.frames.into_iter().map(|f| CanEvent::Frame(f.frame)));
             } else {
                 self.counters.incr("can.rx_wrong_bus");
             }
         }
+        gap.map(|gap| Silence { gap, sent_gap_ns })
     }
+
+    /// Logs a silence of the tunnel: how long, how far the sender's clock moved meanwhile, and
+    /// how many batches then arrived at once (a burst of consecutive stamps: they were held
+    /// back on the way; one batch whose stamp jumped as far: the sender was silent).
+    fn warn_silence(&self, silence: Silence, burst: usize) {
+        tracing::warn!(
+            bus = self.bus.as_str(),
+            gap_ms = silence.gap.as_millis() as u64,
+            sender_gap_ms = silence.sent_gap_ns.map(|ns| ns / 1_000_000),
+            burst,
+            "simulated CAN tunnel was silent"
+        );
+    }
+}
+
+/// A silence of the tunnel longer than [`TUNNEL_GAP_WARNING`].
+#[derive(Debug, Clone, Copy)]
+struct Silence {
+    gap: std::time::Duration,
+    sent_gap_ns: Option<u64>,
 }
 
 impl CanBackend for SimZenohCanBackend {
@@ -125,8 +152,11 @@ impl CanBackend for SimZenohCanBackend {
                 .await
                 .map_err(|_| CanIoError::Closed)?;
             let mut out = Vec::new();
-            self.unpack(&sample, &mut out);
-            out.extend(self.try_recv()?);
+            let silence = self.unpack(&sample, &mut out);
+            let more = self.drain(&mut out)?;
+            if let Some(silence) = silence {
+                self.warn_silence(silence, 1 + more);
+            }
             if !out.is_empty() {
                 return Ok(out);
             }
@@ -135,14 +165,29 @@ impl CanBackend for SimZenohCanBackend {
 
     fn try_recv(&mut self) -> Result<Vec<CanEvent>, CanIoError> {
         let mut out = Vec::new();
-        while let Some(sample) = self.subscriber.try_recv().map_err(|_| CanIoError::Closed)? {
-            self.unpack(&sample, &mut out);
-        }
+        self.drain(&mut out)?;
         Ok(out)
     }
 }
 
 impl SimZenohCanBackend {
+    /// Unpacks every batch already queued; returns how many there were. A silence ending in
+    /// them is logged with the number of batches that came after it in the same drain.
+    fn drain(&mut self, out: &mut Vec<CanEvent>) -> Result<usize, CanIoError> {
+        let mut n = 0;
+        let mut silence = None;
+        while let Some(sample) = self.subscriber.try_recv().map_err(|_| CanIoError::Closed)? {
+            n += 1;
+            if let Some(s) = self.unpack(&sample, out) {
+                silence = Some((s, n));
+            }
+        }
+        if let Some((s, at)) = silence {
+            self.warn_silence(s, 1 + n - at);
+        }
+        Ok(n)
+    }
+
     fn publisher_source(&self) -> NodeName {
         // The publisher overwrites the header; any valid name will do here.
         NodeName::new("x").unwrap_or_else(|_| unreachable!("\"x\" is a valid node name"))
