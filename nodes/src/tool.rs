@@ -7,7 +7,9 @@
 //!     [--x-mps 0.2] [--y-mps 0] [--yaw-radps 0] [--count N] [--duration-s S]
 //!     [--garbage | --oversize | --bad-schema] [--stale-ms N] [--future-ms N]
 //!     [--replay] [--seq-jump N] [--log-sends] [zenoh flags]
-//! handguide tool watch [--namespace irl1] [--node base] [--duration-s S] [zenoh flags]
+//! handguide tool watch [--namespace irl1] [--node base]... [--duration-s S] [zenoh flags]
+//! handguide tool estop --action engage|reset [--reason R] [zenoh flags]
+//! handguide tool junk --key cmd_vel/teleop --count N [--seed S] [--rate-hz R] [zenoh flags]
 //! ```
 
 use std::io::Write;
@@ -30,6 +32,55 @@ pub enum ToolCommand {
     /// Print `<ns>/base/state`, `<ns>/diag/<node>` and every `<ns>/cmd_vel/*` heard, one JSON
     /// object a line on stdout, each with the receive time `t_ns` (Unix ns).
     Watch(WatchArgs),
+    /// Publish one e-stop request (engage or reset) once a subscriber of `<ns>/estop` is
+    /// matched.
+    Estop(EstopArgs),
+    /// Publish a burst of junk (random bytes, oversize payloads, unknown schemas, cut-short
+    /// messages) on one key, once a subscriber is matched; every payload is one its receiver
+    /// must refuse and count.
+    Junk(JunkArgs),
+}
+
+/// `handguide tool estop` options.
+#[derive(clap::Args, Debug)]
+pub struct EstopArgs {
+    /// Key space namespace.
+    #[arg(long, default_value = "irl1")]
+    namespace: String,
+    /// `engage` or `reset`.
+    #[arg(long)]
+    action: String,
+    /// Why (for the receivers' logs).
+    #[arg(long, default_value = "handguide tool estop")]
+    reason: String,
+    /// Header source node name.
+    #[arg(long, default_value = "operator")]
+    node: String,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// `handguide tool junk` options.
+#[derive(clap::Args, Debug)]
+pub struct JunkArgs {
+    /// Key space namespace.
+    #[arg(long, default_value = "irl1")]
+    namespace: String,
+    /// The key under the namespace, e.g. `cmd_vel/teleop`, `estop`,
+    /// `torso/arm/left/joint_state`.
+    #[arg(long)]
+    key: String,
+    /// How many payloads.
+    #[arg(long, default_value_t = 100)]
+    count: u64,
+    /// Seed of the payloads (same seed, same bytes).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Publication rate.
+    #[arg(long, default_value_t = 200.0)]
+    rate_hz: f64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
 }
 
 /// `handguide tool pub-cmd-vel` options.
@@ -96,9 +147,9 @@ pub struct WatchArgs {
     /// Key space namespace.
     #[arg(long, default_value = "irl1")]
     namespace: String,
-    /// The node whose diagnostics to print.
-    #[arg(long, default_value = "base")]
-    node: String,
+    /// The node whose diagnostics to print (repeat for several).
+    #[arg(long = "node", default_values_t = [String::from("base")])]
+    nodes: Vec<String>,
     /// Stop after this long.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -111,6 +162,8 @@ pub async fn run(cmd: ToolCommand) -> Result<(), NodeError> {
     match cmd {
         ToolCommand::PubCmdVel(a) => pub_cmd_vel(a).await,
         ToolCommand::Watch(a) => watch(a).await,
+        ToolCommand::Estop(a) => estop(a).await,
+        ToolCommand::Junk(a) => junk(a).await,
     }
 }
 
@@ -244,9 +297,144 @@ async fn pub_cmd_vel(a: PubCmdVelArgs) -> Result<(), NodeError> {
     Ok(())
 }
 
-async fn watch(a: WatchArgs) -> Result<(), NodeError> {
+/// Waits (up to 10 s) until `publisher` has a matching subscriber: a Zenoh peer sends a put
+/// only where it knows one, so a burst before that would be lost, not refused.
+async fn matched(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<(), NodeError> {
+    let end = tokio::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let status = publisher
+            .matching_status()
+            .await
+            .map_err(NodeError::zenoh)?;
+        if status.matching() {
+            return Ok(());
+        }
+        if tokio::time::Instant::now() >= end {
+            return Err(NodeError::Config(format!(
+                "no subscriber of {} within 10 s",
+                publisher.key_expr()
+            )));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn estop(a: EstopArgs) -> Result<(), NodeError> {
+    use handguide_protocol::msg::{EStop, EStopAction};
     let keys = KeySpace::new(&a.namespace).map_err(cfg_err)?;
     let node = NodeName::new(&a.node).map_err(cfg_err)?;
+    let action = match a.action.as_str() {
+        "engage" => EStopAction::Engage,
+        "reset" => EStopAction::Reset,
+        other => {
+            return Err(cfg_err(format!(
+                "--action {other}: expected engage or reset"
+            )));
+        }
+    };
+    let zconfig = a.zenoh.to_config(None).map_err(cfg_err)?;
+    let session = zenoh::open(zconfig).await.map_err(NodeError::zenoh)?;
+    let publisher = session
+        .declare_publisher(keys.estop())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(NodeError::zenoh)?;
+    matched(&publisher).await?;
+    // Stamped when sent: the receivers refuse stale requests.
+    let clock = WallClock::new();
+    // The sequence number is the Unix time in ms: a receiver tracking this source's
+    // sequence sees each invocation's request as newer than the last one's.
+    let now = clock.now_ns();
+    let msg = EStop {
+        header: Header::new(node, now / 1_000_000, now),
+        action,
+        reason: a.reason,
+    };
+    let bytes = codec::encode(&msg).map_err(cfg_err)?;
+    publisher.put(bytes).await.map_err(NodeError::zenoh)?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    line(&json!({"kind": "sent", "t_ns": clock.now_ns(), "action": a.action}));
+    session.close().await.map_err(NodeError::zenoh)?;
+    Ok(())
+}
+
+/// The `i`-th junk payload of a burst: random bytes, an oversize payload, a command with an
+/// unknown schema version, a command cut short, in turn. None of them decodes as any message.
+fn junk_payload(i: u64, rng: &mut u64) -> Vec<u8> {
+    let cmd = CmdVel {
+        header: Header::new(
+            NodeName::new("junk").unwrap_or_else(|_| unreachable!("\"junk\" is a valid name")),
+            i,
+            xorshift(rng),
+        ),
+        source: CmdSource::Teleop,
+        x_mps: 0.3,
+        y_mps: 0.0,
+        yaw_radps: 0.0,
+    };
+    let good = codec::encode(&cmd).unwrap_or_default();
+    match i % 4 {
+        0 => {
+            let len = 1 + (xorshift(rng) % 200) as usize;
+            // 0xff first: a CBOR "break" outside an indefinite item, never a valid start.
+            std::iter::once(0xff)
+                .chain((1..len).map(|_| xorshift(rng) as u8))
+                .collect()
+        }
+        1 => vec![0xa1; codec::MAX_PAYLOAD_BYTES + 1 + (xorshift(rng) % 1024) as usize],
+        2 => with_schema(
+            &good,
+            u8::try_from(SCHEMA_VERSION).unwrap_or(1).saturating_add(1),
+        ),
+        _ => good[..good.len() / 2].to_vec(),
+    }
+}
+
+async fn junk(a: JunkArgs) -> Result<(), NodeError> {
+    let keys = KeySpace::new(&a.namespace).map_err(cfg_err)?;
+    if a.key.is_empty() || a.key.contains(['*', '$', '?', '#']) || a.key.starts_with('/') {
+        return Err(cfg_err(format!(
+            "--key {:?}: expected a concrete key under the namespace, e.g. cmd_vel/teleop",
+            a.key
+        )));
+    }
+    if !(a.rate_hz > 0.0 && a.rate_hz <= 10_000.0) {
+        return Err(cfg_err("--rate-hz: expected (0, 10000]"));
+    }
+    let key = format!("{}/{}", keys.namespace(), a.key);
+    let zconfig = a.zenoh.to_config(None).map_err(cfg_err)?;
+    let session = zenoh::open(zconfig).await.map_err(NodeError::zenoh)?;
+    let publisher = session
+        .declare_publisher(key.clone())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(NodeError::zenoh)?;
+    matched(&publisher).await?;
+    let clock = WallClock::new();
+    let mut rng = a.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / a.rate_hz));
+    let mut sent = 0u64;
+    while sent < a.count {
+        tick.tick().await;
+        publisher
+            .put(junk_payload(sent, &mut rng))
+            .await
+            .map_err(NodeError::zenoh)?;
+        sent += 1;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    line(&json!({"kind": "junk_done", "key": key, "sent": sent, "t_ns": clock.now_ns()}));
+    session.close().await.map_err(NodeError::zenoh)?;
+    Ok(())
+}
+
+async fn watch(a: WatchArgs) -> Result<(), NodeError> {
+    let keys = KeySpace::new(&a.namespace).map_err(cfg_err)?;
+    let nodes = a
+        .nodes
+        .iter()
+        .map(|n| NodeName::new(n).map_err(cfg_err))
+        .collect::<Result<Vec<_>, _>>()?;
     let zconfig = a.zenoh.to_config(None).map_err(cfg_err)?;
     let session = zenoh::open(zconfig).await.map_err(NodeError::zenoh)?;
     let state = session
@@ -254,7 +442,7 @@ async fn watch(a: WatchArgs) -> Result<(), NodeError> {
         .await
         .map_err(NodeError::zenoh)?;
     let diag = session
-        .declare_subscriber(keys.diag(&node))
+        .declare_subscriber(keys.diag_any())
         .await
         .map_err(NodeError::zenoh)?;
     let cmds = session
@@ -288,13 +476,17 @@ async fn watch(a: WatchArgs) -> Result<(), NodeError> {
             d = diag.recv_async() => {
                 let Ok(d) = d else { break };
                 let t = clock.now_ns();
+                let from = d.key_expr().as_str().rsplit('/').next().unwrap_or("");
+                if !nodes.iter().any(|n| n.as_str() == from) {
+                    continue;
+                }
                 if let Ok(d) = codec::decode::<Diagnostics>(&d.payload().to_bytes()) {
                     let counters: serde_json::Map<String, serde_json::Value> = d
                         .counters
                         .iter()
                         .map(|c| (c.name.clone(), json!(c.value)))
                         .collect();
-                    line(&json!({"kind": "diag", "t_ns": t, "counters": counters}));
+                    line(&json!({"kind": "diag", "node": from, "t_ns": t, "counters": counters}));
                 }
             }
             c = cmds.recv_async() => {
@@ -322,6 +514,32 @@ async fn watch(a: WatchArgs) -> Result<(), NodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_junk_payload_is_refused_as_every_message_it_could_be_taken_for() {
+        use handguide_protocol::msg::{CanFrames, EStop, JointState};
+        let mut rng = 7u64;
+        for i in 0..400 {
+            let p = junk_payload(i, &mut rng);
+            assert!(codec::decode::<CmdVel>(&p).is_err(), "payload {i} decoded");
+            assert!(codec::decode::<EStop>(&p).is_err(), "payload {i} decoded");
+            assert!(
+                codec::decode::<JointState>(&p).is_err(),
+                "payload {i} decoded"
+            );
+            assert!(
+                codec::decode::<BaseState>(&p).is_err(),
+                "payload {i} decoded"
+            );
+            assert!(
+                codec::decode::<CanFrames>(&p).is_err(),
+                "payload {i} decoded"
+            );
+        }
+        // Same seed, same bytes.
+        let (mut a, mut b) = (3u64, 3u64);
+        assert_eq!(junk_payload(0, &mut a), junk_payload(0, &mut b));
+    }
 
     #[test]
     fn bad_schema_rewrites_only_the_schema() {

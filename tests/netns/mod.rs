@@ -311,45 +311,66 @@ impl Net {
     /// and a link learnt only by gossip did not come back after the torso's link was cut. The sim starts last, so that the scenario's time 0 finds
     /// every node up.
     pub fn robot(&self, scenario: &str) -> Robot {
+        let base = self.spawn_base("base");
+        let arm = self.spawn_arm("arm");
+        let guide = self.spawn_guide("guide");
+        let watch = self.watcher("monitor", "watch", "base");
+        let sim = self.spawn_sim(scenario);
+        Robot {
+            base,
+            arm,
+            guide,
+            sim,
+            watch,
+        }
+    }
+
+    /// `node base` on the base host (`name`: its log files), once it listens.
+    pub fn spawn_base(&self, name: &str) -> Proc {
         let base = self.spawn(
             "base",
-            "base",
+            name,
             &["node", "base", "--config", "deploy/netns/nodes/base.toml"],
         );
         wait_until("the base listening", Duration::from_secs(20), || {
             self.listening("base", 7447)
         });
-        let arm = self.spawn(
+        base
+    }
+
+    /// A torso node (`arm` or `guide`) dialling the base and the simulator.
+    fn spawn_torso(&self, node: &str, name: &str) -> Proc {
+        let config = format!("deploy/netns/nodes/{node}.toml");
+        self.spawn(
             "torso",
-            "arm",
+            name,
             &[
                 "node",
-                "arm",
+                node,
                 "--config",
-                "deploy/netns/nodes/arm.toml",
+                &config,
                 "--connect",
                 "tls/base.local:7447",
                 "--connect",
                 "tls/sim.local:7448",
             ],
-        );
-        let guide = self.spawn(
-            "torso",
-            "guide",
-            &[
-                "node",
-                "guide",
-                "--config",
-                "deploy/netns/nodes/guide.toml",
-                "--connect",
-                "tls/base.local:7447",
-                "--connect",
-                "tls/sim.local:7448",
-            ],
-        );
-        let watch = self.watcher("monitor", "watch", "base");
+        )
+    }
+
+    /// `node arm` on the torso host.
+    pub fn spawn_arm(&self, name: &str) -> Proc {
+        self.spawn_torso("arm", name)
+    }
+
+    /// `node guide` on the torso host.
+    pub fn spawn_guide(&self, name: &str) -> Proc {
+        self.spawn_torso("guide", name)
+    }
+
+    /// `node sim --realtime` on the sim host with `scenario`, its summary to `summary.json`.
+    pub fn spawn_sim(&self, scenario: &str) -> Proc {
         let summary = self.dir.join("summary.json");
-        let sim = self.spawn(
+        self.spawn(
             "sim",
             "sim",
             &[
@@ -363,14 +384,7 @@ impl Net {
                 "--summary",
                 summary.to_str().unwrap(),
             ],
-        );
-        Robot {
-            base,
-            arm,
-            guide,
-            sim,
-            watch,
-        }
+        )
     }
 
     /// The log lines (stdout, not JSON) and stderr of `name` so far.
@@ -447,6 +461,30 @@ impl Proc {
     pub fn is_running(&mut self) -> bool {
         self.child.try_wait().unwrap().is_none()
     }
+
+    /// The exit status, if it has exited.
+    pub fn exit_status(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().unwrap()
+    }
+
+    /// The node's pid (`ip netns exec` and `nice` exec it).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Takes the JSON lines printed so far (a long run keeps its own, parsed, copy).
+    pub fn take_lines(&self) -> Vec<Value> {
+        std::mem::take(&mut *self.lines.lock().unwrap())
+    }
+
+    /// Resident memory now, KiB (`VmRSS`), if the process is there.
+    pub fn rss_kib(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.pid())).ok()?;
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+    }
 }
 
 impl Drop for Proc {
@@ -497,7 +535,12 @@ fn kind<'a>(v: &'a Value, k: &str) -> Option<&'a Value> {
 }
 
 pub fn states(p: &Proc) -> Vec<State> {
-    p.lines()
+    parse_states(&p.lines())
+}
+
+/// The base states among watcher lines.
+pub fn parse_states(lines: &[Value]) -> Vec<State> {
+    lines
         .iter()
         .filter_map(|v| kind(v, "state"))
         .map(|v| State {
@@ -512,7 +555,12 @@ pub fn states(p: &Proc) -> Vec<State> {
 }
 
 pub fn cmds(p: &Proc) -> Vec<Cmd> {
-    p.lines()
+    parse_cmds(&p.lines())
+}
+
+/// The velocity commands among watcher lines.
+pub fn parse_cmds(lines: &[Value]) -> Vec<Cmd> {
+    lines
         .iter()
         .filter_map(|v| kind(v, "cmd"))
         .map(|v| Cmd {

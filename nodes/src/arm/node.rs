@@ -128,7 +128,7 @@ pub async fn run_arm_node<B: CanBackend>(
                 ticks += 1;
                 if shell.diag_due() {
                     let g = crate::gauges::window_gauges(shell.rate_hz(), None, Some(&mut bus), now);
-                    shell.publish_diag(&arm.counters(), &g, now).await;
+                    shell.publish_diag(&crate::can_backend::with_backend_counters(arm.counters(), &can), &g, now).await;
                 }
             }
         }
@@ -141,7 +141,12 @@ pub async fn run_arm_node<B: CanBackend>(
             tracing::error!(error = %e, "CAN send of the shutdown safe state failed");
         }
     }
-    let counters = shell.finish(&arm.counters(), clock.now_ns()).await;
+    let counters = shell
+        .finish(
+            &crate::can_backend::with_backend_counters(arm.counters(), &can),
+            clock.now_ns(),
+        )
+        .await;
     tracing::info!(ticks, "arm node stopped; joints sent to their safe state");
     Ok(ArmExit { ticks, counters })
 }

@@ -154,7 +154,7 @@ pub async fn run_base_node<B: CanBackend>(
                         "base.wheel_missing",
                         f64::from(u8::from(base.core().wheel_missing().is_some())),
                     ));
-                    shell.publish_diag(&counters(&base), &g, now).await;
+                    shell.publish_diag(&crate::can_backend::with_backend_counters(counters(&base), &can), &g, now).await;
                 }
             }
         }
@@ -167,7 +167,12 @@ pub async fn run_base_node<B: CanBackend>(
             tracing::error!(error = %e, "CAN send of the shutdown stop failed");
         }
     }
-    let counters = shell.finish(&counters(&base), clock.now_ns()).await;
+    let counters = shell
+        .finish(
+            &crate::can_backend::with_backend_counters(counters(&base), &can),
+            clock.now_ns(),
+        )
+        .await;
     tracing::info!(steps, "base node stopped; wheels commanded to zero speed");
     Ok(BaseExit { steps, counters })
 }

@@ -51,6 +51,26 @@ pub trait CanBackend: Send {
 
     /// Every event already there, without waiting (possibly none).
     fn try_recv(&mut self) -> Result<Vec<CanEvent>, CanIoError>;
+
+    /// The backend's own counters (payloads of a tunnel that did not decode), if it keeps
+    /// any; the nodes report them as `can.tunnel.<name>` ([`with_backend_counters`]).
+    fn counters(&self) -> Option<&crate::io::Counters> {
+        None
+    }
+}
+
+/// `node` (a node core's counters) plus `can`'s own, each prefixed `can.tunnel.`: what a node
+/// publishes in its diagnostics, so that junk on a CAN tunnel key is counted too.
+pub fn with_backend_counters(
+    mut node: crate::io::Counters,
+    can: &impl CanBackend,
+) -> crate::io::Counters {
+    if let Some(c) = can.counters() {
+        for (name, v) in c.iter() {
+            node.add(&format!("can.tunnel.{name}"), v);
+        }
+    }
+    node
 }
 
 /// Which backend a node config asks for.
@@ -154,6 +174,15 @@ impl CanBackend for AnyCanBackend {
             AnyCanBackend::Sim(b) => b.try_recv(),
             AnyCanBackend::Loopback(b) => b.try_recv(),
             AnyCanBackend::Ideal(b) => b.try_recv(),
+        }
+    }
+
+    fn counters(&self) -> Option<&crate::io::Counters> {
+        match self {
+            AnyCanBackend::SocketCan(b) => b.counters(),
+            AnyCanBackend::Sim(b) => b.counters(),
+            AnyCanBackend::Loopback(b) => b.counters(),
+            AnyCanBackend::Ideal(b) => b.counters(),
         }
     }
 }

@@ -168,6 +168,10 @@ impl CanBackend for SimZenohCanBackend {
         self.drain(&mut out)?;
         Ok(out)
     }
+
+    fn counters(&self) -> Option<&Counters> {
+        Some(&self.counters)
+    }
 }
 
 impl SimZenohCanBackend {

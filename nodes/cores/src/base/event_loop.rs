@@ -98,6 +98,13 @@ impl BaseLoop {
     /// One control step at `now_ns`: the CAN events read since the last step, in order,
     /// then the core's step.
     pub fn step(&mut self, events: impl IntoIterator<Item = CanEvent>, now_ns: u64) -> BaseStepOut {
+        if let Some(gap_ns) = self.core.stalled_for_ns(now_ns) {
+            tracing::warn!(
+                gap_ms = gap_ns / 1_000_000,
+                "the base's own step came late (longer than the wheel timeout): wheels stopped, \
+                 commands cleared, wheel supervision restarted (every module must be heard anew)"
+            );
+        }
         for ev in events {
             match ev {
                 CanEvent::Frame(f) => self.core.on_can_frame(&f),

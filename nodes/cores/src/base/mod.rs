@@ -48,6 +48,10 @@
 //!   latched: a module heard for the first time is a start-up (the modules powered after
 //!   the host), not an intermittent one, and nothing was obeyed before it, so the base drives
 //!   on the first fresh commands once every module has been heard.
+//!   A step that comes longer than `wheel_timeout` after the base's previous one (the base
+//!   itself frozen or starved: it was not commanding the modules, so their silence meanwhile
+//!   is its own) stops the wheels at once, clears every command, and restarts supervision as
+//!   at start-up (counter `base.own_stall`) instead of latching a fault on every module.
 //!   A module that is heard but reports a fault *caused by the host* (`CommandTimeout`,
 //!   `HostSilent`: this host's frames were late, e.g. a stalled process) is sent
 //!   reset-fault + start, at most once a second per module, while no e-stop or wheel fault
@@ -105,6 +109,9 @@ pub const IGNORED_WHEELS_UNHEARD: &str = "cmd_vel.ignored_wheels_unheard";
 pub const WHEEL_MISSING: &str = "base.wheel_missing";
 /// Counter: steps whose time was earlier than the previous step's.
 pub const CLOCK_BACKWARD: &str = "base.clock_backward";
+/// Counter: steps that came longer than `wheel_timeout` after the previous one (the base
+/// itself was stalled: frozen, starved, suspended); wheel supervision restarted.
+pub const OWN_STALL: &str = "base.own_stall";
 /// Counter: steps at which the odometry was held for stale feedback.
 pub const ODOMETRY_STALE_STEPS: &str = "base.odometry_stale_steps";
 /// Counter: e-stop resets refused because a wheel module is still silent.
@@ -647,10 +654,39 @@ impl BaseCore {
             .max_by_key(|(s, _)| s.priority())
     }
 
+    /// The base's own previous step was longer ago than `wheel_timeout`: the base itself
+    /// was absent (a frozen or starved process), not commanding the modules, whose silence
+    /// meanwhile is its own doing, not theirs. Its commands are as old as the gap, and the
+    /// modules have stopped on their own host-silence timeout: the wheels are stopped at
+    /// once (as after a backward clock), and supervision starts again as at start-up: no
+    /// command is obeyed until every module has been heard anew, and one not heard within
+    /// `wheel_timeout` is reported `Missing`. A latched fault or e-stop stays latched.
+    fn own_stall(&mut self, now_ns: u64) {
+        self.counters.incr(OWN_STALL);
+        self.slots = [None; 4];
+        self.ramp = None;
+        self.controller.estop();
+        if !self.estop_latched {
+            self.controller.release_estop();
+        }
+        self.last_heard_ns = [None; WHEEL_COUNT];
+        self.feedback_at_ns = [None; WHEEL_COUNT];
+        self.start_ns = Some(now_ns);
+    }
+
+    /// The time since the previous step when a step at `now_ns` would find the base stalled
+    /// (longer than `wheel_timeout`; [`step`](Self::step) then restarts supervision).
+    pub fn stalled_for_ns(&self, now_ns: u64) -> Option<u64> {
+        let gap = now_ns.saturating_sub(self.last_step_ns?);
+        (gap > self.config.wheel_timeout_ns).then_some(gap)
+    }
+
     /// One control step at `now_ns`.
     pub fn step(&mut self, now_ns: u64) -> BaseOutput {
         if self.last_step_ns.is_some_and(|t| now_ns < t) {
             self.clock_went_backward();
+        } else if self.stalled_for_ns(now_ns).is_some() {
+            self.own_stall(now_ns);
         }
         let dt_s = match self.last_step_ns {
             Some(t) => (now_ns.saturating_sub(t) as f64 * 1e-9).min(0.1),

@@ -789,3 +789,49 @@ fn a_clock_that_jumps_never_keeps_a_command_alive_and_never_freezes_the_base() {
     let t = drive(&mut c, now + P, 100, 0.3, 0.0);
     assert!(max_speed(&step(&mut c, t)) > 0.25);
 }
+
+#[test]
+fn a_base_that_was_itself_stalled_stops_and_restarts_supervision_instead_of_latching() {
+    // Driving at 0.3 m/s, every module talking; then the base's own next step comes 1.2 s
+    // late (its process was frozen) and, as on the bus, nothing was heard meanwhile: the
+    // modules only answer a host that commands them.
+    let mut c = core();
+    let t = drive(&mut c, 0, 200, 0.3, 0.0);
+    assert!(max_speed(&step(&mut c, t)) > 0.25);
+    let late = t + 1_200 * MS;
+    // A command stamped just now arrives with the first step: even so, nothing is obeyed
+    // until every module has been heard anew.
+    c.on_cmd(&cmd(CmdSource::Guide, late / P, late, 0.3, 0.0), late);
+    let out = c.step(late);
+    assert_safe(&c, &out);
+    assert_eq!(max_speed(&out), 0.0, "{out:?}");
+    assert_eq!(c.counters().get(OWN_STALL), 1);
+    assert!(c.wheel_fault().is_none(), "its own stall latched a fault");
+    assert!(c.counters().get(names::CAN_DEVICE_SILENT) == 0);
+    // Three modules answer the zero commands; the fourth (node 12) does not: still nothing
+    // obeyed, and after the timeout it is reported missing (not latched).
+    let mut now = late;
+    for _ in 0..40 {
+        now += P;
+        c.on_cmd(&cmd(CmdSource::Guide, now / P, now, 0.3, 0.0), now);
+        feed_wheels(&mut c, now, &[12]);
+        let out = c.step(now);
+        assert_safe(&c, &out);
+        assert_eq!(max_speed(&out), 0.0);
+    }
+    assert!(matches!(c.wheel_missing(), Some(WheelFault::Missing { node }) if node.get() == 12));
+    assert!(c.wheel_fault().is_none());
+    // Once it is heard too, fresh commands drive again without an operator's reset.
+    let t = drive(&mut c, now + P, 100, 0.3, 0.0);
+    assert!(max_speed(&step(&mut c, t)) > 0.25);
+    assert_eq!(c.counters().get(OWN_STALL), 1);
+
+    // A module that falls silent while the base keeps stepping is still latched.
+    let mut now = t;
+    for _ in 0..40 {
+        now += P;
+        feed_wheels(&mut c, now, &[11]);
+        c.step(now);
+    }
+    assert!(matches!(c.wheel_fault(), Some(WheelFault::Silent { node, .. }) if node.get() == 11));
+}
