@@ -166,6 +166,14 @@ impl<M: Message> Inbox<M> {
     }
 }
 
+/// Whether something taken in at `t_ns` is at most `max_age_ns` old at `now_ns`. A `t_ns`
+/// after `now_ns` means the node's clock went backward since: its age is unknown, so it is
+/// not fresh (with a saturating age it would stay "fresh" until the clock caught up, and a
+/// node would act on it for as long as the clock had jumped).
+pub fn fresh_at(now_ns: u64, t_ns: u64, max_age_ns: u64) -> bool {
+    now_ns >= t_ns && now_ns - t_ns <= max_age_ns
+}
+
 /// Decodes without freshness or sequence checks (for messages that must be obeyed even if
 /// late, such as an e-stop engage), counting decode failures.
 pub fn decode_counted<M: Message>(bytes: &[u8], counters: &mut Counters) -> Option<M> {

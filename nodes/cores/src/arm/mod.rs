@@ -372,7 +372,8 @@ impl ArmCore {
         let n = arm.joints.len().min(8);
         for (k, j) in arm.joints.iter().enumerate().take(n) {
             match j.feedback {
-                Some(fb) if now_ns.saturating_sub(j.rx_ns) <= timeout => {
+                // Not if taken in at a later time (the clock went backward: unknown age).
+                Some(fb) if crate::inbox::fresh_at(now_ns, j.rx_ns, timeout) => {
                     q[k] = fb.position_rad;
                     qd[k] = fb.velocity_radps;
                 }
@@ -475,7 +476,7 @@ impl ArmCore {
                     hb.state == NodeState::Fault
                         && matches!(hb.fault, FaultCode::CommandTimeout | FaultCode::HostSilent)
                 });
-            let fresh = j.feedback.is_some() && now_ns.saturating_sub(j.rx_ns) <= timeout;
+            let fresh = j.feedback.is_some() && crate::inbox::fresh_at(now_ns, j.rx_ns, timeout);
             let due = j
                 .last_reset_ns
                 .is_none_or(|t| now_ns.saturating_sub(t) >= RESET_INTERVAL_NS);

@@ -60,6 +60,27 @@ fn node_commands(t: &ArmTick) -> Vec<NodeCommand> {
         .collect()
 }
 
+/// Ticks from `now` every 1 ms to the next CAN exchange and checks the left arm is stale
+/// there and every joint commanded to its safe state (zero torque, off); returns its time.
+fn assert_safe_at_next_exchange(c: &mut ArmCore, mut now: u64) -> u64 {
+    let t = loop {
+        let t = c.tick(now);
+        if t.exchanged {
+            break t;
+        }
+        now += MS;
+    };
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Stale));
+    assert!(
+        commands(&t)
+            .iter()
+            .all(|(_, c)| !c.enable && c.torque_nm == 0.0),
+        "{:?}",
+        commands(&t)
+    );
+    now
+}
+
 #[test]
 fn no_feedback_means_safe_state_and_no_joint_state() {
     let mut c = core();
@@ -140,20 +161,7 @@ fn stale_feedback_drops_the_arm_to_its_safe_state() {
     let t = c.tick(20 * MS);
     assert!(t.joint_states.is_empty());
     assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
-    let mut now = 21 * MS;
-    let t = loop {
-        let t = c.tick(now);
-        if t.exchanged {
-            break t;
-        }
-        now += MS;
-    };
-    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Stale));
-    assert!(
-        commands(&t)
-            .iter()
-            .all(|(_, c)| !c.enable && c.torque_nm == 0.0)
-    );
+    let now = assert_safe_at_next_exchange(&mut c, 21 * MS);
     // Not enabled yet (module just started): torques go out, no joint state.
     feed(&mut c, HOME, false, now);
     let t = c.tick(now);
@@ -246,4 +254,19 @@ fn one_arm_node_and_parameters() {
     for n in c.param_names() {
         assert!(c.get_param(&n).is_some(), "{n}");
     }
+}
+
+/// The arm's clock steps backward while it follows: feedback taken in "after" now has an
+/// unknown age, so the arm drops to its safe state instead of commanding impedance torques
+/// from it until the clock catches up; fresh feedback on the new time base brings it back.
+#[test]
+fn an_arm_whose_clock_steps_back_does_not_follow_undatable_feedback() {
+    let mut c = core();
+    feed(&mut c, HOME, true, 1_000 * MS);
+    c.tick(1_000 * MS);
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
+    let now = assert_safe_at_next_exchange(&mut c, 500 * MS) + MS;
+    feed(&mut c, HOME, true, now);
+    c.tick(now);
+    assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
 }

@@ -210,11 +210,12 @@ impl GuideCore {
         });
     }
 
-    /// Whether `side`'s latest joint state is fresh at `now_ns`.
+    /// Whether `side`'s latest joint state is fresh at `now_ns` (not if it was taken in at a
+    /// later time: the guide's clock went backward, its age is unknown).
     pub fn is_fresh(&self, side: ArmSide, now_ns: u64) -> bool {
         self.latest[side_index(side)]
             .as_ref()
-            .is_some_and(|l| now_ns.saturating_sub(l.t_ref_ns) <= self.config.stale_ns)
+            .is_some_and(|l| crate::inbox::fresh_at(now_ns, l.t_ref_ns, self.config.stale_ns))
     }
 
     /// One step at `now_ns`.

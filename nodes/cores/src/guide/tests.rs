@@ -329,3 +329,48 @@ fn a_gain_set_switches_gains_deadbands_and_mapping_at_once() {
         VelocityMapping::Linear => panic!("{g:?}"),
     }
 }
+
+/// The guide's own clock jumps while both arms are pulled: it never commands from a pull it
+/// cannot date, and it is not frozen (fresh joint states on the new time base command again).
+#[test]
+fn a_guide_whose_clock_jumps_never_commands_from_an_undatable_pull_and_recovers() {
+    let mut g = GuideLoop::new(core(), 20 * MS);
+    let pull = |g: &mut GuideLoop, stamp: u64, now: u64| {
+        for side in ArmSide::BOTH {
+            let bytes =
+                handguide_protocol::codec::encode(&js(side, pulled(side, LEVEL, fwd(15.0)), stamp))
+                    .unwrap();
+            g.on_joint_state(side, &bytes, now);
+        }
+    };
+    let t = 1_000 * MS;
+    pull(&mut g, t, t);
+    assert!(g.step(t).cmd.is_some_and(|c| c.x_mps > 0.05));
+    // Backward by 0.5 s: the accepted pull was taken in "after" now, its age unknown.
+    // With a saturating age it stayed fresh for 0.5 s and the guide kept commanding it
+    // (until its clock reached the pull's time again).
+    let back = t - 500 * MS;
+    for k in 0..50 {
+        assert!(
+            g.step(back + k * 10 * MS).cmd.is_none(),
+            "commanded at +{k}0 ms"
+        );
+    }
+    // Joint states stamped on the arm's clock (0.5 s ahead now) are refused as future.
+    let now = back + 600 * MS;
+    pull(&mut g, now + 500 * MS, now);
+    assert!(g.step(now).cmd.is_none());
+    assert!(g.counters().get("rx.future") >= 2);
+    // The arm's clock steps back too (the clocks agree again): commanding again.
+    pull(&mut g, now + 10 * MS, now + 10 * MS);
+    assert!(g.step(now + 10 * MS).cmd.is_some_and(|c| c.x_mps > 0.05));
+    // Forward by 1 s: the pull is 1 s old, nothing is commanded; joint states stamped
+    // 1 s behind are refused as stale; fresh ones command again.
+    let fwd_t = now + 1_010 * MS;
+    assert!(g.step(fwd_t).cmd.is_none());
+    pull(&mut g, fwd_t - 1_000 * MS, fwd_t);
+    assert!(g.step(fwd_t).cmd.is_none());
+    assert!(g.counters().get("rx.stale") >= 2);
+    pull(&mut g, fwd_t + 10 * MS, fwd_t + 10 * MS);
+    assert!(g.step(fwd_t + 10 * MS).cmd.is_some_and(|c| c.x_mps > 0.05));
+}
