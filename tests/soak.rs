@@ -8,7 +8,7 @@
 //! | torso link cut, then restored | zero speed ≤ 200 ms after the base's last command; stopped while cut; motion again only after a fresh command |
 //! | SIGKILL of the guide / the arm, then a restart | zero speed ≤ 200 ms after the last command; walking again after the restart |
 //! | SIGSTOP of the guide / the arm, then SIGCONT | the same, and the frozen node's backlog is not obeyed (motion again only after a fresh command) |
-//! | SIGKILL of the base, then a restart | the new base comes back stopped and moves only on fresh commands |
+//! | SIGKILL of the base, then a restart | the new base moves only while obeying a live command (its states say which), and walks again |
 //! | SIGSTOP of the base, then SIGCONT | the backlog it finds on waking is refused as stale (`rx.stale` grows), and it walks again |
 //! | a wheel module silent / bus-off for 2 s (scenario faults) | reported (`base.wheel_faults`), zero speed ≤ 100 ms after the report, latched until an operator's e-stop reset (teleop host), then walking again |
 //! | junk bursts on `cmd_vel/teleop`, `cmd_vel/guide`, `estop`, `torso/arm/left/joint_state` and the base's CAN tunnel key, each from the identity allowed to publish there | every payload refused and counted by its receiver, exactly (the sum of its `rx.*` refusal counters grows by the burst's size) |
@@ -434,7 +434,19 @@ impl Soak<'_> {
                 if first.speed != 0.0 && first.active.is_none() {
                     self.fail(format!("base restarted moving on no command: {first:?}"));
                 }
-                self.moves_only_on_fresh("base restarted", t_restart);
+                // Walking again. The watcher's own command stream cannot date the first fresh
+                // command here: the new base drives on the guide's commands before the
+                // routes that relay them to the watcher are declared again (seen once: the
+                // first relayed command heard after the first motion). The base's states say
+                // which live command each step obeyed; the run-wide check holds every moving
+                // state to that.
+                if !self.wait(Duration::from_secs(30), |t| {
+                    t.states
+                        .iter()
+                        .any(|s| s.t_ns > t_restart && s.speed > 0.02)
+                }) {
+                    self.fail("base restarted: not walking again within 30 s".into());
+                }
             }
             Fault::StopBase => {
                 if !self.walk_first("base") {
