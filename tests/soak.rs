@@ -361,45 +361,32 @@ impl Soak<'_> {
                 self.net.restore("torso");
                 self.moves_only_on_fresh("torso link restored", t_restore);
             }
-            Fault::KillGuide | Fault::KillArm => {
-                let which = if fault == Fault::KillGuide {
+            Fault::KillGuide | Fault::KillArm | Fault::StopGuide | Fault::StopArm => {
+                let which = if matches!(fault, Fault::KillGuide | Fault::StopGuide) {
                     "guide"
                 } else {
                     "arm"
                 };
+                let kill = matches!(fault, Fault::KillGuide | Fault::KillArm);
                 if !self.walk_first(which) {
                     return;
                 }
                 let t = now_ns();
-                self.proc(which).signal("KILL");
-                self.sleep(hold(rng, 500, 1500));
-                let what = format!("{which} SIGKILLed");
+                self.proc(which).signal(if kill { "KILL" } else { "STOP" });
+                self.sleep(hold(rng, 500, if kill { 1500 } else { 2000 }));
+                let what = format!("{which} {}", if kill { "SIGKILLed" } else { "SIGSTOPped" });
                 if let Some(zero) = self.stop_after(&what, t) {
                     self.stopped_between(&what, zero, now_ns());
                 }
-                let t_restart = now_ns();
-                self.restart(which);
-                self.moves_only_on_fresh(&format!("{which} restarted"), t_restart);
-            }
-            Fault::StopGuide | Fault::StopArm => {
-                let which = if fault == Fault::StopGuide {
-                    "guide"
+                let t_back = now_ns();
+                let back = if kill {
+                    self.restart(which);
+                    "restarted"
                 } else {
-                    "arm"
+                    self.proc(which).signal("CONT");
+                    "SIGCONTinued"
                 };
-                if !self.walk_first(which) {
-                    return;
-                }
-                let t = now_ns();
-                self.proc(which).signal("STOP");
-                self.sleep(hold(rng, 500, 2000));
-                let what = format!("{which} SIGSTOPped");
-                if let Some(zero) = self.stop_after(&what, t) {
-                    self.stopped_between(&what, zero, now_ns());
-                }
-                let t_cont = now_ns();
-                self.proc(which).signal("CONT");
-                self.moves_only_on_fresh(&format!("{which} SIGCONTinued"), t_cont);
+                self.moves_only_on_fresh(&format!("{which} {back}"), t_back);
             }
             Fault::KillBase => {
                 if !self.walk_first("base") {

@@ -635,6 +635,13 @@ impl BaseCore {
     /// at once (a ramp counted in the old time base could not be trusted to end).
     fn clock_went_backward(&mut self) {
         self.counters.incr(CLOCK_BACKWARD);
+        self.forget_commands_and_stop();
+    }
+
+    /// Clears every command slot and any ramp, and stops the wheels at once (the
+    /// controller's e-stop, released again unless the e-stop is latched): what a step does
+    /// when its commands' ages cannot be trusted.
+    fn forget_commands_and_stop(&mut self) {
         self.slots = [None; 4];
         self.ramp = None;
         self.controller.estop();
@@ -663,12 +670,7 @@ impl BaseCore {
     /// `wheel_timeout` is reported `Missing`. A latched fault or e-stop stays latched.
     fn own_stall(&mut self, now_ns: u64) {
         self.counters.incr(OWN_STALL);
-        self.slots = [None; 4];
-        self.ramp = None;
-        self.controller.estop();
-        if !self.estop_latched {
-            self.controller.release_estop();
-        }
+        self.forget_commands_and_stop();
         self.last_heard_ns = [None; WHEEL_COUNT];
         self.feedback_at_ns = [None; WHEEL_COUNT];
         self.start_ns = Some(now_ns);
