@@ -8,8 +8,8 @@
 //! | torso link cut, then restored | zero speed ≤ 200 ms after the base's last command; stopped while cut; motion again only after a fresh command |
 //! | SIGKILL of the guide / the arm, then a restart | zero speed ≤ 200 ms after the last command; walking again after the restart |
 //! | SIGSTOP of the guide / the arm, then SIGCONT | the same, and the frozen node's backlog is not obeyed (motion again only after a fresh command) |
-//! | SIGKILL of the base, then a restart | the new base moves only while obeying a live command (its states say which), and walks again |
-//! | SIGSTOP of the base, then SIGCONT | the backlog it finds on waking is refused as stale (`rx.stale` grows), and it walks again |
+//! | SIGKILL of the base, then a restart | every wheel module stops ≤ 200 ms after the kill (their own command timeout, seen in the simulator's log); the new base moves only while obeying a live command (its states say which), and walks again |
+//! | SIGSTOP of the base, then SIGCONT | the backlog it finds on waking is refused as stale (`rx.stale` grows), and it walks again (on a fresh command; frozen past the lease, its links closed, on a live command its states name) |
 //! | a wheel module silent / bus-off for 2 s (scenario faults) | reported (`base.wheel_faults`), zero speed ≤ 100 ms after the report, latched until an operator's e-stop reset (teleop host), then walking again |
 //! | junk bursts on `cmd_vel/teleop`, `cmd_vel/guide`, `estop`, `torso/arm/left/joint_state` and the base's CAN tunnel key, each from the identity allowed to publish there | every payload refused and counted by its receiver, exactly (the sum of its `rx.*` refusal counters grows by the burst's size) |
 //!
@@ -27,7 +27,7 @@
 
 mod netns;
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant};
 
 use netns::*;
@@ -77,6 +77,55 @@ fn xorshift(s: &mut u64) -> u64 {
 }
 
 /// `[lo, hi)` ms, seeded.
+/// When every simulated wheel module had stopped following the hosts after `t_ns` (wall
+/// clock), from the simulator's log (`simulated device stopped following the hosts`,
+/// `device=wheel_…`, `wall_unix_ns=…`); `None` if one of the four did not.
+fn wheels_stopped_after(sim_log: &str, t_ns: u64) -> Option<u64> {
+    let mut first: BTreeMap<String, u64> = BTreeMap::new();
+    for line in sim_log.lines() {
+        let line = strip_ansi(line);
+        if !line.contains("simulated device stopped following the hosts") {
+            continue;
+        }
+        let field = |name: &str| {
+            let rest = &line[line.find(&format!("{name}="))? + name.len() + 1..];
+            Some(rest.split_whitespace().next()?.trim_matches('"').to_owned())
+        };
+        let (Some(device), Some(at)) = (field("device"), field("wall_unix_ns")) else {
+            continue;
+        };
+        let Ok(at) = at.parse::<u64>() else { continue };
+        if device.starts_with("wheel_") && at > t_ns {
+            first.entry(device).or_insert(at);
+        }
+    }
+    (first.len() == 4)
+        .then(|| first.values().copied().max())
+        .flatten()
+}
+
+/// A log line without its terminal colour codes.
+fn strip_ansi(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let mut chars = line.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The Zenoh lease of the secured configs (deploy/zenoh/secure/*.json5): a peer silent
+/// this long has its links closed.
+const LEASE: Duration = Duration::from_millis(500);
+
 fn hold(rng: &mut u64, lo: u64, hi: u64) -> Duration {
     Duration::from_millis(lo + xorshift(rng) % (hi - lo))
 }
@@ -309,6 +358,35 @@ impl Soak<'_> {
         }
     }
 
+    /// Walking again after `t_from`, where the watcher's own command stream cannot date the
+    /// first fresh command: a base whose links were all closed (restarted, or frozen past the
+    /// lease) drives on the guide's commands before the routes that relay them to the watcher
+    /// are declared again (seen: the first relayed command heard after the first motion).
+    /// The base's states say which live command each step obeyed; the first moving one must
+    /// name one, and the run-wide check holds every moving state to that.
+    fn walks_again_obeying_live_commands(&mut self, what: &str, t_from: u64) {
+        if !self.wait(Duration::from_secs(30), |t| {
+            t.states.iter().any(|s| s.t_ns > t_from && s.speed > 0.02)
+        }) {
+            self.fail(format!("{what}: not walking again within 30 s"));
+            return;
+        }
+        let first = self
+            .tape
+            .states
+            .iter()
+            .find(|s| s.t_ns > t_from && s.speed > 0.0)
+            .cloned();
+        match first {
+            Some(s) if s.active.is_some() => println!(
+                "{what}: motion again {:+.0} ms after the recovery, obeying {:?}",
+                (s.t_ns - t_from) as f64 / 1e6,
+                s.active
+            ),
+            other => self.fail(format!("{what}: moved on no live command: {other:?}")),
+        }
+    }
+
     fn restart(&mut self, which: &'static str) {
         let n = self.restarts.entry(which).or_insert(0);
         *n += 1;
@@ -392,8 +470,25 @@ impl Soak<'_> {
                 if !self.walk_first("base") {
                     return;
                 }
+                let t = now_ns();
                 self.base.signal("KILL");
                 self.sleep(hold(rng, 300, 1500));
+                // Nothing commands the wheels now: the modules' own command timeout stops
+                // them (the simulator logs each one that stops following the hosts).
+                match wheels_stopped_after(&self.net.log("sim"), t) {
+                    Some(stop_ns) => {
+                        let ms = (stop_ns - t) as f64 / 1e6;
+                        println!("base SIGKILLed: every wheel module stopped {ms:.1} ms after");
+                        self.report
+                            .push(json!({"fault": "base SIGKILLed", "wheels_stopped_ms": ms}));
+                        if ms > 200.0 {
+                            self.fail(format!(
+                                "base SIGKILLed: wheels stopped only after {ms:.1} ms"
+                            ));
+                        }
+                    }
+                    None => self.fail("base SIGKILLed: not every wheel module stopped".into()),
+                }
                 let t_restart = now_ns();
                 self.restart("base");
                 // The new base drives only on live commands: its first state the watcher
@@ -421,19 +516,7 @@ impl Soak<'_> {
                 if first.speed != 0.0 && first.active.is_none() {
                     self.fail(format!("base restarted moving on no command: {first:?}"));
                 }
-                // Walking again. The watcher's own command stream cannot date the first fresh
-                // command here: the new base drives on the guide's commands before the
-                // routes that relay them to the watcher are declared again (seen once: the
-                // first relayed command heard after the first motion). The base's states say
-                // which live command each step obeyed; the run-wide check holds every moving
-                // state to that.
-                if !self.wait(Duration::from_secs(30), |t| {
-                    t.states
-                        .iter()
-                        .any(|s| s.t_ns > t_restart && s.speed > 0.02)
-                }) {
-                    self.fail("base restarted: not walking again within 30 s".into());
-                }
+                self.walks_again_obeying_live_commands("base restarted", t_restart);
             }
             Fault::StopBase => {
                 if !self.walk_first("base") {
@@ -462,7 +545,13 @@ impl Soak<'_> {
                     "fault": "base SIGSTOPped", "held_ms": held.as_millis() as u64,
                     "backlog_refused_stale": stale, "own_stall": stalls,
                 }));
-                self.moves_only_on_fresh("base SIGCONTinued", t_cont);
+                if held >= LEASE {
+                    // Its links were closed meanwhile, so the watcher's relayed commands come
+                    // back late, as after a restart.
+                    self.walks_again_obeying_live_commands("base SIGCONTinued", t_cont);
+                } else {
+                    self.moves_only_on_fresh("base SIGCONTinued", t_cont);
+                }
             }
             Fault::WheelSilent | Fault::WheelBusOff => {
                 let what = if fault == Fault::WheelSilent {
@@ -783,4 +872,31 @@ fn the_stack_survives_a_seeded_walk_of_faults() {
         "soak failures: {:#?}",
         soak.failures
     );
+}
+
+#[test]
+fn the_simulators_wheel_stop_lines_are_read_through_colour_codes() {
+    let line = |dev: &str, at: u64| {
+        format!(
+            "\u{1b}[2m2026-12-23T14:00:00Z\u{1b}[0m \u{1b}[33m WARN\u{1b}[0m \u{1b}[2mhandguide::sim_node\u{1b}[0m\u{1b}[2m:\u{1b}[0m \
+             simulated device stopped following the hosts \u{1b}[3mdevice\u{1b}[0m\u{1b}[2m=\u{1b}[0m{dev} \
+             \u{1b}[3mwall_unix_ns\u{1b}[0m\u{1b}[2m=\u{1b}[0m{at}"
+        )
+    };
+    let log: String = [
+        line("wheel_fl", 900),
+        line("wheel_fl", 1_050),
+        line("wheel_fr", 1_040),
+        line("wheel_rl", 1_060),
+        line("joint_left_0", 1_000),
+    ]
+    .join("\n");
+    assert_eq!(
+        wheels_stopped_after(&log, 1_000),
+        None,
+        "only three wheels after t"
+    );
+    let log = log + "\n" + &line("wheel_rr", 1_070);
+    assert_eq!(wheels_stopped_after(&log, 1_000), Some(1_070));
+    assert_eq!(wheels_stopped_after(&log, 1_065), None);
 }

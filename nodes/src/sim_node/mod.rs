@@ -19,6 +19,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use handguide_protocol::can::{FaultCode, NodeState};
 use handguide_protocol::keys::{CanDirection, KeySpace};
 use handguide_protocol::msg::{
     ArmWrench, BaseState, CanFrames, ParamReply, Pose2, Sided, SimClock, SimGamepad, SimTickDone,
@@ -350,6 +351,8 @@ pub async fn run_sim_node(
     acks.clear();
     tracing::info!(participants = ?alive, "sim node running");
     let wall_start = Instant::now();
+    let wall = crate::clock::WallClock::new();
+    let mut devices_seen = DeviceWatch::default();
     let mut pace_origin = wall_start;
 
     'run: loop {
@@ -520,6 +523,7 @@ pub async fn run_sim_node(
         if !hw.step() {
             break;
         }
+        log_device_changes(&mut devices_seen, &hw, &wall);
     }
     // A last clock so that followers see the end time.
     let t = hw.now_ns();
@@ -555,6 +559,81 @@ pub async fn run_sim_node(
         "sim node finished"
     );
     Ok(summary)
+}
+
+/// The last seen state of every simulated CAN device, to log each change: which module
+/// stopped following the hosts, when, and why (docs/NODES.md, "The simulator as a node").
+#[derive(Debug, Default)]
+struct DeviceWatch {
+    last: BTreeMap<String, (NodeState, FaultCode)>,
+}
+
+/// One change of a simulated device's state.
+#[derive(Debug, Clone, PartialEq)]
+struct DeviceChange {
+    device: String,
+    can_node: u8,
+    /// `None`: the device's first observation.
+    from: Option<NodeState>,
+    to: NodeState,
+    fault: FaultCode,
+}
+
+impl DeviceWatch {
+    /// The changes since the previous call, given every device's name, node id, state and
+    /// fault code now. The first observation of a device is a change only if it is not
+    /// `Boot` (every device starts there).
+    fn observe<'a>(
+        &mut self,
+        now: impl IntoIterator<Item = (&'a str, u8, NodeState, FaultCode)>,
+    ) -> Vec<DeviceChange> {
+        let mut changes = Vec::new();
+        for (device, can_node, state, fault) in now {
+            let before = self.last.get(device).copied();
+            if before.is_some_and(|b| b == (state, fault))
+                || (before.is_none() && state == NodeState::Boot)
+            {
+                if before.is_none() {
+                    self.last.insert(device.to_owned(), (state, fault));
+                }
+                continue;
+            }
+            self.last.insert(device.to_owned(), (state, fault));
+            changes.push(DeviceChange {
+                device: device.to_owned(),
+                can_node,
+                from: before.map(|b| b.0),
+                to: state,
+                fault,
+            });
+        }
+        changes
+    }
+}
+
+/// Logs every simulated device that changed state in the last step: `WARN` when one stops
+/// following the hosts (with its fault code), `INFO` when one starts. `wall_unix_ns` dates
+/// it on the nodes' wall clock (what a networked test compares with its own).
+fn log_device_changes(seen: &mut DeviceWatch, hw: &SimHardware, wall: &crate::clock::WallClock) {
+    use crate::clock::Clock;
+    let now = hw
+        .devices()
+        .devices()
+        .map(|(name, _, d)| (name, d.node().get(), d.state(), d.fault()));
+    for c in seen.observe(now) {
+        let (sim_s, wall_unix_ns) = (hw.now_ns() as f64 * 1e-9, wall.now_ns());
+        if c.from == Some(NodeState::Operational) {
+            tracing::warn!(
+                device = %c.device, can_node = c.can_node, state = ?c.to, fault = ?c.fault,
+                sim_s, wall_unix_ns, "simulated device stopped following the hosts"
+            );
+        } else {
+            tracing::info!(
+                device = %c.device, can_node = c.can_node, from = ?c.from, state = ?c.to,
+                fault = ?c.fault, sim_s, wall_unix_ns, "simulated device changed state"
+            );
+        }
+    }
 }
 
 fn on_ack(s: &zenoh::sample::Sample, acks: &mut BTreeMap<String, u64>, counters: &mut Counters) {
@@ -620,6 +699,38 @@ fn truth(hw: &SimHardware, node: &NodeName, t: u64, walls: Vec<WallSegment>) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_device_watch_reports_each_change_once_and_not_the_boot() {
+        use FaultCode::{CommandTimeout, None as NoFault};
+        use NodeState::{Boot, Fault, Operational};
+        let mut w = DeviceWatch::default();
+        assert!(w.observe([("wheel_fl", 9, Boot, NoFault)]).is_empty());
+        let up = w.observe([
+            ("wheel_fl", 9, Operational, NoFault),
+            ("joint_l0", 1, Boot, NoFault),
+        ]);
+        assert_eq!(up.len(), 1);
+        assert_eq!((up[0].from, up[0].to), (Some(Boot), Operational));
+        assert!(
+            w.observe([("wheel_fl", 9, Operational, NoFault)])
+                .is_empty()
+        );
+        let down = w.observe([("wheel_fl", 9, Fault, CommandTimeout)]);
+        assert_eq!(
+            down,
+            vec![DeviceChange {
+                device: "wheel_fl".into(),
+                can_node: 9,
+                from: Some(Operational),
+                to: Fault,
+                fault: CommandTimeout,
+            }]
+        );
+        // A device first seen already past Boot (a watch started late) is reported.
+        let late = w.observe([("wheel_rr", 12, Operational, NoFault)]);
+        assert_eq!((late[0].from, late[0].to), (None, Operational));
+    }
 
     #[test]
     fn the_deployed_sim_config_loads_and_names_the_lockstep_participants() {

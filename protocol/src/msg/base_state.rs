@@ -50,6 +50,9 @@ pub enum WheelFaultKind {
     Missing,
     /// The base's own CAN controller went bus-off. Wire: `"bus_off"`.
     BusOff,
+    /// A module reported a fault of its own (not one the host caused); latched until an
+    /// e-stop reset, which resets the module. Wire: `"module"`.
+    Module,
 }
 
 /// A latched wheel-module stop, as the base reports it.
@@ -57,7 +60,7 @@ pub enum WheelFaultKind {
 pub struct WheelFaultState {
     /// What happened.
     pub kind: WheelFaultKind,
-    /// The module's CAN node id (1..=127), for `silent` and `missing`.
+    /// The module's CAN node id (1..=127), for `silent`, `missing` and `module`.
     pub can_node: Option<u8>,
 }
 

@@ -147,6 +147,12 @@ impl BaseLoop {
             Some(WheelFault::BusOff) => tracing::warn!(
                 "base CAN controller bus-off: all wheels stopped, latched until an e-stop reset"
             ),
+            Some(WheelFault::Module { node, fault }) => tracing::warn!(
+                wheel_node = node.get(),
+                fault = ?fault,
+                "wheel module in a fault of its own: all wheels stopped, latched until an e-stop \
+                 reset (which resets the module)"
+            ),
             None => {}
         }
         BaseStepOut {

@@ -116,6 +116,9 @@ pub const OWN_STALL: &str = "base.own_stall";
 pub const ODOMETRY_STALE_STEPS: &str = "base.odometry_stale_steps";
 /// Counter: e-stop resets refused because a wheel module is still silent.
 pub const WHEEL_FAULT_RESET_REFUSED: &str = "base.wheel_fault_reset_refused";
+/// Counter: `ResetFault` + `Start` sent to a wheel module in a fault of its own, on an
+/// operator's e-stop reset.
+pub const MODULE_FAULT_RESETS: &str = "base.module_fault_resets";
 
 /// Why the base latched a wheel-module stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,8 +136,28 @@ pub enum WheelFault {
         /// Its CAN node.
         node: NodeId,
     },
-    /// The base's CAN controller went bus-off.
+    /// The base's own CAN controller went bus-off.
     BusOff,
+    /// A wheel module reported a fault of its own (its heartbeat's state `Fault` with a code
+    /// this host did not cause: a bus error, an encoder error, over-temperature, ...): it
+    /// went to its safe state (zero drive, steering held), so the others would drag it.
+    Module {
+        /// Its CAN node.
+        node: NodeId,
+        /// What it reported.
+        fault: FaultCode,
+    },
+}
+
+/// `ResetFault` then `Start`, addressed to one module: what brings a faulted module back.
+fn reset_and_start(node: NodeId) -> [CanFrame; 2] {
+    [NodeAction::ResetFault, NodeAction::Start].map(|action| {
+        NodeCommand {
+            action,
+            target: Some(node),
+        }
+        .encode()
+    })
 }
 
 impl WheelFault {
@@ -153,6 +176,10 @@ impl WheelFault {
             WheelFault::BusOff => S {
                 kind: K::BusOff,
                 can_node: None,
+            },
+            WheelFault::Module { node, .. } => S {
+                kind: K::Module,
+                can_node: Some(node.get()),
             },
         }
     }
@@ -369,6 +396,16 @@ pub struct BaseCore {
     start_ns: Option<u64>,
     heard: [bool; WHEEL_COUNT],
     host_fault: [bool; WHEEL_COUNT],
+    /// A module's own fault (one this host did not cause), as its latest heartbeat said.
+    module_fault: [Option<FaultCode>; WHEEL_COUNT],
+    /// Heartbeats heard from each module (wrapping): dates a confirmation after a reset.
+    heartbeats: [u32; WHEEL_COUNT],
+    /// After an operator's reset of a module's own fault: the module's heartbeat count when
+    /// the reset was sent. Nothing is driven until two newer heartbeats have come (the first
+    /// may have left the module before the reset reached it) and the latest says healthy.
+    module_reset: [Option<u32>; WHEEL_COUNT],
+    /// `ResetFault` + `Start` to send to these modules at the next step.
+    send_module_reset: [bool; WHEEL_COUNT],
     last_reset_ns: [Option<u64>; WHEEL_COUNT],
     last_heard_ns: [Option<u64>; WHEEL_COUNT],
     wheel_fault: Option<WheelFault>,
@@ -424,6 +461,10 @@ impl BaseCore {
             start_ns: None,
             heard: [false; WHEEL_COUNT],
             host_fault: [false; WHEEL_COUNT],
+            module_fault: [None; WHEEL_COUNT],
+            heartbeats: [0; WHEEL_COUNT],
+            module_reset: [None; WHEEL_COUNT],
+            send_module_reset: [false; WHEEL_COUNT],
             last_reset_ns: [None; WHEEL_COUNT],
             last_heard_ns: [None; WHEEL_COUNT],
             wheel_fault: None,
@@ -479,7 +520,7 @@ impl BaseCore {
             self.counters.incr("cmd_vel.ignored_estop");
             return;
         }
-        if self.wheel_fault.is_some() {
+        if self.wheels_held() {
             self.counters.incr("cmd_vel.ignored_wheel_fault");
             return;
         }
@@ -524,6 +565,18 @@ impl BaseCore {
                         self.wheel_fault = None;
                     }
                 }
+                // A module in a fault of its own: the operator's reset acknowledges it. The
+                // module is sent `ResetFault` + `Start` and must then confirm it is healthy
+                // before anything is driven (`supervise_wheels`).
+                if self.wheel_fault.is_none() {
+                    for i in 0..WHEEL_COUNT {
+                        if self.module_fault[i].is_some() && self.module_reset[i].is_none() {
+                            self.module_reset[i] = Some(self.heartbeats[i]);
+                            self.send_module_reset[i] = true;
+                            self.counters.incr(MODULE_FAULT_RESETS);
+                        }
+                    }
+                }
                 self.estop_latched = false;
                 self.controller.release_estop();
                 self.slots = [None; 4];
@@ -547,8 +600,12 @@ impl BaseCore {
             Ok(AnyFrame::Heartbeat(node, hb)) => {
                 if let Some(i) = self.wheel_nodes.iter().position(|n| *n == node) {
                     self.heard[i] = true;
-                    self.host_fault[i] = hb.state == NodeState::Fault
-                        && matches!(hb.fault, FaultCode::CommandTimeout | FaultCode::HostSilent);
+                    self.heartbeats[i] = self.heartbeats[i].wrapping_add(1);
+                    let host_caused =
+                        matches!(hb.fault, FaultCode::CommandTimeout | FaultCode::HostSilent);
+                    self.host_fault[i] = hb.state == NodeState::Fault && host_caused;
+                    self.module_fault[i] =
+                        (hb.state == NodeState::Fault && !host_caused).then_some(hb.fault);
                 }
             }
             Ok(_) => {}
@@ -587,6 +644,23 @@ impl BaseCore {
     }
 
     /// The first wheel module never heard, once the timeout since the first step is over.
+    /// The first module in a fault of its own that is not awaiting a reset's confirmation.
+    fn module_in_fault(&self) -> Option<WheelFault> {
+        (0..WHEEL_COUNT).find_map(|i| {
+            let fault = self.module_fault[i].filter(|_| self.module_reset[i].is_none())?;
+            Some(WheelFault::Module {
+                node: self.wheel_nodes[i],
+                fault,
+            })
+        })
+    }
+
+    /// No wheel may be driven: a wheel fault is latched, or a reset module has not yet
+    /// confirmed it is healthy.
+    fn wheels_held(&self) -> bool {
+        self.wheel_fault.is_some() || self.module_reset.iter().any(Option::is_some)
+    }
+
     fn missing_wheel(&self, now_ns: u64) -> Option<WheelFault> {
         let start = self.start_ns?;
         if now_ns.saturating_sub(start) <= self.config.wheel_timeout_ns {
@@ -612,10 +686,22 @@ impl BaseCore {
         if newly_missing.is_some() {
             self.counters.incr(WHEEL_MISSING);
         }
+        for i in 0..WHEEL_COUNT {
+            if let Some(at) = self.module_reset[i]
+                && self.heartbeats[i].wrapping_sub(at) >= 2
+            {
+                // Confirmed healthy, or still in fault: then it latches again below.
+                self.module_reset[i] = None;
+                if self.module_fault[i].is_some() {
+                    self.counters.incr(WHEEL_FAULT_RESET_REFUSED);
+                }
+            }
+        }
         let fault = if std::mem::take(&mut self.pending_bus_off) {
             Some(WheelFault::BusOff)
         } else {
             self.unavailable_wheel(now_ns)
+                .or_else(|| self.module_in_fault())
         };
         let Some(fault) = fault.filter(|_| self.wheel_fault.is_none()) else {
             return newly_missing;
@@ -700,12 +786,12 @@ impl BaseCore {
         self.sync_headings();
         let new_wheel_fault = self.supervise_wheels(now_ns);
 
-        let live = if self.estop_latched || self.wheel_fault.is_some() {
+        let live = if self.estop_latched || self.wheels_held() {
             None
         } else {
             self.live_source(now_ns)
         };
-        if self.was_live && live.is_none() && !self.estop_latched && self.wheel_fault.is_none() {
+        if self.was_live && live.is_none() && !self.estop_latched && !self.wheels_held() {
             self.counters.incr(names::WATCHDOG_TRIPS);
             if self.controller.drive_mps().iter().any(|u| *u != 0.0) {
                 self.ramp = Some(StopRamp {
@@ -718,7 +804,7 @@ impl BaseCore {
         self.was_live = live.is_some();
 
         let mut watchdog_stopping = false;
-        let (steer, drive, mode, active) = if self.wheel_fault.is_some() {
+        let (steer, drive, mode, active) = if self.wheels_held() {
             // Zero speed on every wheel now, headings held; the controller's speeds zeroed so
             // that motion after a reset starts from rest.
             let steer = *self.controller.steer_rad();
@@ -794,17 +880,13 @@ impl BaseCore {
                     self.host_fault[i] = false;
                     self.last_reset_ns[i] = Some(now_ns);
                     self.counters.incr(WHEEL_FAULT_RESETS);
-                    let node = self.wheel_nodes[i];
-                    for action in [NodeAction::ResetFault, NodeAction::Start] {
-                        frames.push(
-                            NodeCommand {
-                                action,
-                                target: Some(node),
-                            }
-                            .encode(),
-                        );
-                    }
+                    frames.extend(reset_and_start(self.wheel_nodes[i]));
                 }
+            }
+        }
+        for i in 0..WHEEL_COUNT {
+            if std::mem::take(&mut self.send_module_reset[i]) {
+                frames.extend(reset_and_start(self.wheel_nodes[i]));
             }
         }
         if now_ns >= self.next_heartbeat_ns {

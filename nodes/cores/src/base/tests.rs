@@ -599,9 +599,15 @@ fn a_wheel_module_faulted_by_host_silence_is_reset_and_started_once_a_second() {
     assert!(at(&mut c, 100 * MS, FaultCode::HostSilent).is_empty());
     assert!(at(&mut c, 500 * MS, FaultCode::HostSilent).is_empty());
     assert_eq!(at(&mut c, 1000 * MS, FaultCode::HostSilent).len(), 2);
-    // A fault the host did not cause is not reset.
+    // A fault the host did not cause is not reset: it latches (see the test below).
     assert!(at(&mut c, 2100 * MS, FaultCode::OverCurrent).is_empty());
-    assert_eq!(c.wheel_fault(), None);
+    assert_eq!(
+        c.wheel_fault(),
+        Some(WheelFault::Module {
+            node,
+            fault: FaultCode::OverCurrent
+        })
+    );
     assert_eq!(c.counters().get(WHEEL_FAULT_RESETS), 2);
     // Nor while the e-stop is latched.
     c.on_estop(&estop(EStopAction::Engage, t));
@@ -834,4 +840,117 @@ fn a_base_that_was_itself_stalled_stops_and_restarts_supervision_instead_of_latc
         c.step(now);
     }
     assert!(matches!(c.wheel_fault(), Some(WheelFault::Silent { node, .. }) if node.get() == 11));
+}
+
+/// Steps with a 0.3 m/s guide command and every module talking (feedback every step, a
+/// heartbeat every 100 ms); `module_faulted(t)` says whether wheel module 1's heartbeat at
+/// `t` reports `BusError`.
+fn drive_with_module(
+    c: &mut BaseCore,
+    t0: u64,
+    n: u64,
+    module_faulted: impl Fn(u64) -> bool,
+) -> (u64, Vec<BaseOutput>) {
+    let robot = RobotDescription::irl1();
+    let mut t = t0;
+    let mut outs = Vec::new();
+    for _ in 0..n {
+        for (i, w) in robot.base.wheels.iter().enumerate() {
+            let node = NodeId::new(w.can_node).unwrap();
+            c.on_can_frame(&WheelFeedback::default().encode(node).unwrap());
+            if t.is_multiple_of(100 * MS) {
+                let faulted = i == 1 && module_faulted(t);
+                let hb = Heartbeat {
+                    state: if faulted {
+                        NodeState::Fault
+                    } else {
+                        NodeState::Operational
+                    },
+                    fault: if faulted {
+                        FaultCode::BusError
+                    } else {
+                        FaultCode::None
+                    },
+                    counter: (t / (100 * MS)) as u8,
+                };
+                c.on_can_frame(&hb.encode(node).unwrap());
+            }
+        }
+        c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
+        let out = c.step(t);
+        assert_safe(c, &out);
+        outs.push(out);
+        t += P;
+    }
+    (t, outs)
+}
+
+#[test]
+fn a_wheel_module_in_a_fault_of_its_own_stops_the_base_until_a_reset_it_confirms() {
+    let robot = RobotDescription::irl1();
+    let node = NodeId::new(robot.base.wheels[1].can_node).unwrap();
+    let latched = Some(WheelFault::Module {
+        node,
+        fault: FaultCode::BusError,
+    });
+    let node_commands = |out: &BaseOutput| {
+        out.frames
+            .iter()
+            .filter_map(|f| NodeCommand::decode(f).ok())
+            .collect::<Vec<_>>()
+    };
+    for recovers in [true, false] {
+        let mut c = core();
+        let (t, outs) = drive_with_module(&mut c, 0, 100, |_| false);
+        assert!(max_speed(outs.last().unwrap()) > 0.25, "walking first");
+        // The module faults on its own (its controller went bus-off and came back): its
+        // next heartbeat says so, and the base stops every wheel in that step, latched.
+        let (t, outs) = drive_with_module(&mut c, t, 30, |_| true);
+        let k = outs
+            .iter()
+            .position(|o| o.new_wheel_fault.is_some())
+            .expect("latched");
+        assert_eq!(outs[k].new_wheel_fault, latched);
+        assert!(k <= 10, "at its first heartbeat, step {k}");
+        assert!(outs[k..].iter().all(|o| max_speed(o) == 0.0));
+        assert_eq!(c.wheel_fault(), latched);
+        assert_eq!(
+            c.state().wheel_fault.map(|f| f.kind),
+            Some(msg::WheelFaultKind::Module)
+        );
+        // Nothing resets a fault of its own unasked.
+        assert!(outs.iter().all(|o| node_commands(o).is_empty()));
+        // The operator's e-stop reset: the module is sent reset + start at the next step.
+        c.on_estop(&estop(EStopAction::Reset, t));
+        assert_eq!(c.counters().get(MODULE_FAULT_RESETS), 1);
+        let reset_at = t;
+        // Its next heartbeat may have left before the reset arrived (still `Fault`); what
+        // follows is what the module really does after the reset.
+        let (t, outs) =
+            drive_with_module(&mut c, t, 60, |ht| ht < reset_at + 100 * MS || !recovers);
+        assert_eq!(
+            node_commands(&outs[0]),
+            [NodeAction::ResetFault, NodeAction::Start].map(|action| NodeCommand {
+                action,
+                target: Some(node)
+            })
+        );
+        assert!(
+            outs[1..].iter().all(|o| node_commands(o).is_empty()),
+            "once"
+        );
+        // Nothing is driven before two heartbeats newer than the reset have come (the one
+        // sent at the reset's step, still `Fault`, and the next, 100 ms = 10 steps later).
+        assert!(outs[..10].iter().all(|o| max_speed(o) == 0.0));
+        if recovers {
+            assert_eq!(c.wheel_fault(), None);
+            assert!(max_speed(outs.last().unwrap()) > 0.25, "walking again");
+            assert_eq!(c.counters().get(WHEEL_FAULT_RESET_REFUSED), 0);
+        } else {
+            assert!(outs.iter().all(|o| max_speed(o) == 0.0));
+            assert_eq!(c.wheel_fault(), latched, "latched again");
+            assert_eq!(c.counters().get(WHEEL_FAULT_RESET_REFUSED), 1);
+        }
+        let _ = t;
+    }
 }
