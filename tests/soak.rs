@@ -9,7 +9,7 @@
 //! | SIGKILL of the guide / the arm, then a restart | zero speed ≤ 200 ms after the last command; walking again after the restart |
 //! | SIGSTOP of the guide / the arm, then SIGCONT | the same, and the frozen node's backlog is not obeyed (motion again only after a fresh command) |
 //! | SIGKILL of the base, then a restart | every wheel module stops ≤ 200 ms after the kill (their own command timeout, seen in the simulator's log); the new base moves only while obeying a live command (its states say which), and walks again |
-//! | SIGSTOP of the base, then SIGCONT | the backlog it finds on waking is refused as stale (`rx.stale` grows), and it walks again (on a fresh command; frozen past the lease, its links closed, on a live command its states name) |
+//! | SIGSTOP of the base, then SIGCONT | every wheel module stops ≤ 200 ms after the freeze; the backlog it finds on waking is refused as stale (`rx.stale` grows), and it walks again (on a fresh command; frozen past the lease, its links closed, on a live command its states name) |
 //! | a wheel module silent / bus-off for 2 s (scenario faults) | reported (`base.wheel_faults`), zero speed ≤ 100 ms after the report, latched until an operator's e-stop reset (teleop host), then walking again |
 //! | junk bursts on `cmd_vel/teleop`, `cmd_vel/guide`, `estop`, `torso/arm/left/joint_state` and the base's CAN tunnel key, each from the identity allowed to publish there | every payload refused and counted by its receiver, exactly (the sum of its `rx.*` refusal counters grows by the burst's size) |
 //!
@@ -387,6 +387,24 @@ impl Soak<'_> {
         }
     }
 
+    /// Nothing commands the wheels after `t` (the base killed or frozen): the modules' own
+    /// command timeout must stop every one of them within 200 ms (the simulator logs each
+    /// module that stops following the hosts).
+    fn wheels_stop_by_themselves(&mut self, what: &str, t: u64) {
+        match wheels_stopped_after(&self.net.log("sim"), t) {
+            Some(stop_ns) => {
+                let ms = (stop_ns - t) as f64 / 1e6;
+                println!("{what}: every wheel module stopped {ms:.1} ms after");
+                self.report
+                    .push(json!({"fault": what, "wheels_stopped_ms": ms}));
+                if ms > 200.0 {
+                    self.fail(format!("{what}: wheels stopped only after {ms:.1} ms"));
+                }
+            }
+            None => self.fail(format!("{what}: not every wheel module stopped")),
+        }
+    }
+
     fn restart(&mut self, which: &'static str) {
         let n = self.restarts.entry(which).or_insert(0);
         *n += 1;
@@ -473,22 +491,7 @@ impl Soak<'_> {
                 let t = now_ns();
                 self.base.signal("KILL");
                 self.sleep(hold(rng, 300, 1500));
-                // Nothing commands the wheels now: the modules' own command timeout stops
-                // them (the simulator logs each one that stops following the hosts).
-                match wheels_stopped_after(&self.net.log("sim"), t) {
-                    Some(stop_ns) => {
-                        let ms = (stop_ns - t) as f64 / 1e6;
-                        println!("base SIGKILLed: every wheel module stopped {ms:.1} ms after");
-                        self.report
-                            .push(json!({"fault": "base SIGKILLed", "wheels_stopped_ms": ms}));
-                        if ms > 200.0 {
-                            self.fail(format!(
-                                "base SIGKILLed: wheels stopped only after {ms:.1} ms"
-                            ));
-                        }
-                    }
-                    None => self.fail("base SIGKILLed: not every wheel module stopped".into()),
-                }
+                self.wheels_stop_by_themselves("base SIGKILLed", t);
                 let t_restart = now_ns();
                 self.restart("base");
                 // The new base drives only on live commands: its first state the watcher
@@ -524,8 +527,10 @@ impl Soak<'_> {
                 }
                 let stale0 = self.tape.counter("base", "rx.stale");
                 let held = hold(rng, 500, 2000);
+                let t = now_ns();
                 self.base.signal("STOP");
                 self.sleep(held);
+                self.wheels_stop_by_themselves("base SIGSTOPped", t);
                 let t_cont = now_ns();
                 self.base.signal("CONT");
                 // Whatever of the backlog reaches it on waking is refused as stale (a hold
