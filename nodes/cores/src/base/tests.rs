@@ -296,10 +296,21 @@ fn feed_wheels(c: &mut BaseCore, t: u64, silent: &[u8]) {
 
 /// Drives at 0.3 m/s with all modules talking from `t0` for `n` periods; returns the time.
 fn drive_with_wheels(c: &mut BaseCore, t0: u64, n: u64, silent: &[u8]) -> (u64, Vec<BaseOutput>) {
+    drive_fed(c, t0, n, |c, t| feed_wheels(c, t, silent))
+}
+
+/// Drives at 0.3 m/s from `t0` for `n` periods, `feed` giving the wheel modules' frames
+/// before each step; returns the time and every step's output.
+fn drive_fed(
+    c: &mut BaseCore,
+    t0: u64,
+    n: u64,
+    mut feed: impl FnMut(&mut BaseCore, u64),
+) -> (u64, Vec<BaseOutput>) {
     let mut t = t0;
     let mut outs = Vec::new();
     for _ in 0..n {
-        feed_wheels(c, t, silent);
+        feed(c, t);
         c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
         let out = c.step(t);
         assert_safe(c, &out);
@@ -852,37 +863,24 @@ fn drive_with_module(
     module_faulted: impl Fn(u64) -> bool,
 ) -> (u64, Vec<BaseOutput>) {
     let robot = RobotDescription::irl1();
-    let mut t = t0;
-    let mut outs = Vec::new();
-    for _ in 0..n {
-        for (i, w) in robot.base.wheels.iter().enumerate() {
-            let node = NodeId::new(w.can_node).unwrap();
-            c.on_can_frame(&WheelFeedback::default().encode(node).unwrap());
-            if t.is_multiple_of(100 * MS) {
-                let faulted = i == 1 && module_faulted(t);
-                let hb = Heartbeat {
-                    state: if faulted {
-                        NodeState::Fault
-                    } else {
-                        NodeState::Operational
-                    },
-                    fault: if faulted {
-                        FaultCode::BusError
-                    } else {
-                        FaultCode::None
-                    },
-                    counter: (t / (100 * MS)) as u8,
-                };
-                c.on_can_frame(&hb.encode(node).unwrap());
-            }
+    let module = robot.base.wheels[1].can_node;
+    let node = NodeId::new(module).unwrap();
+    drive_fed(c, t0, n, |c, t| {
+        feed_wheels(c, t, &[module]);
+        c.on_can_frame(&WheelFeedback::default().encode(node).unwrap());
+        if t.is_multiple_of(100 * MS) {
+            let hb = if module_faulted(t) {
+                Heartbeat {
+                    state: NodeState::Fault,
+                    fault: FaultCode::BusError,
+                    counter: 0,
+                }
+            } else {
+                Heartbeat::default()
+            };
+            c.on_can_frame(&hb.encode(node).unwrap());
         }
-        c.on_cmd(&cmd(CmdSource::Guide, t / P, t, 0.3, 0.0), t);
-        let out = c.step(t);
-        assert_safe(c, &out);
-        outs.push(out);
-        t += P;
-    }
-    (t, outs)
+    })
 }
 
 #[test]
