@@ -232,3 +232,38 @@ async fn arm_node_runs_the_impedance_loop_and_goes_safe_when_feedback_stops() {
     let exit = task.await.unwrap();
     assert!(exit.ticks > 1000);
 }
+
+/// An arm node configured to exchange with its joints faster than the shared bus can carry
+/// (worst case over 70 %) does not start: it says so before it touches the bus, naming the
+/// rate that fits, and sends not one frame.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_arm_configured_over_the_bus_budget_refuses_to_start_and_sends_nothing() {
+    let port = free_loopback_port().unwrap();
+    let session = zenoh::open(loopback_config(Some(port), &[]).unwrap())
+        .await
+        .unwrap();
+    let (can, mut peer) = LoopbackBackend::pair();
+    let (_trigger, shutdown) = shutdown_pair();
+    let config = ArmNodeConfig {
+        namespace: keys().namespace().to_owned(),
+        exchange_rate_hz: 500.0,
+        ..ArmNodeConfig::default()
+    };
+    let ctx = NodeContext {
+        clock: Arc::new(WallClock::new()),
+        shutdown,
+    };
+    let Err(err) = run_arm_node(config, session.clone(), can, ctx).await else {
+        panic!("a 500 Hz exchange (worst case 105.2 %) must refuse to start");
+    };
+    let err = err.to_string();
+    println!("{err}");
+    for want in ["exchange_rate_hz", "500 Hz", "105.2 %", "70 %", "290.5 Hz"] {
+        assert!(err.contains(want), "{err:?} lacks {want:?}");
+    }
+    assert!(
+        peer.from_node.try_recv().is_err(),
+        "a frame reached the bus"
+    );
+    session.close().await.unwrap();
+}

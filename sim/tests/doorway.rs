@@ -628,3 +628,47 @@ params = {{ {params} }}
     assert!(walked.on_spot_turn_rad < 0.3, "{}", walked.to_text());
     assert!(walked.collisions > 0, "{}", walked.to_text());
 }
+
+/// The simulated bus during the doorway walk carries what the protocol's schedule says the
+/// deployed rates put on it: the arm's joints exchanged at 200 Hz (every fifth 1 kHz tick),
+/// a command to each wheel once per 100 Hz base step and their feedback at the modules'
+/// 200 Hz, heartbeats from the 12 emulated modules and the 2 hosts, gains at 10 Hz. The schedule counts every frame fully stuffed, the bus the
+/// stuff bits the payloads need, so the measured load lies under the worst case and not far
+/// under it; and both under the 70 % ceiling.
+#[test]
+fn the_doorway_loads_the_bus_as_the_schedule_of_the_deployed_rates_says() {
+    use handguide_protocol::can::schedule::{MAX_LOAD_FRACTION, Schedule, ScheduleConfig};
+    let scenario = Scenario::builtin("doorway").unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    // Past the start-up (modules reset and started, first exchanges), then a 2 s window.
+    let bits_at = |r: &mut Runner, until_ns: u64| {
+        while r.now_ns() < until_ns {
+            assert!(r.step(), "the walk ended before {until_ns} ns");
+        }
+        let s = r.hardware().bus_stats();
+        (s.now_ns, s.busy_ns, s.frames)
+    };
+    let (t0, busy0, frames0) = bits_at(&mut runner, 3_000_000_000);
+    let (t1, busy1, frames1) = bits_at(&mut runner, 5_000_000_000);
+    let seconds = (t1 - t0) as f64 * 1e-9;
+    let measured = (busy1 - busy0) as f64 / (t1 - t0) as f64;
+    let frames_per_s = (frames1 - frames0) as f64 / seconds;
+    let desc = handguide_protocol::robot::RobotDescription::irl1();
+    let deployed = Schedule::new(&ScheduleConfig {
+        wheel_command_rate_hz: 100.0,
+        heartbeat_senders: 12 + 2,
+        ..ScheduleConfig::for_robot(&desc, 200.0)
+    });
+    let analytic = deployed.load_fraction();
+    println!(
+        "doorway, 3-5 s: {frames_per_s:.0} frames/s (schedule {:.0}), measured load {:.2} %, \
+         schedule worst case {:.2} %",
+        deployed.frames_per_s(),
+        measured * 100.0,
+        analytic * 100.0
+    );
+    assert_eq!(frames_per_s.round(), deployed.frames_per_s().round());
+    assert!(measured <= analytic, "{measured} > {analytic}");
+    assert!(measured >= 0.8 * analytic, "{measured} vs {analytic}");
+    assert!(analytic <= MAX_LOAD_FRACTION);
+}

@@ -2,8 +2,11 @@
 
 use std::path::{Path, PathBuf};
 
-use handguide_protocol::can::schedule::DEFAULT_EXCHANGE_RATE_HZ;
+use handguide_protocol::can::schedule::{
+    DEFAULT_EXCHANGE_RATE_HZ, Exchange, ScheduleConfig, check_load,
+};
 use handguide_protocol::msg::ArmSide;
+use handguide_protocol::robot::RobotDescription;
 use serde::Deserialize;
 
 use crate::can_backend::CanBackendSpec;
@@ -88,6 +91,22 @@ impl ArmNodeConfig {
         }
     }
 
+    /// The worst-case load of the shared CAN bus with this node's joints exchanged at
+    /// `exchange_rate_hz` (commands, and the joint modules' feedback at the same rate) and
+    /// the wheels at the schedule's planned rate ([`DEFAULT_EXCHANGE_RATE_HZ`], the share
+    /// reserved for the base host and the wheel modules), for `robot`;
+    /// refused over the 70 % ceiling, naming the rate that fits (docs/PERFORMANCE.md, "CAN
+    /// schedule").
+    pub fn bus_load(&self, robot: &RobotDescription) -> Result<f64, NodeError> {
+        let cfg = ScheduleConfig {
+            wheel_command_rate_hz: DEFAULT_EXCHANGE_RATE_HZ,
+            wheel_feedback_rate_hz: DEFAULT_EXCHANGE_RATE_HZ,
+            ..ScheduleConfig::for_robot(robot, self.exchange_rate_hz)
+        };
+        check_load(&cfg, Exchange::Joints)
+            .map_err(|e| NodeError::Config(format!("`exchange_rate_hz`: {e}")))
+    }
+
     /// The core's configuration, validated.
     pub fn core_config(&self) -> Result<ArmCoreConfig, NodeError> {
         let bad = |m: String| Err(NodeError::Config(m));
@@ -132,6 +151,28 @@ impl ArmNodeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_exchange_rate_the_bus_cannot_carry_is_refused_with_the_rate_that_fits() {
+        let robot = RobotDescription::irl1();
+        let ok = ArmNodeConfig::default().bus_load(&robot).unwrap();
+        assert!((ok - 0.5479).abs() < 1e-4, "{ok}");
+        // 250 Hz fits (the wheels at their planned 200 Hz: 62.6 %), 1 kHz does not.
+        let c = ArmNodeConfig {
+            exchange_rate_hz: 250.0,
+            ..ArmNodeConfig::default()
+        };
+        assert!(c.core_config().is_ok() && c.bus_load(&robot).unwrap() < 0.70);
+        let c = ArmNodeConfig {
+            exchange_rate_hz: 1000.0,
+            ..ArmNodeConfig::default()
+        };
+        assert!(c.core_config().is_ok(), "the loop itself allows it");
+        let e = c.bus_load(&robot).unwrap_err().to_string();
+        for want in ["exchange_rate_hz", "1000 Hz", "70 %", "290.5 Hz"] {
+            assert!(e.contains(want), "{e:?} lacks {want:?}");
+        }
+    }
 
     #[test]
     fn the_ideal_wheel_bus_is_refused_for_an_arm_by_name() {

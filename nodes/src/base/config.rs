@@ -3,6 +3,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use handguide_protocol::can::schedule::{
+    DEFAULT_EXCHANGE_RATE_HZ, Exchange, ScheduleConfig, check_load,
+};
 use handguide_protocol::msg::CmdSource;
 use handguide_protocol::robot::RobotDescription;
 use serde::Deserialize;
@@ -157,10 +160,26 @@ impl BaseNodeConfig {
         Ok((1e9 / self.rate_hz).round() as u64)
     }
 
-    /// The core's configuration for `robot`, validated.
+    /// The worst-case load of the shared CAN bus with a command to each wheel module once
+    /// per step (`rate_hz`), the modules' feedback and the arm joints' exchange at the
+    /// schedule's planned rate ([`DEFAULT_EXCHANGE_RATE_HZ`]), for `robot`;
+    /// refused over the 70 % ceiling, naming the rate that fits.
+    pub fn bus_load(&self, robot: &RobotDescription) -> Result<f64, BaseConfigError> {
+        let cfg = ScheduleConfig {
+            wheel_command_rate_hz: self.rate_hz,
+            ..ScheduleConfig::for_robot(robot, DEFAULT_EXCHANGE_RATE_HZ)
+        };
+        check_load(&cfg, Exchange::WheelCommands).map_err(|e| BaseConfigError::Invalid {
+            field: "rate_hz",
+            reason: e.to_string(),
+        })
+    }
+
+    /// The core's configuration for `robot`, validated (the bus load included).
     pub fn core_config(&self, robot: &RobotDescription) -> Result<BaseCoreConfig, BaseConfigError> {
         let mut c = BaseCoreConfig::for_robot(robot)?;
         c.period_ns = self.period_ns()?;
+        self.bus_load(robot)?;
         c.watchdog_ns = self.watchdog_ms.saturating_mul(MS);
         c.stop_ramp_ns = self.stop_ramp_ms.saturating_mul(MS);
         c.source_timeout_ns = [c.watchdog_ns; 4];
@@ -216,6 +235,12 @@ mod tests {
                 rate_hz: 5.0,
                 ..base.clone()
             },
+            // In 20..=1000, but commands to 4 wheels at 600 Hz with the rest at 200 Hz
+            // are 71.6 % of the bus.
+            BaseNodeConfig {
+                rate_hz: 600.0,
+                ..base.clone()
+            },
             BaseNodeConfig {
                 source_timeout_ms: [("teleop".to_string(), 300)].into(),
                 ..base.clone()
@@ -249,5 +274,22 @@ mod tests {
             .is_err()
         );
         assert!(toml::from_str::<BaseNodeConfig>("watchdg_ms = 3").is_err());
+    }
+
+    #[test]
+    fn a_step_rate_the_bus_cannot_carry_is_refused_with_the_rate_that_fits() {
+        let robot = RobotDescription::irl1();
+        // The default 100 Hz: wheel commands under their planned share (50.6 %).
+        let ok = BaseNodeConfig::default().bus_load(&robot).unwrap();
+        assert!((ok - 0.5059).abs() < 1e-4, "{ok}");
+        let c = BaseNodeConfig {
+            rate_hz: 1000.0,
+            ..BaseNodeConfig::default()
+        };
+        assert!(c.period_ns().is_ok(), "the loop itself allows it");
+        let e = c.core_config(&robot).unwrap_err().to_string();
+        for want in ["rate_hz", "1000 Hz", "70 %", "562.1 Hz"] {
+            assert!(e.contains(want), "{e:?} lacks {want:?}");
+        }
     }
 }

@@ -61,8 +61,13 @@ pub const GAINS_RATE_HZ: f64 = 10.0;
 pub struct ScheduleConfig {
     /// Bus bit rate, bit/s.
     pub bitrate_bps: u32,
-    /// Command + feedback exchange rate for every joint and wheel, Hz.
+    /// Command + feedback exchange rate of every arm joint (the torso host's exchange; the
+    /// joint modules feed back at the same rate), Hz.
     pub exchange_rate_hz: f64,
+    /// Rate of each wheel module's command (the base host's: one per base step), Hz.
+    pub wheel_command_rate_hz: f64,
+    /// Rate of each wheel module's feedback (the module's own period), Hz.
+    pub wheel_feedback_rate_hz: f64,
     /// Arm joint modules.
     pub arm_joints: usize,
     /// Wheel modules.
@@ -76,11 +81,14 @@ pub struct ScheduleConfig {
 }
 
 impl ScheduleConfig {
-    /// IRL-1: 8 arm joints, 4 wheels, 20 modules and 2 hosts heartbeating, 1 Mbps.
+    /// IRL-1: 8 arm joints, 4 wheels, 20 modules and 2 hosts heartbeating, 1 Mbps, joints
+    /// and wheels exchanged at `exchange_rate_hz`.
     pub fn irl1(exchange_rate_hz: f64) -> Self {
         ScheduleConfig {
             bitrate_bps: IRL1_BITRATE_BPS,
             exchange_rate_hz,
+            wheel_command_rate_hz: exchange_rate_hz,
+            wheel_feedback_rate_hz: exchange_rate_hz,
             arm_joints: 8,
             wheels: 4,
             gains_rate_hz: GAINS_RATE_HZ,
@@ -147,15 +155,20 @@ impl Schedule {
         let joints = cfg.arm_joints as f64;
         let wheels = cfg.wheels as f64;
         let rate = cfg.exchange_rate_hz;
+        let (wheel_cmd, wheel_fb) = (cfg.wheel_command_rate_hz, cfg.wheel_feedback_rate_hz);
         Schedule {
             bitrate_bps: cfg.bitrate_bps,
             streams: vec![
-                Stream::new(FunctionCode::WheelCommand, WheelCommand::LEN, wheels * rate),
+                Stream::new(
+                    FunctionCode::WheelCommand,
+                    WheelCommand::LEN,
+                    wheels * wheel_cmd,
+                ),
                 Stream::new(FunctionCode::JointCommand, JointCommand::LEN, joints * rate),
                 Stream::new(
                     FunctionCode::WheelFeedback,
                     WheelFeedback::LEN,
-                    wheels * rate,
+                    wheels * wheel_fb,
                 ),
                 Stream::new(
                     FunctionCode::JointFeedback,
@@ -204,26 +217,106 @@ pub fn load_fraction(exchange_rate_hz: f64) -> f64 {
     Schedule::new(&ScheduleConfig::irl1(exchange_rate_hz)).load_fraction()
 }
 
+/// Which host's exchange a rate belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exchange {
+    /// Joints and wheels together (the schedule's plan: one rate for both).
+    Both,
+    /// The arm joints' exchange (the torso host, `arm` node's `exchange_rate_hz`).
+    Joints,
+    /// The wheel modules' commands (the base host, one per `base` node step).
+    WheelCommands,
+}
+
+impl Exchange {
+    fn with_rate(self, cfg: &ScheduleConfig, rate_hz: f64) -> ScheduleConfig {
+        match self {
+            Exchange::Both => ScheduleConfig {
+                exchange_rate_hz: rate_hz,
+                wheel_command_rate_hz: rate_hz,
+                wheel_feedback_rate_hz: rate_hz,
+                ..*cfg
+            },
+            Exchange::Joints => ScheduleConfig {
+                exchange_rate_hz: rate_hz,
+                ..*cfg
+            },
+            Exchange::WheelCommands => ScheduleConfig {
+                wheel_command_rate_hz: rate_hz,
+                ..*cfg
+            },
+        }
+    }
+
+    fn rate_hz(self, cfg: &ScheduleConfig) -> f64 {
+        match self {
+            Exchange::Both | Exchange::Joints => cfg.exchange_rate_hz,
+            Exchange::WheelCommands => cfg.wheel_command_rate_hz,
+        }
+    }
+}
+
 /// The highest exchange rate at which `cfg` (its other rates unchanged) stays at or under
-/// `max_load`; zero if the fixed-rate traffic alone exceeds it.
+/// `max_load`; zero if the fixed-rate traffic alone exceeds it. Joints and wheels together.
 pub fn max_exchange_rate_hz(cfg: &ScheduleConfig, max_load: f64) -> f64 {
-    let fixed = Schedule::new(&ScheduleConfig {
-        exchange_rate_hz: 0.0,
-        ..*cfg
-    })
-    .bits_per_s();
-    let per_hz = Schedule::new(&ScheduleConfig {
-        exchange_rate_hz: 1.0,
-        ..*cfg
-    })
-    .bits_per_s()
-        - fixed;
+    max_rate_hz(cfg, Exchange::Both, max_load)
+}
+
+/// The highest rate of `exchange` at which `cfg` (every other rate unchanged) stays at or
+/// under `max_load`; zero if the rest of the traffic alone exceeds it.
+pub fn max_rate_hz(cfg: &ScheduleConfig, exchange: Exchange, max_load: f64) -> f64 {
+    let fixed = Schedule::new(&exchange.with_rate(cfg, 0.0)).bits_per_s();
+    let per_hz = Schedule::new(&exchange.with_rate(cfg, 1.0)).bits_per_s() - fixed;
     let budget = max_load * f64::from(cfg.bitrate_bps) - fixed;
     if per_hz <= 0.0 || budget <= 0.0 {
         0.0
     } else {
         budget / per_hz
     }
+}
+
+/// A host's configured rate whose worst-case schedule does not fit under the ceiling.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "worst-case CAN bus load {load_pct:.1} % with {exchange:?} at {rate_hz} Hz exceeds \
+     the {max_pct:.0} % ceiling (the other host's streams at {other_rate_hz} Hz); the \
+     highest rate that fits is {max_rate_hz:.1} Hz"
+)]
+pub struct OverBudget {
+    /// The exchange whose rate was checked.
+    pub exchange: Exchange,
+    /// Its configured rate, Hz.
+    pub rate_hz: f64,
+    /// The other host's rate the check assumed, Hz.
+    pub other_rate_hz: f64,
+    /// Worst-case load at the configured rate, percent.
+    pub load_pct: f64,
+    /// The ceiling, percent.
+    pub max_pct: f64,
+    /// The highest rate of `exchange` that fits, Hz.
+    pub max_rate_hz: f64,
+}
+
+/// Checks that `cfg` stays at or under [`MAX_LOAD_FRACTION`] and returns its worst-case load
+/// fraction; `exchange` names the rate a refusal is about (the host's own, checked with the
+/// other host at the rate `cfg` gives it).
+pub fn check_load(cfg: &ScheduleConfig, exchange: Exchange) -> Result<f64, OverBudget> {
+    let load = Schedule::new(cfg).load_fraction();
+    if load.is_finite() && load <= MAX_LOAD_FRACTION {
+        return Ok(load);
+    }
+    let other_rate_hz = match exchange {
+        Exchange::Both | Exchange::Joints => cfg.wheel_command_rate_hz,
+        Exchange::WheelCommands => cfg.exchange_rate_hz,
+    };
+    Err(OverBudget {
+        exchange,
+        rate_hz: exchange.rate_hz(cfg),
+        other_rate_hz,
+        load_pct: load * 100.0,
+        max_pct: MAX_LOAD_FRACTION * 100.0,
+        max_rate_hz: max_rate_hz(cfg, exchange, MAX_LOAD_FRACTION),
+    })
 }
 
 #[cfg(test)]
@@ -264,6 +357,8 @@ mod tests {
         let c = ScheduleConfig::irl1(1.0);
         let fixed = Schedule::new(&ScheduleConfig {
             exchange_rate_hz: 0.0,
+            wheel_command_rate_hz: 0.0,
+            wheel_feedback_rate_hz: 0.0,
             ..c
         })
         .bits_per_s();
@@ -288,5 +383,62 @@ mod tests {
             ScheduleConfig::for_robot(&desc, DEFAULT_EXCHANGE_RATE_HZ),
             ScheduleConfig::irl1(DEFAULT_EXCHANGE_RATE_HZ)
         );
+    }
+
+    #[test]
+    fn each_hosts_ceiling_counts_the_other_host_at_its_rate() {
+        // Joints alone: 8 × 210 bits per exchange; wheels alone: 4 × 230.
+        let plan = ScheduleConfig::irl1(DEFAULT_EXCHANGE_RATE_HZ);
+        let joints = max_rate_hz(&plan, Exchange::Joints, MAX_LOAD_FRACTION);
+        // (700,000 − 27,900 − 4 × 230 × 200) / (8 × 210)
+        assert!((joints - (700_000.0 - 27_900.0 - 184_000.0) / 1680.0).abs() < 1e-9);
+        // Wheel commands alone: 4 × 105 bits each, the feedback staying at 200 Hz.
+        let wheels = max_rate_hz(&plan, Exchange::WheelCommands, MAX_LOAD_FRACTION);
+        let fixed = 27_900.0 + 336_000.0 + 4.0 * 125.0 * 200.0;
+        assert!((wheels - (700_000.0 - fixed) / 420.0).abs() < 1e-9);
+        // Both at once is the documented 258.5 Hz, under either alone.
+        let both = max_exchange_rate_hz(&plan, MAX_LOAD_FRACTION);
+        assert!(both < joints && both < wheels);
+        // At each ceiling the load is the ceiling.
+        for (ex, rate) in [
+            (Exchange::Joints, joints),
+            (Exchange::WheelCommands, wheels),
+        ] {
+            let at = ex.with_rate(&plan, rate);
+            assert!((Schedule::new(&at).load_fraction() - MAX_LOAD_FRACTION).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn an_over_budget_rate_is_refused_naming_the_rate_that_fits() {
+        let plan = ScheduleConfig::irl1(DEFAULT_EXCHANGE_RATE_HZ);
+        assert!((check_load(&plan, Exchange::Joints).unwrap() - 0.5479).abs() < 1e-9);
+        let fast_arm = ScheduleConfig {
+            exchange_rate_hz: 1000.0,
+            ..plan
+        };
+        let e = check_load(&fast_arm, Exchange::Joints).unwrap_err();
+        assert_eq!(e.rate_hz, 1000.0);
+        assert_eq!(e.other_rate_hz, 200.0);
+        assert!(e.load_pct > 100.0, "{e}");
+        assert!((e.max_rate_hz - 290.5).abs() < 0.1, "{e}");
+        let text = e.to_string();
+        assert!(
+            text.contains("1000 Hz") && text.contains("290.5 Hz"),
+            "{text}"
+        );
+        let fast_base = ScheduleConfig {
+            wheel_command_rate_hz: 1000.0,
+            ..plan
+        };
+        let e = check_load(&fast_base, Exchange::WheelCommands).unwrap_err();
+        assert_eq!((e.rate_hz, e.other_rate_hz), (1000.0, 200.0));
+        assert!((e.max_rate_hz - 562.1).abs() < 0.1, "{e}");
+        // Non-finite never passes.
+        let nan = ScheduleConfig {
+            exchange_rate_hz: f64::NAN,
+            ..plan
+        };
+        assert!(check_load(&nan, Exchange::Joints).is_err());
     }
 }
