@@ -24,7 +24,7 @@ use handguide_cores::guide::statics::pose_under_pull;
 use handguide_protocol::can::{AnyFrame, WheelCommand, decode_any};
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
-use handguide_protocol::msg::{ArmSide, ArmWrench, CmdSource, CmdVel, JointState};
+use handguide_protocol::msg::{ArmSide, ArmWrench, CmdSource, CmdVel, JointState, joint_values};
 use handguide_protocol::robot::{JointRole, RobotDescription};
 use handguide_protocol::{Header, NodeName};
 use nalgebra::Vector3;
@@ -115,9 +115,9 @@ fn arm_publisher(
                 let js = JointState {
                     header: Header::new(NodeName::new("arm").unwrap(), seq, now),
                     side,
-                    position_rad: q.clone(),
-                    velocity_radps: vec![0.0; q.len()],
-                    torque_nm: vec![0.0; q.len()],
+                    position_rad: joint_values(q).unwrap(),
+                    velocity_radps: joint_values(&vec![0.0; q.len()]).unwrap(),
+                    torque_nm: joint_values(&vec![0.0; q.len()]).unwrap(),
                 };
                 pubs[i].put(codec::encode(&js).unwrap()).await.unwrap();
                 last = now;

@@ -365,7 +365,7 @@ fn base_state(x_m: f64) -> BaseState {
             yaw_rad: 0.0,
         },
         twist: Default::default(),
-        wheels: vec![wheel; 4],
+        wheels: [wheel; 4].into_iter().collect(),
         mode: SteeringMode::Driving,
         reorientation_count: 0,
         active_source: None,

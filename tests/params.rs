@@ -16,7 +16,9 @@ use handguide::zenoh_config::{free_loopback_port, loopback_config};
 use handguide_cores::guide::statics::pose_under_pull;
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
-use handguide_protocol::msg::{ArmSide, CmdSource, CmdVel, JointState, ParamReply, ParamValue};
+use handguide_protocol::msg::{
+    ArmSide, CmdSource, CmdVel, JointState, ParamReply, ParamValue, joint_values,
+};
 use handguide_protocol::robot::RobotDescription;
 use handguide_protocol::{Header, NodeName};
 use nalgebra::Vector3;
@@ -173,9 +175,9 @@ async fn guide_parameters_are_read_and_set_live() {
             let js = JointState {
                 header: Header::new(NodeName::new("arm").unwrap(), seq, c.now_ns()),
                 side: ArmSide::Left,
-                position_rad: q.clone(),
-                velocity_radps: vec![0.0; 4],
-                torque_nm: vec![0.0; 4],
+                position_rad: joint_values(&q).unwrap(),
+                velocity_radps: joint_values(&[0.0; 4]).unwrap(),
+                torque_nm: joint_values(&[0.0; 4]).unwrap(),
             };
             p.put(codec::encode(&js).unwrap()).await.unwrap();
             seq += 1;

@@ -353,7 +353,7 @@ fn state(node: &str, seq: u64) -> Vec<u8> {
         header: Header::new(NodeName::new(node).unwrap(), seq, now_ns()),
         pose: Pose2::default(),
         twist: Twist2::default(),
-        wheels: vec![wheel; 4],
+        wheels: [wheel; 4].into_iter().collect(),
         mode: SteeringMode::Stopped,
         reorientation_count: 0,
         active_source: None,

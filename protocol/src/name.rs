@@ -58,29 +58,92 @@ macro_rules! chunk_name {
     ($(#[$doc:meta])* $name:ident) => {
         $(#[$doc])*
         ///
-        /// Serialised as a plain string; deserialisation re-checks the rule.
-        #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-        #[serde(try_from = "String", into = "String")]
-        pub struct $name(String);
+        /// Serialised as a plain string; deserialisation re-checks the rule. Held inline
+        /// (at most [`MAX_NAME_LEN`] ASCII bytes): making, copying, encoding or decoding a
+        /// name never allocates, so the headers of the hot messages cost nothing on the heap.
+        #[derive(Clone)]
+        pub struct $name {
+            len: u8,
+            bytes: [u8; MAX_NAME_LEN],
+        }
 
         impl $name {
             /// A name, refused unless it follows the rule in [`check_name`].
             pub fn new(s: &str) -> Result<Self, NameError> {
                 check_name(s)?;
-                Ok(Self(s.to_owned()))
+                let mut bytes = [0u8; MAX_NAME_LEN];
+                bytes[..s.len()].copy_from_slice(s.as_bytes());
+                Ok(Self {
+                    len: s.len() as u8,
+                    bytes,
+                })
             }
 
             /// The name as a string slice.
             pub fn as_str(&self) -> &str {
-                &self.0
+                // Only `new` writes the bytes, and only after `check_name` (ASCII).
+                std::str::from_utf8(&self.bytes[..usize::from(self.len)]).unwrap_or_default()
+            }
+        }
+
+        impl std::fmt::Debug for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_tuple(stringify!($name)).field(&self.as_str()).finish()
+            }
+        }
+
+        impl PartialEq for $name {
+            fn eq(&self, other: &Self) -> bool {
+                self.as_str() == other.as_str()
+            }
+        }
+
+        impl Eq for $name {}
+
+        impl PartialOrd for $name {
+            fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+                Some(self.cmp(other))
+            }
+        }
+
+        impl Ord for $name {
+            fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+                self.as_str().cmp(other.as_str())
+            }
+        }
+
+        impl std::hash::Hash for $name {
+            fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+                self.as_str().hash(state)
+            }
+        }
+
+        impl Serialize for $name {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                s.serialize_str(self.as_str())
+            }
+        }
+
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct V;
+                impl serde::de::Visitor<'_> for V {
+                    type Value = $name;
+                    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                        f.write_str("a name of 1 to 32 characters from [a-z0-9_-]")
+                    }
+                    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<$name, E> {
+                        $name::new(v).map_err(E::custom)
+                    }
+                }
+                d.deserialize_str(V)
             }
         }
 
         impl TryFrom<String> for $name {
             type Error = NameError;
             fn try_from(s: String) -> Result<Self, Self::Error> {
-                check_name(&s)?;
-                Ok(Self(s))
+                Self::new(&s)
             }
         }
 
@@ -100,19 +163,19 @@ macro_rules! chunk_name {
 
         impl From<$name> for String {
             fn from(n: $name) -> String {
-                n.0
+                n.as_str().to_owned()
             }
         }
 
         impl AsRef<str> for $name {
             fn as_ref(&self) -> &str {
-                &self.0
+                self.as_str()
             }
         }
 
         impl std::fmt::Display for $name {
             fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str(&self.0)
+                f.write_str(self.as_str())
             }
         }
     };
@@ -172,5 +235,36 @@ mod tests {
         assert_eq!(n.as_str(), "guide");
         let bad = cbor4ii::serde::to_vec(Vec::new(), &"no/slash").unwrap();
         assert!(cbor4ii::serde::from_slice::<NodeName>(&bad).is_err());
+        // Not a string at all, and a string one byte too long.
+        let num = cbor4ii::serde::to_vec(Vec::new(), &7u8).unwrap();
+        assert!(cbor4ii::serde::from_slice::<NodeName>(&num).is_err());
+        let long = cbor4ii::serde::to_vec(Vec::new(), &"x".repeat(33)).unwrap();
+        assert!(cbor4ii::serde::from_slice::<NodeName>(&long).is_err());
+        // Round trip of the longest name, as a plain CBOR text string.
+        let max = NodeName::new(&"z".repeat(32)).unwrap();
+        let bytes = cbor4ii::serde::to_vec(Vec::new(), &max).unwrap();
+        assert_eq!(
+            bytes,
+            cbor4ii::serde::to_vec(Vec::new(), &"z".repeat(32)).unwrap()
+        );
+        assert_eq!(cbor4ii::serde::from_slice::<NodeName>(&bytes).unwrap(), max);
+    }
+
+    #[test]
+    fn equality_order_and_hash_are_the_strings() {
+        use std::collections::BTreeSet;
+        use std::hash::{BuildHasher, RandomState};
+        let names = ["guide", "arm", "base", "arm-left", "a"];
+        let set: BTreeSet<NodeName> = names.iter().map(|n| NodeName::new(n).unwrap()).collect();
+        let mut want = names.to_vec();
+        want.sort();
+        assert_eq!(set.iter().map(NodeName::as_str).collect::<Vec<_>>(), want);
+        let h = RandomState::new();
+        let a = NodeName::new("arm").unwrap();
+        assert_eq!(h.hash_one(&a), h.hash_one("arm"));
+        assert_eq!(a, NodeName::new("arm").unwrap());
+        assert_ne!(a, NodeName::new("arm-left").unwrap());
+        assert_eq!(format!("{a:?}"), "NodeName(\"arm\")");
+        assert_eq!(String::from(a), "arm");
     }
 }

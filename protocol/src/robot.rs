@@ -599,7 +599,8 @@ impl ArmDescription {
         for (i, v) in self.base_from_arm0.rpy_rad.iter().enumerate() {
             finite(&format!("{at}.base_from_arm0.rpy_rad[{i}]"), *v)?;
         }
-        if self.joints.is_empty() || self.joints.len() > 7 {
+        // A joint state holds at most MAX_JOINTS values (`msg::JointValues`).
+        if self.joints.is_empty() || self.joints.len() > crate::msg::bounds::MAX_JOINTS {
             return Err(invalid(
                 format!("{at}.joints"),
                 format!("must list 1 to 7 joints, lists {}", self.joints.len()),

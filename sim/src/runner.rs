@@ -35,8 +35,8 @@
 
 use handguide_control::guidance::Twist2;
 use handguide_control::steering::SteeringState;
-use handguide_cores::arm::{ArmCore, ArmCoreConfig, ArmLoop};
-use handguide_cores::base::{BaseCore, BaseCoreConfig, BaseLoop};
+use handguide_cores::arm::{ArmCore, ArmCoreConfig, ArmLoop, ArmTick};
+use handguide_cores::base::{BaseCore, BaseCoreConfig, BaseLoop, BaseStepOut};
 use handguide_cores::can::CanEvent;
 use handguide_cores::guide::{GuideCore, GuideCoreConfig, GuideLoop};
 use handguide_cores::inbox::{FreshnessWindow, Outbox};
@@ -246,6 +246,9 @@ pub struct Runner {
     teleop: TeleopLoop,
     guide: GuideLoop,
     base: BaseLoop,
+    /// The arm's and the base's outputs, kept between steps (their buffers reused).
+    arm_out: ArmTick,
+    base_out: BaseStepOut,
     /// `[arm, teleop, guide, base]`, as [`LOCKSTEP_ORDER`].
     slots: [Slot; 4],
     mail: Mailboxes,
@@ -271,12 +274,18 @@ impl Runner {
         let base = BaseCore::new(robot, base_config.clone())
             .map_err(|e| setup("base core")(e.to_string()))?;
         let teleop = TeleopCore::new(AxisMap::default(), robot.limits, None);
+        let base = BaseLoop::new(base, config.base_window);
         let mut runner = Runner {
             hw,
             arm: ArmLoop::new(arm, config.arm_estop_window),
             teleop: TeleopLoop::new(teleop, config.teleop_window),
             guide: GuideLoop::new(guide, config.guide_max_future_ns),
-            base: BaseLoop::new(base, config.base_window),
+            arm_out: ArmTick::default(),
+            base_out: BaseStepOut {
+                frames: Vec::new(),
+                state: base.core().state(),
+            },
+            base,
             slots: [
                 config.arm.period_ns,
                 config.teleop_period_ns,
@@ -439,13 +448,13 @@ impl Runner {
         // arm
         if self.slots[0].due(t) {
             self.slots[0].clock_ns = t;
-            let events = std::mem::take(&mut self.mail.arm_can);
-            let tick = self.arm.step(events, t);
-            self.mail.torso_tx.extend(tick.frames);
-            for js in tick.joint_states {
+            self.arm
+                .step_into(self.mail.arm_can.drain(..), t, &mut self.arm_out);
+            self.mail.torso_tx.extend_from_slice(&self.arm_out.frames);
+            for js in &self.arm_out.joint_states {
                 let i = js.side as usize;
                 let side = js.side;
-                if let Ok(bytes) = self.out.joint_state[i].seal(js, t) {
+                if let Ok(bytes) = self.out.joint_state[i].seal(js.clone(), t) {
                     self.mail.guide_joint_states.push((side, bytes));
                 }
             }
@@ -491,10 +500,10 @@ impl Runner {
                 self.base.on_cmd(source.as_str(), &bytes, now);
             }
             self.slots[3].clock_ns = t;
-            let events = std::mem::take(&mut self.mail.base_can);
-            let out = self.base.step(events, t);
-            self.mail.base_tx.extend(out.frames);
-            if let Ok(bytes) = self.out.base_state.seal(out.state, t)
+            self.base
+                .step_into(self.mail.base_can.drain(..), t, &mut self.base_out);
+            self.mail.base_tx.extend_from_slice(&self.base_out.frames);
+            if let Ok(bytes) = self.out.base_state.seal(self.base_out.state.clone(), t)
                 && let Ok(s) = codec::decode::<BaseState>(&bytes)
             {
                 self.hw.observe_base_state(&s);

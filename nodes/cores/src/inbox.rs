@@ -23,7 +23,11 @@ pub struct Counters {
 impl Counters {
     /// Adds `by` to `name`.
     pub fn add(&mut self, name: &str, by: u64) {
-        let v = self.values.entry(name.to_owned()).or_insert(0);
+        // A counter seen before is bumped in place: no key allocated per count.
+        let v = match self.values.get_mut(name) {
+            Some(v) => v,
+            None => self.values.entry(name.to_owned()).or_insert(0),
+        };
         *v = v.saturating_add(by);
     }
 

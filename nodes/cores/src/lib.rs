@@ -20,6 +20,7 @@
 //! - [`supervision`]: the host side of the CAN heartbeat supervision (silent, hung devices).
 //! - [`inbox`]: typed messages as bytes: stamp and encode out, decode and check in, counted.
 //! - [`params`]: run-time parameters (list, get, validated set).
+//! - [`rigs`]: steady-state feeds of each core, for the benches and the allocation counts.
 
 pub mod arm;
 pub mod base;
@@ -28,5 +29,6 @@ pub mod estop;
 pub mod guide;
 pub mod inbox;
 pub mod params;
+pub mod rigs;
 pub mod supervision;
 pub mod teleop;

@@ -39,6 +39,7 @@ pub async fn run_arm_node<B: CanBackend>(
 ) -> Result<ArmExit, NodeError> {
     let robot = load_robot(config.robot.as_deref())?;
     let core_config = config.core_config()?;
+    let bus_load = config.bus_load(&robot)?;
     let period = Duration::from_nanos(core_config.period_ns);
     let core = ArmCore::new(&robot, core_config.clone()).map_err(NodeError::Config)?;
     let mut arm = ArmLoop::new(
@@ -77,12 +78,15 @@ pub async fn run_arm_node<B: CanBackend>(
         arms = ?core_config.arms,
         control_hz = 1e9 / core_config.period_ns as f64,
         exchange_every = core_config.exchange_every,
+        can_worst_case_load = bus_load,
         "arm node running"
     );
 
     // Wall-clock interval, or the simulator's steps in lockstep simulation.
     let mut tick = Ticker::new(&ctx.clock, period);
     let mut ticks = 0u64;
+    // One output kept for the whole run: the core's tick reuses its buffers.
+    let mut out = handguide_cores::arm::ArmTick::default();
     loop {
         tokio::select! {
             biased;
@@ -111,7 +115,7 @@ pub async fn run_arm_node<B: CanBackend>(
                     CanEvent::Frame(f) => Some(f),
                     _ => None,
                 }));
-                let out = arm.step(events, now);
+                arm.step_into(events, now, &mut out);
                 if !out.frames.is_empty() {
                     match can.send(&out.frames).await {
                         Ok(()) => bus.add(&out.frames),
@@ -121,9 +125,9 @@ pub async fn run_arm_node<B: CanBackend>(
                         }
                     }
                 }
-                for js in out.joint_states {
+                for js in &out.joint_states {
                     let i = ArmSide::BOTH.iter().position(|s| *s == js.side).unwrap_or(0);
-                    shell.put(&mut state_pub[i], js, now).await;
+                    shell.put(&mut state_pub[i], js.clone(), now).await;
                 }
                 ticks += 1;
                 if shell.diag_due() {

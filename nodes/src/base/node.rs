@@ -94,6 +94,11 @@ pub async fn run_base_node<B: CanBackend>(
     // Wall-clock interval, or the simulator's steps in lockstep simulation.
     let mut tick = Ticker::new(&ctx.clock, period);
     let mut steps = 0u64;
+    // One output kept for the whole run: the core's step reuses its buffers.
+    let mut out = handguide_cores::base::BaseStepOut {
+        frames: Vec::new(),
+        state: base.core().state(),
+    };
     loop {
         tokio::select! {
             biased;
@@ -134,7 +139,7 @@ pub async fn run_base_node<B: CanBackend>(
                     _ => None,
                 }));
                 let now = clock.now_ns();
-                let out = base.step(events, now);
+                base.step_into(events, now, &mut out);
                 match can.send(&out.frames).await {
                     Ok(()) => bus.add(&out.frames),
                     Err(e) => {
@@ -142,7 +147,7 @@ pub async fn run_base_node<B: CanBackend>(
                         tracing::error!(error = %e, "CAN send failed");
                     }
                 }
-                shell.put(&mut state_pub, out.state, now).await;
+                shell.put(&mut state_pub, out.state.clone(), now).await;
                 steps += 1;
                 if shell.diag_due() {
                     let mut g = crate::gauges::window_gauges(shell.rate_hz(), Some(&mut latency), Some(&mut bus), now);

@@ -698,7 +698,7 @@ mod tests {
             ),
             pose: Default::default(),
             twist: Default::default(),
-            wheels: vec![w; 4],
+            wheels: [w; 4].into_iter().collect(),
             mode: SteeringMode::Driving,
             reorientation_count: 0,
             active_source: None,

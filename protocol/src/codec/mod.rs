@@ -35,7 +35,9 @@ pub const MAX_PAYLOAD_BYTES: usize = 64 * 1024;
 /// Validates and encodes `msg` as CBOR.
 pub fn encode<M: Message>(msg: &M) -> Result<Vec<u8>, EncodeError> {
     msg.validate()?;
-    let bytes = cbor4ii::serde::to_vec(Vec::with_capacity(256), msg)
+    // One allocation per message: every hot message fits 1 KiB (a base state is ~600
+    // bytes), so the buffer is not regrown while the message is written.
+    let bytes = cbor4ii::serde::to_vec(Vec::with_capacity(1024), msg)
         .map_err(|e| EncodeError::Cbor(e.to_string()))?;
     if bytes.len() > MAX_PAYLOAD_BYTES {
         return Err(EncodeError::TooLarge {
@@ -158,13 +160,37 @@ where
     }
 
     fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<u16, A::Error> {
-        while let Some(k) = map.next_key::<String>()? {
-            if k == self.key {
+        while let Some(found) = map.next_key_seed(KeyIs(self.key))? {
+            if found {
                 return map.next_value_seed(Seed(self.then));
             }
             map.next_value::<IgnoredAny>()?;
         }
         Err(de::Error::missing_field(self.key))
+    }
+}
+
+/// Reads a text map key and says whether it is the one wanted, without allocating a
+/// `String` for it (every decode peeks at two keys).
+struct KeyIs(&'static str);
+
+impl<'de> de::DeserializeSeed<'de> for KeyIs {
+    type Value = bool;
+
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<bool, D::Error> {
+        d.deserialize_str(self)
+    }
+}
+
+impl<'de> Visitor<'de> for KeyIs {
+    type Value = bool;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a text map key")
+    }
+
+    fn visit_str<E: de::Error>(self, v: &str) -> Result<bool, E> {
+        Ok(v == self.0)
     }
 }
 

@@ -246,7 +246,7 @@ fn arbitrary_base_state() -> BaseState {
         header: Header::new(NodeName::new("base").unwrap(), 0, 0),
         pose: Pose2::default(),
         twist: Twist2::default(),
-        wheels: vec![WheelState::default(); 4],
+        wheels: [WheelState::default(); 4].into_iter().collect(),
         mode: SteeringMode::Stopped,
         reorientation_count: 0,
         active_source: None,
@@ -422,14 +422,37 @@ fn length_rules() {
     let mut j = JointState {
         header: Header::new(NodeName::new("arm").unwrap(), 0, 0),
         side: ArmSide::Left,
-        position_rad: vec![0.0; 4],
-        velocity_radps: vec![0.0; 4],
-        torque_nm: vec![0.0; 3],
+        position_rad: joint_values(&[0.0; 4]).unwrap(),
+        velocity_radps: joint_values(&[0.0; 4]).unwrap(),
+        torque_nm: joint_values(&[0.0; 3]).unwrap(),
     };
     assert!(matches!(
         decode::<JointState>(&raw(&j)),
         Err(DecodeError::Invalid(ValidationError::Invalid { .. }))
     ));
+    // More joints than a joint state holds: refused while decoding, never truncated.
+    #[derive(Serialize)]
+    struct Wide {
+        header: Header,
+        side: ArmSide,
+        position_rad: Vec<f64>,
+        velocity_radps: Vec<f64>,
+        torque_nm: Vec<f64>,
+    }
+    let n = crate::msg::bounds::MAX_JOINTS;
+    let wide = |joints: usize| Wide {
+        header: j.header.clone(),
+        side: ArmSide::Left,
+        position_rad: vec![0.0; joints],
+        velocity_radps: vec![0.0; joints],
+        torque_nm: vec![0.0; joints],
+    };
+    let ok = decode::<JointState>(&raw(&wide(n))).unwrap();
+    assert_eq!(ok.position_rad.len(), n);
+    match decode::<JointState>(&raw(&wide(n + 1))) {
+        Err(DecodeError::Malformed(m)) => assert!(m.contains("length"), "{m}"),
+        other => panic!("{} joints: {other:?}", n + 1),
+    }
     j.position_rad.clear();
     j.velocity_radps.clear();
     j.torque_nm.clear();

@@ -46,9 +46,9 @@ pub(crate) fn joint_state() -> impl Strategy<Value = JointState> {
             .prop_map(move |(p, v, t)| JointState {
                 header: header.clone(),
                 side,
-                position_rad: p,
-                velocity_radps: v,
-                torque_nm: t,
+                position_rad: p.into_iter().collect(),
+                velocity_radps: v.into_iter().collect(),
+                torque_nm: t.into_iter().collect(),
             })
     })
 }
@@ -171,7 +171,7 @@ pub(crate) fn base_state() -> impl Strategy<Value = BaseState> {
                     header,
                     pose,
                     twist,
-                    wheels,
+                    wheels: wheels.into_iter().collect(),
                     mode,
                     reorientation_count: count,
                     active_source: active,

@@ -77,6 +77,11 @@ impl WheelFaultState {
     }
 }
 
+/// One [`WheelState`] per wheel module, at most [`bounds::MAX_WHEELS`], held inline (a base
+/// state is made and decoded without touching the heap). On the wire a plain CBOR array; a
+/// longer one is refused while decoding.
+pub type Wheels = arrayvec::ArrayVec<WheelState, { bounds::MAX_WHEELS }>;
+
 /// One steerable, drivable wheel module.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct WheelState {
@@ -115,7 +120,7 @@ pub struct BaseState {
     pub twist: Twist2,
     /// The wheel modules, in robot-description order (IRL-1: front_left, rear_left,
     /// rear_right, front_right).
-    pub wheels: Vec<WheelState>,
+    pub wheels: Wheels,
     /// Steering state machine.
     pub mode: SteeringMode,
     /// Reorientation stops since the node started.

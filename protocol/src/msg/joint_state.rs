@@ -1,12 +1,23 @@
 //! `<ns>/torso/arm/<side>/joint_state`: measured joint positions, velocities and torques of
 //! one arm.
 
+use arrayvec::ArrayVec;
 use serde::{Deserialize, Serialize};
 
 use super::{Message, bounds};
 use crate::header::Header;
 use crate::robot::ArmSide;
 use crate::validate::{ValidationError, check_all, check_len, invalid};
+
+/// One value per joint of an arm, at most [`bounds::MAX_JOINTS`], held inline: a joint state
+/// is made, cloned and decoded without touching the heap. On the wire a plain CBOR array (as
+/// a `Vec` would be); an array longer than [`bounds::MAX_JOINTS`] is refused while decoding.
+pub type JointValues = ArrayVec<f64, { bounds::MAX_JOINTS }>;
+
+/// The joint values of `values`, refused (`None`) beyond [`bounds::MAX_JOINTS`].
+pub fn joint_values(values: &[f64]) -> Option<JointValues> {
+    JointValues::try_from(values).ok()
+}
 
 /// One arm's joints, in the order of the robot description (IRL-1: pan, tilt, roll, elbow).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -16,11 +27,11 @@ pub struct JointState {
     /// Which arm.
     pub side: ArmSide,
     /// Joint angles, rad (description convention, `q` before DH offsets).
-    pub position_rad: Vec<f64>,
+    pub position_rad: JointValues,
     /// Joint speeds, rad/s.
-    pub velocity_radps: Vec<f64>,
+    pub velocity_radps: JointValues,
     /// Measured joint torques, N·m (positive about the joint axis).
-    pub torque_nm: Vec<f64>,
+    pub torque_nm: JointValues,
 }
 
 impl Message for JointState {

@@ -29,14 +29,14 @@ use crate::validate::ValidationError;
 
 pub use crate::robot::ArmSide;
 pub use base_state::{
-    BaseState, OdometryStatus, SteeringMode, WheelFaultKind, WheelFaultState, WheelState,
+    BaseState, OdometryStatus, SteeringMode, WheelFaultKind, WheelFaultState, WheelState, Wheels,
 };
 pub use can_tunnel::{CanFrames, StampedCanFrame};
 pub use cmd_vel::{CmdSource, CmdVel, UnknownSource};
 pub use diag::{Counter, Diagnostics, Gauge};
 pub use estop::{EStop, EStopAction};
 pub use geometry::{Pose2, Twist2};
-pub use joint_state::JointState;
+pub use joint_state::{JointState, JointValues, joint_values};
 pub use param::{ParamReply, ParamSet, ParamValue};
 pub use sim::{InputEvent, Sided, SimClock, SimGamepad, SimTickDone, SimTruth, WallSegment};
 pub use wrench::{ArmWrench, EstimatorMode};

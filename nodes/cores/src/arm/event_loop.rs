@@ -53,6 +53,19 @@ impl ArmLoop {
     /// One control tick at `now_ns`: the CAN events read since the last tick, in order,
     /// then the core's tick.
     pub fn step(&mut self, events: impl IntoIterator<Item = CanEvent>, now_ns: u64) -> ArmTick {
+        let mut out = ArmTick::default();
+        self.step_into(events, now_ns, &mut out);
+        out
+    }
+
+    /// [`ArmLoop::step`] into `out` (cleared first), reusing its buffers: what the node and
+    /// the simulator call every tick, allocating nothing in steady state.
+    pub fn step_into(
+        &mut self,
+        events: impl IntoIterator<Item = CanEvent>,
+        now_ns: u64,
+        out: &mut ArmTick,
+    ) {
         for ev in events {
             match ev {
                 CanEvent::Frame(f) => self.core.on_can_frame(&f, now_ns),
@@ -66,7 +79,7 @@ impl ArmLoop {
                 CanEvent::Unsupported(_) => self.counters.incr(names::CAN_RX_INVALID),
             }
         }
-        self.core.tick(now_ns)
+        self.core.tick_into(now_ns, out);
     }
 
     /// Every joint to its safe state (sent at shutdown).

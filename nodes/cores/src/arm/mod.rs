@@ -46,7 +46,7 @@ use handguide_protocol::can::{
     NodeAction, NodeCommand, NodeId, NodeState, TORSO_HOST, decode_any,
 };
 use handguide_protocol::msg::diag::names;
-use handguide_protocol::msg::{ArmSide, EStop, EStopAction, JointState, ParamValue};
+use handguide_protocol::msg::{ArmSide, EStop, EStopAction, JointState, JointValues, ParamValue};
 use handguide_protocol::robot::RobotDescription;
 use handguide_protocol::{Header, NodeName};
 
@@ -284,9 +284,11 @@ impl ArmCore {
 
     /// The heartbeat monitor, started at the first frame or tick.
     fn monitor(&mut self, now_ns: u64) -> &mut HostMonitor {
-        let nodes: Vec<NodeId> = self.all_nodes().collect();
-        self.monitor
-            .get_or_insert_with(|| HostMonitor::new(nodes, now_ns))
+        let monitor = match self.monitor.take() {
+            Some(m) => m,
+            None => HostMonitor::new(self.all_nodes(), now_ns),
+        };
+        self.monitor.insert(monitor)
     }
 
     fn all_nodes(&self) -> impl Iterator<Item = NodeId> + '_ {
@@ -297,6 +299,14 @@ impl ArmCore {
 
     /// One control tick at `now_ns`.
     pub fn tick(&mut self, now_ns: u64) -> ArmTick {
+        let mut out = ArmTick::default();
+        self.tick_into(now_ns, &mut out);
+        out
+    }
+
+    /// [`ArmCore::tick`] into `out` (cleared first), reusing its buffers: the node keeps
+    /// one `ArmTick` and the tick allocates nothing in steady state.
+    pub fn tick_into(&mut self, now_ns: u64, out: &mut ArmTick) {
         for ev in self.monitor(now_ns).poll(now_ns) {
             match ev {
                 MonitorEvent::Lost { node, .. } => {
@@ -316,10 +326,9 @@ impl ArmCore {
             .ticks
             .is_multiple_of(u64::from(self.config.exchange_every));
         self.ticks += 1;
-        let mut out = ArmTick {
-            exchanged,
-            ..ArmTick::default()
-        };
+        out.frames.clear();
+        out.joint_states.clear();
+        out.exchanged = exchanged;
 
         for i in 0..self.arms.len() {
             let health = self.control(i, now_ns);
@@ -348,7 +357,6 @@ impl ArmCore {
         }
         self.counters
             .add(names::CAN_TX_FRAMES, out.frames.len() as u64);
-        out
     }
 
     /// Decides the arm's verdict and computes its torques.
@@ -416,24 +424,26 @@ impl ArmCore {
     fn exchange(&mut self, i: usize, frames: &mut Vec<CanFrame>) {
         let arm = &mut self.arms[i];
         if arm.health.commands_torque() {
-            let encoded: Result<Vec<CanFrame>, _> = arm
-                .joints
-                .iter()
-                .zip(&arm.tau_nm)
-                .map(|(j, t)| {
-                    JointCommand {
-                        torque_nm: *t,
-                        enable: true,
+            // Every joint's torque or none: a refused one takes the whole arm safe.
+            let start = frames.len();
+            let mut refused = None;
+            for (j, t) in arm.joints.iter().zip(&arm.tau_nm) {
+                let cmd = JointCommand {
+                    torque_nm: *t,
+                    enable: true,
+                };
+                match cmd.encode(j.node) {
+                    Ok(f) => frames.push(f),
+                    Err(e) => {
+                        refused = Some(e);
+                        break;
                     }
-                    .encode(j.node)
-                })
-                .collect();
-            match encoded {
-                Ok(f) => {
-                    frames.extend(f);
-                    return;
                 }
-                Err(e) => {
+            }
+            match refused {
+                None => return,
+                Some(e) => {
+                    frames.truncate(start);
                     self.counters.incr(names::CAN_TX_REFUSED);
                     tracing::error!(side = %arm.side, error = %e, "torque refused by the encoder; arm to its safe state");
                     arm.health = ArmHealth::ControlFault;
@@ -558,18 +568,20 @@ impl ArmCore {
 }
 
 fn joint_state(arm: &Arm) -> JointState {
-    let fb: Vec<JointFeedback> = arm
-        .joints
-        .iter()
-        .map(|j| j.feedback.unwrap_or_default())
-        .collect();
-    JointState {
+    let mut js = JointState {
         header: Header::new(placeholder(), 0, 0),
         side: arm.side,
-        position_rad: fb.iter().map(|f| f.position_rad).collect(),
-        velocity_radps: fb.iter().map(|f| f.velocity_radps).collect(),
-        torque_nm: fb.iter().map(|f| f.torque_nm).collect(),
+        position_rad: JointValues::new(),
+        velocity_radps: JointValues::new(),
+        torque_nm: JointValues::new(),
+    };
+    // An arm has at most MAX_JOINTS joints (the description is checked against it).
+    for fb in arm.joints.iter().map(|j| j.feedback.unwrap_or_default()) {
+        let _ = js.position_rad.try_push(fb.position_rad);
+        let _ = js.velocity_radps.try_push(fb.velocity_radps);
+        let _ = js.torque_nm.try_push(fb.torque_nm);
     }
+    js
 }
 
 impl Params for ArmCore {

@@ -33,6 +33,8 @@ pub struct BaseLoop {
     cmd: [Option<Inbox<CmdVel>>; 4],
     estop: EStopGate,
     counters: Counters,
+    /// The core's output buffer, kept between steps (its frame buffer is reused).
+    scratch: Option<super::BaseOutput>,
 }
 
 impl BaseLoop {
@@ -44,6 +46,7 @@ impl BaseLoop {
             cmd: [None, None, None, None],
             estop: EStopGate::new(window),
             counters: Counters::default(),
+            scratch: None,
         }
     }
 
@@ -98,6 +101,22 @@ impl BaseLoop {
     /// One control step at `now_ns`: the CAN events read since the last step, in order,
     /// then the core's step.
     pub fn step(&mut self, events: impl IntoIterator<Item = CanEvent>, now_ns: u64) -> BaseStepOut {
+        let mut out = BaseStepOut {
+            frames: Vec::new(),
+            state: self.core.state(),
+        };
+        self.step_into(events, now_ns, &mut out);
+        out
+    }
+
+    /// [`BaseLoop::step`] into `out` (overwritten, its frame buffer reused): what the node
+    /// and the simulator call every step, allocating nothing in steady state.
+    pub fn step_into(
+        &mut self,
+        events: impl IntoIterator<Item = CanEvent>,
+        now_ns: u64,
+        result: &mut BaseStepOut,
+    ) {
         if let Some(gap_ns) = self.core.stalled_for_ns(now_ns) {
             tracing::warn!(
                 gap_ms = gap_ns / 1_000_000,
@@ -119,7 +138,13 @@ impl BaseLoop {
             }
         }
         let odometry_before = self.core.odometry_status();
-        let out = self.core.step(now_ns);
+        let out = match &mut self.scratch {
+            Some(out) => {
+                self.core.step_into(now_ns, out);
+                out
+            }
+            None => self.scratch.insert(self.core.step(now_ns)),
+        };
         let odometry = self.core.odometry_status();
         if odometry != odometry_before {
             match odometry {
@@ -155,10 +180,9 @@ impl BaseLoop {
             ),
             None => {}
         }
-        BaseStepOut {
-            frames: out.frames,
-            state: self.core.state(),
-        }
+        result.frames.clear();
+        result.frames.extend_from_slice(&out.frames);
+        result.state = self.core.state();
     }
 
     /// The stop batch sent at shutdown: zero speed, headings held, power stages disabled.

@@ -771,6 +771,25 @@ impl BaseCore {
 
     /// One control step at `now_ns`.
     pub fn step(&mut self, now_ns: u64) -> BaseOutput {
+        let mut out = BaseOutput {
+            commands: self.last_sent,
+            frames: Vec::new(),
+            mode: self.mode,
+            active_source: None,
+            watchdog_stopping: false,
+            refused: false,
+            new_wheel_fault: None,
+        };
+        self.step_into(now_ns, &mut out);
+        out
+    }
+
+    /// [`BaseCore::step`] into `out` (every field overwritten, its frame buffer cleared and
+    /// reused): what the node and the simulator call every step, allocating nothing in
+    /// steady state.
+    pub fn step_into(&mut self, now_ns: u64, result: &mut BaseOutput) {
+        let mut frames = std::mem::take(&mut result.frames);
+        frames.clear();
         if self.last_step_ns.is_some_and(|t| now_ns < t) {
             self.clock_went_backward();
         } else if self.stalled_for_ns(now_ns).is_some() {
@@ -871,7 +890,7 @@ impl BaseCore {
             drive_mps: if self.estop_latched { 0.0 } else { drive[i] },
             enable: !self.estop_latched,
         });
-        let (commands, mut frames, refused) = self.checked_frames(commands);
+        let (commands, refused) = self.checked_frames(commands, &mut frames);
         if !self.estop_latched && self.wheel_fault.is_none() {
             for i in 0..WHEEL_COUNT {
                 let due = self.last_reset_ns[i]
@@ -906,7 +925,7 @@ impl BaseCore {
             }
         }
         self.counters.add(names::CAN_TX_FRAMES, frames.len() as u64);
-        BaseOutput {
+        *result = BaseOutput {
             commands,
             frames,
             mode,
@@ -914,7 +933,7 @@ impl BaseCore {
             watchdog_stopping,
             refused,
             new_wheel_fault,
-        }
+        };
     }
 
     /// The stop batch sent at shutdown: zero speed, headings held, power stages disabled.
@@ -926,17 +945,22 @@ impl BaseCore {
             drive_mps: 0.0,
             enable: false,
         });
-        self.checked_frames(cmds).1
+        let mut frames = Vec::with_capacity(WHEEL_COUNT);
+        self.checked_frames(cmds, &mut frames);
+        frames
     }
 
     /// Checks and encodes `commands`; on any refusal, a stop at the last sent headings.
+    /// Appends the frames to `frames`; returns the commands sent and whether they were the
+    /// stop.
     fn checked_frames(
         &mut self,
         commands: [WheelCommand; WHEEL_COUNT],
-    ) -> ([WheelCommand; WHEEL_COUNT], Vec<CanFrame>, bool) {
-        if let Some(frames) = self.encode_all(&commands) {
+        frames: &mut Vec<CanFrame>,
+    ) -> ([WheelCommand; WHEEL_COUNT], bool) {
+        if self.encode_all(&commands, frames) {
             self.last_sent = commands;
-            return (commands, frames, false);
+            return (commands, false);
         }
         self.counters.incr(names::CAN_TX_REFUSED);
         let stop = self.last_sent.map(|c| WheelCommand {
@@ -946,35 +970,41 @@ impl BaseCore {
         });
         // The last sent headings were encoded once, so this cannot fail; if it ever did,
         // send the power-stage-off stop at heading 0.
-        let frames = self.encode_all(&stop).unwrap_or_else(|| {
+        if !self.encode_all(&stop, frames) {
             let off = WheelCommand::default();
-            self.wheel_nodes
-                .iter()
-                .filter_map(|n| off.encode(*n).ok())
-                .collect()
-        });
+            frames.extend(self.wheel_nodes.iter().filter_map(|n| off.encode(*n).ok()));
+        }
         self.controller.estop();
         if !self.estop_latched {
             self.controller.release_estop();
         }
         self.ramp = None;
-        (stop, frames, true)
+        (stop, true)
     }
 
-    fn encode_all(&self, commands: &[WheelCommand; WHEEL_COUNT]) -> Option<Vec<CanFrame>> {
+    /// Appends every command's frame to `frames`, or none (false) if any is out of range or
+    /// refused by its encoder.
+    fn encode_all(
+        &self,
+        commands: &[WheelCommand; WHEEL_COUNT],
+        frames: &mut Vec<CanFrame>,
+    ) -> bool {
         let wheels = self.geometry.wheels();
-        let mut frames = Vec::with_capacity(WHEEL_COUNT + 1);
+        let start = frames.len();
         for ((c, w), node) in commands.iter().zip(wheels).zip(self.wheel_nodes) {
             let ok = c.steer_rad.is_finite()
                 && c.drive_mps.is_finite()
                 && w.in_range(c.steer_rad)
                 && c.drive_mps.abs() <= w.max_drive_speed_mps;
-            if !ok {
-                return None;
+            match c.encode(node) {
+                Ok(f) if ok => frames.push(f),
+                _ => {
+                    frames.truncate(start);
+                    return false;
+                }
             }
-            frames.push(c.encode(node).ok()?);
         }
-        Some(frames)
+        true
     }
 
     /// Integrates the odometry over the time since its last integration, from fresh

@@ -78,7 +78,7 @@ pub fn parse_mode(s: &str) -> Result<EstimatorMode, String> {
 
 #[derive(Debug, Clone)]
 struct Latest {
-    q_rad: Vec<f64>,
+    q_rad: handguide_protocol::msg::JointValues,
     t_ref_ns: u64,
 }
 

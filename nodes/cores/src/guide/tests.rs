@@ -20,9 +20,9 @@ fn js(side: ArmSide, q: Vec<f64>, stamp: u64) -> JointState {
     JointState {
         header: Header::new(NodeName::new("arm").unwrap(), 0, stamp),
         side,
-        position_rad: q,
-        velocity_radps: vec![0.0; n],
-        torque_nm: vec![0.0; n],
+        position_rad: q.into_iter().collect(),
+        velocity_radps: std::iter::repeat_n(0.0, n).collect(),
+        torque_nm: std::iter::repeat_n(0.0, n).collect(),
     }
 }
 
