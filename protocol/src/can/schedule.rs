@@ -27,6 +27,12 @@
 //! impedance loop locally with [`JointGains`], and the host only sends the feed-forward
 //! (gravity) torque.
 //!
+//! Each host checks its own rate against the ceiling at start-up ([`check_load`], the other
+//! host's streams at the plan's rate): the wheel commands follow the base's step rate (100 Hz
+//! deployed), the wheel modules' feedback their own period (200 Hz), so the schedule carries
+//! the three rates apart ([`ScheduleConfig::wheel_command_rate_hz`],
+//! [`ScheduleConfig::wheel_feedback_rate_hz`]); [`max_rate_hz`] gives each host's ceiling.
+//!
 //! [`JointCommand`]: super::JointCommand
 //! [`JointFeedback`]: super::JointFeedback
 //! [`WheelCommand`]: super::WheelCommand
@@ -228,6 +234,16 @@ pub enum Exchange {
     WheelCommands,
 }
 
+impl std::fmt::Display for Exchange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Exchange::Both => "the joint and wheel exchange",
+            Exchange::Joints => "the arm joints' exchange",
+            Exchange::WheelCommands => "the wheel commands",
+        })
+    }
+}
+
 impl Exchange {
     fn with_rate(self, cfg: &ScheduleConfig, rate_hz: f64) -> ScheduleConfig {
         match self {
@@ -278,7 +294,7 @@ pub fn max_rate_hz(cfg: &ScheduleConfig, exchange: Exchange, max_load: f64) -> f
 /// A host's configured rate whose worst-case schedule does not fit under the ceiling.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error(
-    "worst-case CAN bus load {load_pct:.1} % with {exchange:?} at {rate_hz} Hz exceeds \
+    "worst-case CAN bus load {load_pct:.1} % with {exchange} at {rate_hz} Hz exceeds \
      the {max_pct:.0} % ceiling (the other host's streams at {other_rate_hz} Hz); the \
      highest rate that fits is {max_rate_hz:.1} Hz"
 )]
