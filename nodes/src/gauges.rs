@@ -110,6 +110,12 @@ pub struct LoopMeter {
     window_ticks: u64,
     next_diag: Instant,
     rate_hz: f64,
+    /// |interval − period| of each tick of the open window, ns (as "ages" from 0).
+    jitter: LatencyWindow,
+    window_max_missed: u64,
+    /// The last closed window's jitter p99, s, and longest missed run.
+    jitter_p99_s: Option<f64>,
+    max_missed_run: u64,
 }
 
 impl LoopMeter {
@@ -124,6 +130,10 @@ impl LoopMeter {
             window_ticks: 0,
             next_diag: start + diag_period,
             rate_hz: 0.0,
+            jitter: LatencyWindow::default(),
+            window_max_missed: 0,
+            jitter_p99_s: None,
+            max_missed_run: 0,
         }
     }
 
@@ -136,14 +146,21 @@ impl LoopMeter {
     /// periods counts, rounded), 0 otherwise.
     pub fn tick(&mut self, now: Instant) -> u64 {
         self.window_ticks += 1;
-        let missed = self.last_tick.replace(now).map_or(0.0, |prev| {
-            now.saturating_duration_since(prev).as_secs_f64() / self.period.as_secs_f64() - 1.0
-        });
-        if missed >= 0.5 {
-            missed.round() as u64
+        let Some(prev) = self.last_tick.replace(now) else {
+            return 0;
+        };
+        let interval = now.saturating_duration_since(prev);
+        let deviation = interval.abs_diff(self.period);
+        self.jitter
+            .record(0, u64::try_from(deviation.as_nanos()).unwrap_or(u64::MAX));
+        let periods = interval.as_secs_f64() / self.period.as_secs_f64() - 1.0;
+        let missed = if periods >= 0.5 {
+            periods.round() as u64
         } else {
             0
-        }
+        };
+        self.window_max_missed = self.window_max_missed.max(missed);
+        missed
     }
 
     /// Whether a diagnostics message is due at `now`; if so the window closes (its rate
@@ -157,6 +174,8 @@ impl LoopMeter {
             .as_secs_f64();
         self.rate_hz = self.window_ticks as f64 / secs.max(1e-9);
         self.window_ticks = 0;
+        self.jitter_p99_s = self.jitter.take_percentiles_s().map(|(_, p99)| p99);
+        self.max_missed_run = std::mem::take(&mut self.window_max_missed);
         self.window_start = now;
         self.next_diag = now + self.diag_period;
         true
@@ -165,6 +184,18 @@ impl LoopMeter {
     /// The achieved rate over the last closed window, Hz (0 before the first).
     pub fn rate_hz(&self) -> f64 {
         self.rate_hz
+    }
+
+    /// The last closed window's period jitter and longest missed run, as gauges
+    /// (`loop.jitter_p99_s` when the window had two ticks or more, `loop.max_missed_run`).
+    pub fn loop_gauges(&self) -> Vec<(&'static str, f64)> {
+        use handguide_protocol::msg::diag::names;
+        let mut g = Vec::with_capacity(2);
+        if let Some(p99) = self.jitter_p99_s {
+            g.push((names::LOOP_JITTER_P99_S, p99));
+        }
+        g.push((names::LOOP_MAX_MISSED_RUN, self.max_missed_run as f64));
+        g
     }
 }
 
@@ -218,6 +249,41 @@ mod tests {
         );
         assert!(!m.diag_due(t + ms(999)));
         assert!(m.diag_due(t + ms(1000)));
+    }
+
+    #[test]
+    fn loop_meter_reports_the_windows_jitter_and_longest_missed_run() {
+        use handguide_protocol::msg::diag::names;
+        let t0 = Instant::now();
+        let us = Duration::from_micros;
+        let mut m = LoopMeter::new(us(1000), Duration::from_secs(1), t0);
+        let gauge = |m: &LoopMeter, n: &str| m.loop_gauges().iter().find(|g| g.0 == n).map(|g| g.1);
+        // 1 kHz for 1 s: every interval 1000 ± 20 µs, alternating, except 5 that are 1100 µs
+        // (1 % of the intervals, under the p99 rank) and one 4.2 ms gap (3 missed, 3.2 ms
+        // of jitter: the largest, above p99).
+        let mut t = t0;
+        for k in 0..1000 {
+            t += match k {
+                500 => us(4200),
+                100..=104 => us(1100),
+                _ if k % 2 == 0 => us(1020),
+                _ => us(980),
+            };
+            m.tick(t);
+        }
+        assert!(m.diag_due(t + us(1)));
+        // 999 intervals: 993 at 20 µs, 5 at 100 µs, one at 3200 µs; rank 99 % → 20 µs.
+        let p99 = gauge(&m, names::LOOP_JITTER_P99_S).unwrap();
+        assert!((p99 - 20e-6).abs() < 1e-9, "{p99}");
+        assert_eq!(gauge(&m, names::LOOP_MAX_MISSED_RUN), Some(3.0));
+        // The next window: steady, nothing missed; its gauges are its own.
+        for _ in 0..1000 {
+            t += us(1000);
+            m.tick(t);
+        }
+        assert!(m.diag_due(t + us(1)));
+        assert_eq!(gauge(&m, names::LOOP_JITTER_P99_S), Some(0.0));
+        assert_eq!(gauge(&m, names::LOOP_MAX_MISSED_RUN), Some(0.0));
     }
 
     #[test]

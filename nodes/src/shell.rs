@@ -156,7 +156,10 @@ impl NodeShell {
             all.add(n, v);
         }
         merge_counters(&mut all, &self.params.counters);
-        all.to_diagnostics(self.start.elapsed().as_secs_f64(), gauges)
+        // Every node's loop jitter and longest missed run, beside the node's own gauges.
+        let mut with_loop: Vec<(&str, f64)> = gauges.to_vec();
+        with_loop.extend(self.meter.loop_gauges());
+        all.to_diagnostics(self.start.elapsed().as_secs_f64(), &with_loop)
     }
 
     /// Publishes `<ns>/diag/<node>`: the node's counters, the shell's, the parameter

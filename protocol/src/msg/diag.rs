@@ -58,8 +58,10 @@ pub mod names {
 
     /// Gauge: achieved control-loop rate, Hz.
     pub const LOOP_RATE_HZ: &str = "loop.rate_hz";
-    /// Gauge: 99th-percentile control-loop period jitter (actual − nominal period), s.
+    /// Gauge: 99th-percentile control-loop period jitter (|actual − nominal period|), s.
     pub const LOOP_JITTER_P99_S: &str = "loop.jitter_p99_s";
+    /// Gauge: the longest run of missed control periods (one late step) in the window.
+    pub const LOOP_MAX_MISSED_RUN: &str = "loop.max_missed_run";
     /// Gauge: receive rate of the node's main input, Hz.
     pub const RX_RATE_HZ: &str = "rx.rate_hz";
     /// Gauge: median age of received messages at arrival (receiver clock − stamp), s.
@@ -202,6 +204,7 @@ mod tests {
             names::CAN_TX_REFUSED,
             names::LOOP_RATE_HZ,
             names::LOOP_JITTER_P99_S,
+            names::LOOP_MAX_MISSED_RUN,
             names::RX_RATE_HZ,
             names::LATENCY_P50_S,
             names::LATENCY_P99_S,
