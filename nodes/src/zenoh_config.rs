@@ -263,17 +263,70 @@ pub fn loopback_config(
     Ok(config)
 }
 
-/// A TCP port on 127.0.0.1 that was free a moment ago (bind to port 0, read, release). Tests
-/// and embedded runs use it to give each listening session its own port.
+/// Lowest port [`free_loopback_port`] hands out.
+const LOW_PORT: u32 = 10_000;
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (bound and released). Tests and
+/// embedded runs use it to give each listening session its own port.
+///
+/// The port is chosen **below** the kernel's ephemeral range
+/// (`/proc/sys/net/ipv4/ip_local_port_range`, from 32768 by default): a port from that range
+/// (what binding port 0 returns) can be taken by another process's outgoing connection
+/// between this call and the listener's bind — seen once in CI, a node refused to start
+/// with "Address already in use". Each call in a process takes the next port of a sequence
+/// that starts at a place of the process's own (spread by its pid), skipping ports in use;
+/// where the ephemeral range leaves no room below it, port 0 as before.
 pub fn free_loopback_port() -> Result<u16, ZenohConfigError> {
-    let l = TcpListener::bind("127.0.0.1:0").map_err(ZenohConfigError::NoPort)?;
-    let port = l.local_addr().map_err(ZenohConfigError::NoPort)?.port();
-    Ok(port)
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let high = ephemeral_range_start().unwrap_or(32_768).min(65_536);
+    if high < LOW_PORT + 1_000 {
+        let l = TcpListener::bind("127.0.0.1:0").map_err(ZenohConfigError::NoPort)?;
+        return Ok(l.local_addr().map_err(ZenohConfigError::NoPort)?.port());
+    }
+    let span = high - LOW_PORT;
+    let start = std::process::id().wrapping_mul(2_654_435_761) % span;
+    let mut last_err = None;
+    for _ in 0..span.min(4_096) {
+        let k = NEXT.fetch_add(1, Ordering::Relaxed);
+        let port = (LOW_PORT + (start + k) % span) as u16;
+        match TcpListener::bind(("127.0.0.1", port)) {
+            Ok(_) => return Ok(port),
+            Err(e) => last_err = Some(e),
+        }
+    }
+    Err(ZenohConfigError::NoPort(last_err.unwrap_or_else(|| {
+        std::io::Error::new(std::io::ErrorKind::AddrInUse, "no free port")
+    })))
+}
+
+/// The first port of the kernel's ephemeral range, if it can be read.
+fn ephemeral_range_start() -> Option<u32> {
+    let text = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok()?;
+    text.split_whitespace().next()?.parse().ok()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn free_ports_are_distinct_bindable_and_below_the_ephemeral_range() {
+        let high = ephemeral_range_start().unwrap_or(32_768);
+        let ports: Vec<u16> = (0..200).map(|_| free_loopback_port().unwrap()).collect();
+        let mut unique = ports.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), ports.len(), "a port handed out twice");
+        for p in &ports {
+            if high >= LOW_PORT + 1_000 {
+                assert!(u32::from(*p) >= LOW_PORT && u32::from(*p) < high, "{p}");
+            }
+        }
+        // Free indeed: a listener binds the last one.
+        let last = *ports.last().unwrap();
+        assert!(TcpListener::bind(("127.0.0.1", last)).is_ok());
+    }
 
     #[test]
     fn flags_override_the_file() {
