@@ -10,7 +10,8 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{BatchSize, BenchmarkGroup, Criterion, criterion_group, criterion_main};
 use handguide_cores::rigs::{self, ArmRig, BaseRig, GuideRig};
 use handguide_protocol::codec;
 use handguide_protocol::msg::Message;
@@ -28,6 +29,28 @@ fn per_cycle(name: &str, cycles: u64, mut f: impl FnMut()) {
     );
 }
 
+/// Times `cycles` calls of `cycle` on a fresh warm rig from `make` per sample (a rig runs
+/// on payloads prepared for that many cycles).
+fn warm_batches<R>(
+    g: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    cycles: usize,
+    make: impl Fn() -> R,
+    cycle: impl Fn(&mut R),
+) {
+    g.bench_function(name, |b| {
+        b.iter_batched_ref(
+            &make,
+            |r| {
+                for _ in 0..cycles {
+                    cycle(r);
+                }
+            },
+            BatchSize::PerIteration,
+        )
+    });
+}
+
 fn cores(c: &mut Criterion) {
     let mut arm = ArmRig::new();
     arm.warm_up();
@@ -43,21 +66,17 @@ fn cores(c: &mut Criterion) {
     per_cycle("guide_step", 1000, || guide.cycle());
     let mut g = c.benchmark_group("guide");
     g.sample_size(20);
-    g.bench_function("2000_steps_with_two_joint_states_each", |b| {
-        b.iter_batched_ref(
-            || {
-                let mut g = GuideRig::new();
-                g.warm_up();
-                g
-            },
-            |g| {
-                for _ in 0..rigs::GUIDE_CYCLES {
-                    g.cycle();
-                }
-            },
-            BatchSize::PerIteration,
-        )
-    });
+    warm_batches(
+        &mut g,
+        "2000_steps_with_two_joint_states_each",
+        rigs::GUIDE_CYCLES,
+        || {
+            let mut g = GuideRig::new();
+            g.warm_up();
+            g
+        },
+        GuideRig::cycle,
+    );
     // The step alone (estimation, guidance, command, wrenches), the decoding left out.
     let mut rig = GuideRig::new();
     rig.warm_up();
@@ -81,21 +100,17 @@ fn cores(c: &mut Criterion) {
     per_cycle("base_step", 1000, || base.cycle());
     let mut g = c.benchmark_group("base");
     g.sample_size(20);
-    g.bench_function("2000_steps_with_command_and_wheels_each", |b| {
-        b.iter_batched_ref(
-            || {
-                let mut r = BaseRig::new();
-                r.warm_up();
-                r
-            },
-            |r| {
-                for _ in 0..rigs::BASE_CYCLES {
-                    r.cycle();
-                }
-            },
-            BatchSize::PerIteration,
-        )
-    });
+    warm_batches(
+        &mut g,
+        "2000_steps_with_command_and_wheels_each",
+        rigs::BASE_CYCLES,
+        || {
+            let mut r = BaseRig::new();
+            r.warm_up();
+            r
+        },
+        BaseRig::cycle,
+    );
     g.finish();
 }
 

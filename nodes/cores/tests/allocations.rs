@@ -35,17 +35,27 @@ fn the_counter_counts_what_it_should() {
     assert_eq!(allocations(|| std::hint::black_box(())), 0);
 }
 
+/// Allocations over [`CYCLES`] calls of `cycle` (a warm rig's), printed per cycle.
+fn per_cycles(what: &str, mut cycle: impl FnMut()) -> u64 {
+    let n = allocations(|| {
+        for _ in 0..CYCLES {
+            cycle();
+        }
+    });
+    println!(
+        "{what}: {:.2} allocations per cycle",
+        n as f64 / CYCLES as f64
+    );
+    n
+}
+
 #[test]
 fn arm_tick_allocations_in_steady_state() {
     let mut rig = ArmRig::new();
     rig.warm_up();
-    let n = allocations(|| {
-        for _ in 0..CYCLES {
-            rig.cycle();
-        }
+    let n = per_cycles("arm, 1 kHz tick (exchange every 5th)", || {
+        rig.cycle();
     });
-    let per_cycle = n as f64 / CYCLES as f64;
-    println!("arm: {per_cycle:.2} allocations per 1 kHz tick (exchange every 5th)");
     assert!(rig.commanding(), "the rig never reached steady state");
     assert_eq!(n, 0, "allocations in {CYCLES} ticks");
 }
@@ -54,13 +64,7 @@ fn arm_tick_allocations_in_steady_state() {
 fn guide_step_allocations_in_steady_state() {
     let mut rig = GuideRig::new();
     rig.warm_up();
-    let n = allocations(|| {
-        for _ in 0..CYCLES {
-            rig.cycle();
-        }
-    });
-    let per_cycle = n as f64 / CYCLES as f64;
-    println!("guide: {per_cycle:.2} allocations per step (two joint states decoded)");
+    let n = per_cycles("guide, step with two joint states decoded", || rig.cycle());
     assert!(rig.commanding(), "the rig never reached steady state");
     assert_eq!(n, 0, "allocations in {CYCLES} steps");
 }
@@ -69,13 +73,9 @@ fn guide_step_allocations_in_steady_state() {
 fn base_step_allocations_in_steady_state() {
     let mut rig = BaseRig::new();
     rig.warm_up();
-    let n = allocations(|| {
-        for _ in 0..CYCLES {
-            rig.cycle();
-        }
+    let n = per_cycles("base, step with a command decoded, four wheels", || {
+        rig.cycle()
     });
-    let per_cycle = n as f64 / CYCLES as f64;
-    println!("base: {per_cycle:.2} allocations per step (one command decoded, four wheels)");
     assert!(rig.driving(), "the rig never reached steady state");
     assert_eq!(n, 0, "allocations in {CYCLES} steps");
 }
