@@ -10,7 +10,7 @@
 //! | SIGSTOP of the guide / the arm, then SIGCONT | the same, and the frozen node's backlog is not obeyed (motion again only after a fresh command) |
 //! | SIGKILL of the base, then a restart | every wheel module stops ≤ 200 ms after the kill (their own command timeout, seen in the simulator's log); the new base moves only while obeying a live command (its states say which), and walks again |
 //! | SIGSTOP of the base, then SIGCONT | every wheel module stops ≤ 200 ms after the freeze; the backlog it finds on waking is refused as stale (`rx.stale` grows), and it walks again (on a fresh command; frozen past the lease, its links closed, on a live command its states name) |
-//! | a wheel module silent / bus-off for 2 s (scenario faults) | reported (`base.wheel_faults`), zero speed ≤ 100 ms after the report, latched until an operator's e-stop reset (teleop host), then walking again |
+//! | a wheel module silent / bus-off for 2 s (scenario faults, timed from the simulator's `scenario fault began` line: realtime pacing slips behind wall time under load) | reported (`base.wheel_faults`, counted by the running incarnation) within 10 s of it, zero speed ≤ 100 ms after the report, latched until an operator's e-stop reset (teleop host), then walking again |
 //! | junk bursts on `cmd_vel/teleop`, `cmd_vel/guide`, `estop`, `torso/arm/left/joint_state` and the base's CAN tunnel key, each from the identity allowed to publish there | every payload refused and counted by its receiver, exactly (the sum of its `rx.*` refusal counters grows by the burst's size) |
 //!
 //! and over the whole run: no node process exits unless killed by the soak, none logs a
@@ -87,14 +87,12 @@ fn wheels_stopped_after(sim_log: &str, t_ns: u64) -> Option<u64> {
         if !line.contains("simulated device stopped following the hosts") {
             continue;
         }
-        let field = |name: &str| {
-            let rest = &line[line.find(&format!("{name}="))? + name.len() + 1..];
-            Some(rest.split_whitespace().next()?.trim_matches('"').to_owned())
-        };
-        let (Some(device), Some(at)) = (field("device"), field("wall_unix_ns")) else {
+        let (Some(device), Some(at)) = (
+            log_field(&line, "device"),
+            log_field(&line, "wall_unix_ns").and_then(|v| v.parse::<u64>().ok()),
+        ) else {
             continue;
         };
-        let Ok(at) = at.parse::<u64>() else { continue };
         if device.starts_with("wheel_") && at > t_ns {
             first.entry(device).or_insert(at);
         }
@@ -102,6 +100,46 @@ fn wheels_stopped_after(sim_log: &str, t_ns: u64) -> Option<u64> {
     (first.len() == 4)
         .then(|| first.values().copied().max())
         .flatten()
+}
+
+/// When (wall clock, ns) the simulator's log says a scenario fault began on CAN node
+/// `node`, the first such line after `t_ns` (`scenario fault began … can_node=… wall_unix_ns=…`).
+/// The simulator slips behind wall time on a loaded host, so the fault's scheduled time
+/// is not when it reached the bus.
+fn fault_began_after(sim_log: &str, node: u8, t_ns: u64) -> Option<u64> {
+    fault_line_after(sim_log, "scenario fault began", node, t_ns)
+}
+
+/// The same for the line saying it ended (`scenario fault ended`).
+fn fault_ended_after(sim_log: &str, node: u8, t_ns: u64) -> Option<u64> {
+    fault_line_after(sim_log, "scenario fault ended", node, t_ns)
+}
+
+fn fault_line_after(sim_log: &str, message: &str, node: u8, t_ns: u64) -> Option<u64> {
+    sim_log
+        .lines()
+        .map(strip_ansi)
+        .filter(|l| l.contains(message))
+        .filter(|l| log_field(l, "can_node").is_some_and(|n| n == node.to_string()))
+        .filter_map(|l| log_field(&l, "wall_unix_ns")?.parse::<u64>().ok())
+        .find(|&at| at > t_ns)
+}
+
+/// The wall clock (ns since the Unix epoch, as [`now_ns`]) at `at`.
+fn wall_ns(at: Instant) -> u64 {
+    let now = Instant::now();
+    let (past, future) = (
+        now.saturating_duration_since(at),
+        at.saturating_duration_since(now),
+    );
+    now_ns() - past.as_nanos() as u64 + future.as_nanos() as u64
+}
+
+/// The value of `name=value` in a tracing log line, quotes trimmed.
+fn log_field(line: &str, name: &str) -> Option<String> {
+    let key = format!(" {name}=");
+    let rest = &line[line.find(&key)? + key.len()..];
+    Some(rest.split_whitespace().next()?.trim_matches('"').to_owned())
 }
 
 /// A log line without its terminal colour codes.
@@ -568,10 +606,52 @@ impl Soak<'_> {
                     self.fail(format!("{what}: not scheduled"));
                     return;
                 };
+                // The count to grow from is the running base's: after a restart the tape can
+                // still hold the dead incarnation's last diagnostics (a count the new base
+                // starts again from 0), so wait for diagnostics heard from now on.
+                let t0 = now_ns();
+                if !self.wait(Duration::from_secs(5), |t| t.diag_time("base") > t0) {
+                    self.fail(format!("{what}: no diagnostics of the base"));
+                    return;
+                }
                 let faults0 = self.tape.counter("base", "base.wheel_faults");
-                let wait = at.saturating_duration_since(Instant::now()) + Duration::from_secs(10);
-                if !self.wait(wait, |t| t.counter("base", "base.wheel_faults") > faults0) {
-                    self.fail(format!("{what} (node {node}): never reported"));
+                // The fault is scheduled in simulated time; under realtime pacing the simulator
+                // slips behind wall time on a loaded host, so it reaches the bus later than
+                // planned: its own log says when (seen in CI: a fault ~10 s late, the report
+                // waited for in the wrong window, the latch never reset).
+                let at_ns = wall_ns(at);
+                let slot_ns = at_ns - 8_000 * MS;
+                if let Some(early) =
+                    fault_began_after(&self.net.log("sim"), node, slot_ns).filter(|&b| b <= t0)
+                {
+                    self.fail(format!(
+                        "{what} (node {node}): began {:.1} s before the check could take its \
+                         baseline (the previous fault overran the slot)",
+                        (t0 - early) as f64 / 1e9
+                    ));
+                    return;
+                }
+                let mut began = None;
+                let wait = at.saturating_duration_since(Instant::now()) + Duration::from_secs(60);
+                let net = self.net;
+                self.wait(wait, |_| {
+                    began = fault_began_after(&net.log("sim"), node, t0);
+                    began.is_some()
+                });
+                let Some(t_fault) = began else {
+                    self.fail(format!(
+                        "{what} (node {node}): the simulator never applied it"
+                    ));
+                    return;
+                };
+                let late_ms = (t_fault as f64 - at_ns as f64) / 1e6;
+                if !self.wait(Duration::from_secs(10), |t| {
+                    t.counter("base", "base.wheel_faults") > faults0
+                }) {
+                    self.fail(format!(
+                        "{what} (node {node}): on the bus {late_ms:+.0} ms from its plan, never \
+                         reported within 10 s"
+                    ));
                     return;
                 }
                 let t_report = self.tape.diag_time("base");
@@ -593,8 +673,24 @@ impl Soak<'_> {
                     }
                     _ => self.fail(format!("{what}: not stopped within 100 ms of the report")),
                 }
-                // The module comes back after 2 s; the latch holds until an operator resets.
-                self.sleep(Duration::from_millis(2200));
+                // The module comes back after 2 s (simulated); the latch holds until an
+                // operator resets.
+                let mut ended = None;
+                self.wait(Duration::from_secs(30), |_| {
+                    ended = fault_ended_after(&net.log("sim"), node, t_fault);
+                    ended.is_some()
+                });
+                if ended.is_none() {
+                    self.fail(format!(
+                        "{what} (node {node}): the simulator never ended it"
+                    ));
+                }
+                println!(
+                    "{what} (node {node}): on the bus {late_ms:+.0} ms from its plan (the \
+                     simulator's slip), for {:.0} ms",
+                    ended.map_or(f64::NAN, |e| (e - t_fault) as f64 / 1e6)
+                );
+                self.sleep(Duration::from_millis(700));
                 let t = now_ns();
                 self.stopped_between(&format!("{what}: latched"), t - 1500 * MS, t);
                 let mut op = self.net.spawn(
@@ -904,4 +1000,39 @@ fn the_simulators_wheel_stop_lines_are_read_through_colour_codes() {
     let log = log + "\n" + &line("wheel_rr", 1_070);
     assert_eq!(wheels_stopped_after(&log, 1_000), Some(1_070));
     assert_eq!(wheels_stopped_after(&log, 1_065), None);
+}
+
+#[test]
+fn the_simulators_fault_lines_are_found_by_node_and_time() {
+    let line = |msg: &str, node: u8, at: u64| {
+        format!(
+            "\u{1b}[2m2026-12-23T14:00:00Z\u{1b}[0m \u{1b}[33m WARN\u{1b}[0m {msg} \
+             \u{1b}[3mkind\u{1b}[0m\u{1b}[2m=\u{1b}[0m\"device_silent\" \
+             \u{1b}[3mcan_node\u{1b}[0m\u{1b}[2m=\u{1b}[0m{node} \
+             \u{1b}[3msim_s\u{1b}[0m\u{1b}[2m=\u{1b}[0m1.5 \
+             \u{1b}[3mwall_unix_ns\u{1b}[0m\u{1b}[2m=\u{1b}[0m{at}"
+        )
+    };
+    let log = [
+        line("scenario fault began", 9, 500),
+        line("scenario fault began", 10, 1_200),
+        line("scenario fault ended", 10, 3_200),
+        line("scenario fault began", 9, 5_000),
+    ]
+    .join("\n");
+    assert_eq!(fault_began_after(&log, 9, 0), Some(500));
+    assert_eq!(fault_began_after(&log, 9, 600), Some(5_000));
+    assert_eq!(fault_began_after(&log, 10, 0), Some(1_200));
+    assert_eq!(fault_began_after(&log, 11, 0), None, "no fault on node 11");
+    assert_eq!(fault_ended_after(&log, 10, 1_200), Some(3_200));
+    assert_eq!(
+        fault_ended_after(&log, 9, 0),
+        None,
+        "node 9's windows never ended"
+    );
+    assert_eq!(
+        fault_began_after(&log, 1, 0),
+        None,
+        "can_node=1 is not 10's prefix"
+    );
 }

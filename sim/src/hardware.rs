@@ -615,6 +615,21 @@ struct SilentWindow {
     applied: bool,
 }
 
+/// A scheduled device fault that began or ended in a [`SimHardware::step`] (taken with
+/// [`SimHardware::take_fault_changes`]): when a networked test or an operator needs to know
+/// when, in simulated and wall time, a scenario fault actually hit the bus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultChange {
+    /// `"device_silent"` or `"device_bus_off"` (the scenario's names).
+    pub kind: &'static str,
+    /// The faulted module's CAN node id.
+    pub can_node: u8,
+    /// Whether the fault began (`true`) or ended.
+    pub on: bool,
+    /// Simulated time of the step that applied it, ns.
+    pub sim_ns: u64,
+}
+
 /// The simulated robot hardware: [`Physics`] driven by the CAN device emulators, with the
 /// hosts (the real nodes, over a tunnel) attached to the bus. See the module docs.
 pub struct SimHardware {
@@ -634,6 +649,8 @@ pub struct SimHardware {
     joint_scratch: Vec<JointSensors>,
     tau_scratch: Vec<f64>,
     tx_refused: u64,
+    /// Fault windows that began or ended, not yet taken (at most two per window).
+    fault_changes: Vec<FaultChange>,
 }
 
 /// A standard normal draw (Box-Muller), so that only `rand` is needed.
@@ -730,10 +747,18 @@ impl SimHardware {
             joint_scratch: Vec::new(),
             tau_scratch: Vec::new(),
             tx_refused: 0,
+            fault_changes: Vec::new(),
         };
         hw.feed_sensors();
         hw.phys.update_metrics();
         Ok(hw)
+    }
+
+    /// The device fault windows that began or ended since the last call, in order. Kept
+    /// until taken; at most two per scheduled window, so a caller that never takes them
+    /// holds a few bytes per fault.
+    pub fn take_fault_changes(&mut self) -> std::vec::Drain<'_, FaultChange> {
+        self.fault_changes.drain(..)
     }
 
     /// The host names, in the order of [`SimHardware::new`].
@@ -822,6 +847,12 @@ impl SimHardware {
             if on != w.applied {
                 w.applied = on;
                 let _ = self.devices.set_silent(&mut self.bus, w.node, on);
+                self.fault_changes.push(FaultChange {
+                    kind: "device_silent",
+                    can_node: w.node.get(),
+                    on,
+                    sim_ns: now,
+                });
             }
         }
         for w in &mut self.bus_off {
@@ -833,6 +864,12 @@ impl SimHardware {
                 } else {
                     self.devices.reset_bus_node(&mut self.bus, w.node)
                 };
+                self.fault_changes.push(FaultChange {
+                    kind: "device_bus_off",
+                    can_node: w.node.get(),
+                    on,
+                    sim_ns: now,
+                });
             }
         }
         if let Some(state) = self.phys.operator_phase() {

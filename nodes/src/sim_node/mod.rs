@@ -523,6 +523,7 @@ pub async fn run_sim_node(
         if !hw.step() {
             break;
         }
+        log_fault_changes(&mut hw, &wall);
         log_device_changes(&mut devices_seen, &hw, &wall);
     }
     // A last clock so that followers see the end time.
@@ -608,6 +609,30 @@ impl DeviceWatch {
             });
         }
         changes
+    }
+}
+
+/// Logs every scenario device fault (`device_silent`, `device_bus_off`) that began or ended
+/// in the last step, with its simulated and wall time: under realtime pacing the simulator
+/// slips behind wall time on a loaded host, so a fault scheduled at `at_s` reaches the bus
+/// later in wall time than `at_s` after the start; this line says when it did.
+fn log_fault_changes(hw: &mut SimHardware, wall: &crate::clock::WallClock) {
+    use crate::clock::Clock;
+    for c in hw.take_fault_changes() {
+        let (sim_s, wall_unix_ns) = (c.sim_ns as f64 * 1e-9, wall.now_ns());
+        // Both edges at WARN: a run's fault windows are what its log is read for.
+        let edge = if c.on {
+            "scenario fault began"
+        } else {
+            "scenario fault ended"
+        };
+        tracing::warn!(
+            kind = c.kind,
+            can_node = c.can_node,
+            sim_s,
+            wall_unix_ns,
+            "{edge}"
+        );
     }
 }
 

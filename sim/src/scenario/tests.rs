@@ -294,7 +294,9 @@ fn device_bus_off_cuts_the_device_off_the_bus() {
     // On the simulated bus: frames from node 10 stop at 0.5 s, come back after 0.8 s.
     let mut hw = crate::hardware::SimHardware::new(&s, &["base"]).unwrap();
     let mut from_10 = [0u32; 3];
+    let mut changes = Vec::new();
     while hw.step() {
+        changes.extend(hw.take_fault_changes());
         for f in hw.take_received(0) {
             let (_, node) = handguide_protocol::can::id::split_id(f.frame.id());
             if node == 10 {
@@ -314,4 +316,53 @@ fn device_bus_off_cuts_the_device_off_the_bus() {
     assert!(from_10[0] >= 4, "{from_10:?}");
     assert!(from_10[1] <= 1, "{from_10:?}"); // a frame on the wire completes
     assert!(from_10[2] >= 1, "{from_10:?}");
+    // The window is reported once as it begins and once as it ends, at the step that
+    // applied it (1 ms steps: the first step at or after 0.5 s and 0.8 s).
+    let at: Vec<_> = changes
+        .iter()
+        .map(|c| (c.kind, c.can_node, c.on, c.sim_ns))
+        .collect();
+    assert_eq!(
+        at,
+        [
+            ("device_bus_off", 10, true, 500_000_000),
+            ("device_bus_off", 10, false, 800_000_000)
+        ],
+        "{changes:?}"
+    );
+}
+
+#[test]
+fn a_silent_window_is_reported_as_it_begins_and_ends_and_the_module_goes_quiet() {
+    let text = format!(
+        "{MINIMAL}[[faults]]\nkind = \"device_silent\"\ncan_node = 11\nat_s = 0.3\nuntil_s = 0.6\n"
+    );
+    let s = Scenario::from_toml_str(&text, None).unwrap();
+    let mut hw = crate::hardware::SimHardware::new(&s, &["base"]).unwrap();
+    let (mut changes, mut heard_while_silent, mut heard_after) = (Vec::new(), 0, 0);
+    while hw.step() {
+        changes.extend(
+            hw.take_fault_changes()
+                .map(|c| (c.kind, c.can_node, c.on, c.sim_ns)),
+        );
+        for f in hw.take_received(0) {
+            let (_, node) = handguide_protocol::can::id::split_id(f.frame.id());
+            let t = f.end_ns as f64 * 1e-9;
+            if node == 11 && (0.302..0.6).contains(&t) {
+                heard_while_silent += 1;
+            }
+            if node == 11 && t >= 0.6 {
+                heard_after += 1;
+            }
+        }
+    }
+    assert_eq!(
+        changes,
+        [
+            ("device_silent", 11, true, 300_000_000),
+            ("device_silent", 11, false, 600_000_000)
+        ]
+    );
+    assert_eq!(heard_while_silent, 0);
+    assert!(heard_after >= 1, "module 11 never spoke again");
 }
