@@ -11,17 +11,24 @@
 //! The doorway walk is held for the whole run. From every node's diagnostics over Zenoh:
 //! missed periods (`loop.missed_periods`), the longest run of them (`loop.max_missed_run`),
 //! the period jitter (`loop.jitter_p99_s` per 1 s window), the rate, the base's accepted
-//! guide commands; and each process's resident memory from `/proc`. Prints a table.
+//! guide commands; and each process's resident memory from `/proc`. Prints a table, whose
+//! first row is the baseline of the same run: the nodes' wall ticker at 1 kHz with no work
+//! behind it, in this process (what it misses, the machine missed).
 //!
 //! `cargo bench -p handguide --no-default-features --bench sustained` (`HG_SUSTAIN_S=60` for
-//! a minute, `HG_SUSTAIN_LAYOUT=nodes` or `embedded` for one layout).
+//! a minute, `HG_SUSTAIN_LAYOUT=nodes` or `embedded` for one layout, `HG_SUSTAIN_FIFO=arm`
+//! to run the named processes under `chrt -f 50`, real-time scheduled; needs root or
+//! `CAP_SYS_NICE`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use handguide::clock::deadline::DeadlineTicker;
+use handguide::gauges::LoopMeter;
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
 use handguide_protocol::codec;
 use handguide_protocol::msg::Diagnostics;
@@ -38,6 +45,43 @@ struct NodeSeen {
     rate_hz: Vec<f64>,
     accepted: u64,
     first_accepted: Option<(Instant, u64)>,
+}
+
+/// The baseline of the same run: the nodes' wall ticker (a [`DeadlineTicker`] and a
+/// [`LoopMeter`], as in every node's shell) at 1 kHz with no work behind it, on a thread and
+/// runtime of its own in this process, until `stop`. What it misses, the machine missed.
+fn bare_ticker(stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Result<NodeSeen, String>> {
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?;
+        rt.block_on(async move {
+            let period = Duration::from_millis(1);
+            let mut tick = DeadlineTicker::start("hg-bare", period).map_err(|e| e.to_string())?;
+            let mut meter = LoopMeter::new(period, Duration::from_secs(1), Instant::now());
+            let mut seen = NodeSeen::default();
+            while !stop.load(Ordering::Relaxed) {
+                tick.tick().await;
+                let now = Instant::now();
+                seen.missed_periods += meter.tick(now);
+                if meter.diag_due(now) {
+                    seen.windows += 1;
+                    seen.rate_hz.push(meter.rate_hz());
+                    for (name, v) in meter.loop_gauges() {
+                        match name {
+                            "loop.jitter_p99_s" => seen.jitter_p99_s.push(v),
+                            "loop.max_missed_run" => {
+                                seen.max_missed_run = seen.max_missed_run.max(v)
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+            }
+            Ok(seen)
+        })
+    })
 }
 
 fn counter(d: &Diagnostics, name: &str) -> u64 {
@@ -129,8 +173,20 @@ async fn run(layout: &str, seconds: u64) -> Result<(), Error> {
         ],
     )?;
     let bin = env!("CARGO_BIN_EXE_handguide");
+    // `HG_SUSTAIN_FIFO=arm` (or `arm,base`, …): those processes run under `chrt -f 50`,
+    // every thread SCHED_FIFO, as the commented lines of deploy/systemd/handguide-arm.service
+    // would deploy them.
+    let fifo = std::env::var("HG_SUSTAIN_FIFO").unwrap_or_default();
     let spawn = |args: Vec<String>, log: &str| -> Result<Killed, Error> {
-        let child = Command::new(bin)
+        let name = log.trim_end_matches(".log");
+        let mut cmd = if fifo.split(',').any(|n| n.trim() == name) {
+            let mut c = Command::new("chrt");
+            c.args(["-f", "50", bin]);
+            c
+        } else {
+            Command::new(bin)
+        };
+        let child = cmd
             .args(&args)
             .current_dir(root())
             .env("RUST_LOG", "warn")
@@ -251,6 +307,8 @@ async fn run(layout: &str, seconds: u64) -> Result<(), Error> {
             }
         }
     });
+    let stop_bare = Arc::new(AtomicBool::new(false));
+    let bare = bare_ticker(stop_bare.clone());
     let start = Instant::now();
     let mut rss: BTreeMap<&str, Vec<(Duration, u64)>> = BTreeMap::new();
     let sim_index = procs.iter().position(|(n, _)| *n == "sim").unwrap_or(0);
@@ -272,13 +330,21 @@ async fn run(layout: &str, seconds: u64) -> Result<(), Error> {
     if !status.success() {
         return Err(format!("the simulation failed ({status}); see {}", dir.display()).into());
     }
-    let seen = seen.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    stop_bare.store(true, Ordering::Relaxed);
+    let bare = bare.join().map_err(|_| "the bare ticker panicked")??;
+    let mut seen = seen.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    seen.insert("bare ticker".into(), bare);
     println!("\n{layout}: {seconds} s at wall-clock pace (the doorway held)");
     println!(
         "| node | nominal | windows | steps missed | share | longest run | jitter p99, median window | jitter p99, worst window | rate, median window | rate, lowest inner window |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for (node, nominal_hz) in [("arm", 1000.0), ("guide", 100.0), ("base", 100.0)] {
+    for (node, nominal_hz) in [
+        ("bare ticker", 1000.0),
+        ("arm", 1000.0),
+        ("guide", 100.0),
+        ("base", 100.0),
+    ] {
         let Some(n) = seen.get(node) else {
             println!("| {node} | no diagnostics |");
             continue;

@@ -47,6 +47,7 @@ use tokio::sync::mpsc;
 use tokio::time::{Interval, MissedTickBehavior};
 use zenoh::sample::SampleKind;
 
+use crate::clock::deadline::DeadlineTicker;
 use crate::clock::{Clock, SimClockFollower};
 use crate::io::{Counters, Publisher, decode_counted};
 
@@ -350,11 +351,15 @@ impl LockstepClock {
     }
 }
 
-/// What a node loop waits on for its next control step: a wall-clock interval, or the
+/// What a node loop waits on for its next control step: wall-clock deadlines, or the
 /// simulator's released steps in lockstep. Cancel-safe (use it in `select!`).
 #[derive(Debug)]
 pub enum Ticker {
-    /// Wall time (missed ticks are skipped).
+    /// Wall time: absolute deadlines from a thread of the ticker's own
+    /// ([`DeadlineTicker`]; missed deadlines are skipped).
+    Deadline(DeadlineTicker),
+    /// Wall time on the runtime's timer (1 ms resolution; missed ticks are skipped): only
+    /// if the OS refused the deadline thread.
     Wall(Interval),
     /// Steps released by the lockstep participant.
     Sim {
@@ -378,17 +383,27 @@ impl Ticker {
                     in_step: None,
                 }
             }
-            None => {
-                let mut i = tokio::time::interval(period);
-                i.set_missed_tick_behavior(MissedTickBehavior::Skip);
-                Ticker::Wall(i)
-            }
+            None => match DeadlineTicker::start("hg-tick", period) {
+                Ok(t) => Ticker::Deadline(t),
+                Err(e) => {
+                    tracing::warn!(
+                        error = %e,
+                        "no thread for the loop's deadlines: stepping on the runtime's 1 ms timer"
+                    );
+                    let mut i = tokio::time::interval(period);
+                    i.set_missed_tick_behavior(MissedTickBehavior::Skip);
+                    Ticker::Wall(i)
+                }
+            },
         }
     }
 
     /// Waits for the next step. In lockstep, asking for it ends the previous step.
     pub async fn tick(&mut self) {
         match self {
+            Ticker::Deadline(t) => {
+                t.tick().await;
+            }
             Ticker::Wall(i) => {
                 i.tick().await;
             }

@@ -4,8 +4,10 @@
 //! - [`ClockKind`]: which one a node config asks for.
 //! - [`WallClock`], [`SimClockFollower`], [`ManualClock`]: the clocks.
 //! - [`lockstep`]: the simulator-driven clock that takes part in lockstep, and the
-//!   [`Ticker`](lockstep::Ticker) every node loop waits on (wall interval or lockstep).
+//!   [`Ticker`](lockstep::Ticker) every node loop waits on (wall deadlines or lockstep).
+//! - [`deadline`]: wall-clock steps at absolute deadlines from a thread of their own.
 
+pub mod deadline;
 pub mod lockstep;
 
 use std::sync::Arc;
