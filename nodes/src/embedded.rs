@@ -82,6 +82,9 @@ fn cfg(e: impl std::fmt::Display) -> NodeError {
 pub struct EmbeddedExtras {
     /// Record the run to this `.rrd` file through the in-process monitor (feature `viz`).
     pub save: Option<std::path::PathBuf>,
+    /// Record every message of the run to this MCAP file (`handguide sim --mcap`; one more
+    /// loopback session, subscribed before the simulator starts; docs/VISUALISATION.md).
+    pub mcap: Option<std::path::PathBuf>,
     /// More endpoints the simulator's session listens on (`tcp/127.0.0.1:7447`), so that a
     /// `handguide monitor` (or any Zenoh peer) can join the run; Zenoh's gossip then connects
     /// it to the other nodes' loopback sessions.
@@ -160,6 +163,42 @@ async fn start_recorder(
     Ok((session, monitor))
 }
 
+/// The MCAP recording of an embedded run: its session and the task writing the file.
+struct McapRun {
+    session: zenoh::Session,
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<u64, NodeError>>,
+}
+
+async fn start_mcap(
+    namespace: &str,
+    path: &std::path::Path,
+    ports: &[u16],
+) -> Result<McapRun, NodeError> {
+    use crate::recording::{Recorder, record_from, subscribe};
+    let mut recorder = Recorder::create(path)?;
+    let session = zenoh::open(loopback_config(None, ports).map_err(cfg)?)
+        .await
+        .map_err(NodeError::zenoh)?;
+    let sub = subscribe(&session, namespace).await?;
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let count = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let recorded = record_from(&sub, &mut recorder, count, async move {
+            let _ = stopped.await;
+        })
+        .await;
+        // Finished whatever ended it: what was recorded is kept.
+        let finished = recorder.finish()?;
+        recorded.map(|_| finished)
+    });
+    Ok(McapRun {
+        session,
+        stop,
+        task,
+    })
+}
+
 /// [`run_embedded`] with [`EmbeddedExtras`]: recording, endpoints for outside peers.
 pub async fn run_embedded_with(
     opts: EmbeddedOptions,
@@ -210,6 +249,10 @@ pub async fn run_embedded_with(
     if save.is_some() {
         return Err(NodeError::Config("--save needs the `viz` feature".into()));
     }
+    let mcap = match &extras.mcap {
+        Some(path) => Some(start_mcap(&opts.namespace, path, &ports).await?),
+        None => None,
+    };
     let start = Instant::now();
     let (trigger, shutdown) = shutdown_pair();
     let mut clocks: Vec<Arc<dyn Clock>> = Vec::new();
@@ -330,6 +373,15 @@ pub async fn run_embedded_with(
         }
         None => None,
     };
+    if let Some(m) = mcap {
+        let _ = m.stop.send(());
+        let n = m
+            .task
+            .await
+            .map_err(|e| NodeError::Config(format!("the MCAP recording task failed: {e}")))??;
+        tracing::info!(messages = n, "MCAP recording finished");
+        let _ = m.session.close().await;
+    }
     for s in sessions {
         let _ = s.close().await;
     }

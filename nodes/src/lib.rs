@@ -34,6 +34,7 @@ pub mod io;
 #[cfg(feature = "viz")]
 pub mod monitor;
 pub mod params;
+pub mod recording;
 pub mod runtime;
 pub mod shell;
 pub mod sim_node;

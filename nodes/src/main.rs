@@ -9,7 +9,10 @@
 //! handguide node sim    --config deploy/nodes/sim.toml [--scenario S] [--seed N]
 //!                       [--summary FILE] [--realtime] [zenoh flags]
 //! handguide sim [--scenario S] [--seed N] [--operator guide|gamepad] [--summary FILE]
-//!               [--save FILE.rrd] [--listen EP] [--realtime]   (everything embedded on loopback)
+//!               [--save FILE.rrd] [--mcap FILE.mcap] [--listen EP] [--realtime]
+//!               (everything embedded on loopback)
+//! handguide record --mcap FILE [--namespace NS] [--duration-s S] [zenoh flags]
+//! handguide replay FILE [--speed X|inf] [--namespace NS] [--wait-s S] [zenoh flags]
 //! handguide monitor [--namespace NS] (--spawn | --connect URL | --save FILE.rrd)
 //!                   [--duration-s S] [--scenario S] [--zenoh-config F] [--zenoh-connect EP]...
 //! ```
@@ -61,6 +64,40 @@ enum Command {
     /// to one over gRPC, or save an .rrd; until SIGINT/SIGTERM or --duration-s.
     #[cfg(feature = "viz")]
     Monitor(MonitorArgs),
+    /// Record every message of a namespace to an MCAP file (one channel per key, CBOR
+    /// payloads as on the wire) until SIGINT/SIGTERM or --duration-s; the file is finished
+    /// either way.
+    Record {
+        /// The MCAP file to write (replaced if it exists).
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+        /// Key space namespace to record (`<ns>/**`).
+        #[arg(long, default_value = "irl1")]
+        namespace: String,
+        /// Stop after this many seconds.
+        #[arg(long, value_name = "S")]
+        duration_s: Option<f64>,
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    },
+    /// Publish an MCAP recording back, each message on its key with its payload unchanged,
+    /// at the recorded pace (or --speed times it; `inf`: no waiting).
+    Replay {
+        /// The MCAP file (from `handguide record`).
+        file: PathBuf,
+        /// Pace: 1 is as recorded, 10 ten times faster, `inf` as fast as possible.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Publish into this namespace instead of the recorded one.
+        #[arg(long, value_name = "NS")]
+        namespace: Option<String>,
+        /// Wait up to this long for a subscriber of every recorded key before the first
+        /// message (keys nobody subscribes are replayed all the same).
+        #[arg(long, default_value_t = 2.0, value_name = "S")]
+        wait_s: f64,
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    },
     /// Bring-up and test tools (a velocity-command publisher, a base watcher).
     Tool {
         #[command(subcommand)]
@@ -196,6 +233,19 @@ async fn run_other(command: Command) -> Result<(), NodeError> {
         #[cfg(feature = "viz")]
         Command::Monitor(args) => monitor(args).await,
         Command::Tool { tool } => tool::run(tool).await,
+        Command::Record {
+            mcap,
+            namespace,
+            duration_s,
+            zenoh,
+        } => record(mcap, namespace, duration_s, zenoh).await,
+        Command::Replay {
+            file,
+            speed,
+            namespace,
+            wait_s,
+            zenoh,
+        } => replay(file, speed, namespace, wait_s, zenoh).await,
         Command::Sim(_)
         | Command::Node {
             node: NodeCommand::Sim { .. },
@@ -213,6 +263,84 @@ async fn base(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeErr
     let can = open_can(spec, &session, &keys, &node, ctx.clock.clone()).await?;
     let exit = run_base_node(config, session.clone(), can, ctx).await?;
     tracing::info!(steps = exit.steps, "base node exited");
+    session.close().await.map_err(NodeError::zenoh)?;
+    Ok(())
+}
+
+/// `handguide record`: the namespace into an MCAP file until a signal or the duration.
+async fn record(
+    path: PathBuf,
+    namespace: String,
+    duration_s: Option<f64>,
+    zenoh_args: ZenohArgs,
+) -> Result<(), NodeError> {
+    use handguide::recording::{Recorder, record};
+    let keys = KeySpace::new(&namespace).map_err(config_err)?;
+    if let Some(d) = duration_s
+        && !(d.is_finite() && d >= 0.0)
+    {
+        return Err(NodeError::Config(format!(
+            "--duration-s {d}: must be a finite number of seconds ≥ 0"
+        )));
+    }
+    let mut recorder = Recorder::create(&path)?;
+    let session = open_session(&zenoh_args, None).await?;
+    let (trigger, mut shutdown) = shutdown_pair();
+    trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
+    let stop = async move {
+        match duration_s {
+            Some(d) => tokio::select! {
+                _ = shutdown.wait() => {}
+                _ = tokio::time::sleep(std::time::Duration::from_secs_f64(d)) => {}
+            },
+            None => shutdown.wait().await,
+        }
+    };
+    tracing::info!(file = %path.display(), namespace = keys.namespace(), "recording");
+    let count = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let result = record(&session, keys.namespace(), &mut recorder, count, stop).await;
+    // Finish the file whatever ended the recording: what was recorded is kept.
+    let n = recorder.finish()?;
+    tracing::info!(messages = n, file = %path.display(), "recording finished");
+    session.close().await.map_err(NodeError::zenoh)?;
+    result.map(|_| ())
+}
+
+/// `handguide replay`: a recording published back at its pace.
+async fn replay(
+    path: PathBuf,
+    speed: f64,
+    namespace: Option<String>,
+    wait_s: f64,
+    zenoh_args: ZenohArgs,
+) -> Result<(), NodeError> {
+    if !(wait_s.is_finite() && wait_s >= 0.0) {
+        return Err(NodeError::Config(format!(
+            "--wait-s {wait_s}: must be a finite number of seconds ≥ 0"
+        )));
+    }
+    if speed.is_nan() || speed <= 0.0 {
+        return Err(NodeError::Config(format!(
+            "--speed {speed}: must be > 0 (1 as recorded, inf as fast as possible)"
+        )));
+    }
+    if let Some(ns) = &namespace {
+        KeySpace::new(ns).map_err(config_err)?;
+    }
+    let recorded = handguide::recording::read(&path)?;
+    let session = open_session(&zenoh_args, None).await?;
+    let (trigger, mut shutdown) = shutdown_pair();
+    trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
+    let sent = handguide::recording::replay(
+        &session,
+        &recorded,
+        speed,
+        namespace.as_deref(),
+        std::time::Duration::from_secs_f64(wait_s),
+        async move { shutdown.wait().await },
+    )
+    .await?;
+    tracing::info!(sent, of = recorded.len(), file = %path.display(), "replay finished");
     session.close().await.map_err(NodeError::zenoh)?;
     Ok(())
 }
@@ -360,6 +488,10 @@ struct SimArgs {
     /// open it with `rerun FILE.rrd`.
     #[arg(long, value_name = "FILE.rrd")]
     save: Option<PathBuf>,
+    /// Record every message of the run (as on the wire) to an MCAP file; play it back with
+    /// `handguide replay FILE.mcap`.
+    #[arg(long, value_name = "FILE.mcap")]
+    mcap: Option<PathBuf>,
     /// Pace to wall time instead of running lockstep as fast as possible.
     #[arg(long)]
     realtime: bool,
@@ -393,6 +525,7 @@ async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeErro
     trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
     let extras = handguide::embedded::EmbeddedExtras {
         save: args.save.clone(),
+        mcap: args.mcap.clone(),
         listen: args.listen.clone(),
         interrupt: Some(interrupt),
     };
@@ -401,6 +534,13 @@ async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeErro
     if let Some(path) = &args.save {
         println!(
             "recording:            {} (open it with `rerun {}`)",
+            path.display(),
+            path.display()
+        );
+    }
+    if let Some(path) = &args.mcap {
+        println!(
+            "messages:             {} (MCAP; `handguide replay {}`)",
             path.display(),
             path.display()
         );

@@ -18,6 +18,9 @@ pub enum NodeError {
     /// CAN failed.
     #[error(transparent)]
     Can(#[from] crate::can_backend::CanIoError),
+    /// A recording could not be written or read (`handguide record` / `replay`).
+    #[error("recording: {0}")]
+    Recording(#[from] crate::recording::RecordingError),
 }
 
 impl NodeError {

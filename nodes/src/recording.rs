@@ -1,0 +1,442 @@
+//! MCAP recordings of a namespace, and their replay (`handguide record`, `handguide replay`;
+//! docs/VISUALISATION.md, "MCAP recordings").
+//!
+//! A recording holds every sample put under `<ns>/**` while it ran, byte for byte as it
+//! came off the wire, in the order the recorder's session received it: one MCAP channel per
+//! key expression (topic = the key, message encoding `cbor`, no schema record: the payloads
+//! are the protocol crate's CBOR, docs/PROTOCOL.md, and the channel's metadata names the
+//! wire schema version), and per message
+//!
+//! - `log_time`: the message's own header stamp (`header.stamp_ns`: the sender's clock, wall
+//!   time on the robot, simulated time in simulation), or, for a payload whose header does
+//!   not decode (junk is recorded too: it is what was on the wire), the receive time;
+//! - `publish_time`: the receive time on the recorder's wall clock (Unix ns), which is also
+//!   what a replay paces itself by;
+//! - `sequence`: per channel, from 0, in receive order.
+//!
+//! Deletions and liveliness tokens are not samples of the data and are not recorded.
+//! Messages are written uncompressed (readers need no codec; an hour of the simulated
+//! doorway's traffic is about what its CAN tunnel carries, ~1 MB/s).
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use handguide_protocol::{SCHEMA_VERSION, codec};
+use zenoh::sample::SampleKind;
+
+use crate::clock::{Clock, WallClock};
+use crate::runtime::NodeError;
+
+/// The message encoding of every channel (MCAP's well-known name for CBOR).
+pub const MESSAGE_ENCODING: &str = "cbor";
+
+/// Channel metadata key holding the wire schema version the recorder was built with.
+pub const SCHEMA_VERSION_KEY: &str = "handguide.schema_version";
+
+/// Why a recording could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// The file could not be created, opened or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The MCAP writer or reader refused (a file that is not MCAP, cut short, corrupt).
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// A channel of the file is not one of ours (another encoding).
+    #[error("channel {topic:?}: message encoding {encoding:?}, expected {MESSAGE_ENCODING:?}")]
+    Encoding {
+        /// The channel's topic.
+        topic: String,
+        /// Its message encoding.
+        encoding: String,
+    },
+}
+
+/// Writes samples to an MCAP file, one channel per key; see the module docs.
+pub struct Recorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    channels: HashMap<String, (u16, u32)>,
+    messages: u64,
+}
+
+impl Recorder<BufWriter<File>> {
+    /// A recording into a new file at `path` (truncated if it exists).
+    pub fn create(path: &Path) -> Result<Self, RecordingError> {
+        let file = File::create(path).map_err(|source| RecordingError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Recorder::new(BufWriter::new(file))
+    }
+}
+
+impl<W: Write + Seek> Recorder<W> {
+    /// A recording into `w`.
+    pub fn new(w: W) -> Result<Self, RecordingError> {
+        let writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("handguide")
+            .create(w)?;
+        Ok(Recorder {
+            writer,
+            channels: HashMap::new(),
+            messages: 0,
+        })
+    }
+
+    /// Records one sample of `key` received at `received_ns` (Unix ns).
+    pub fn record(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        received_ns: u64,
+    ) -> Result<(), RecordingError> {
+        let (channel_id, sequence) = match self.channels.get_mut(key) {
+            Some((id, seq)) => {
+                *seq = seq.wrapping_add(1);
+                (*id, *seq)
+            }
+            None => {
+                let metadata =
+                    BTreeMap::from([(SCHEMA_VERSION_KEY.to_owned(), SCHEMA_VERSION.to_string())]);
+                let id = self
+                    .writer
+                    .add_channel(0, key, MESSAGE_ENCODING, &metadata)?;
+                self.channels.insert(key.to_owned(), (id, 0));
+                (id, 0)
+            }
+        };
+        let log_time = codec::decode_header(payload).map_or(received_ns, |h| h.stamp_ns);
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id,
+                sequence,
+                log_time,
+                publish_time: received_ns,
+            },
+            payload,
+        )?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    /// Messages recorded so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Writes the summary and footer; the file is complete only after this.
+    pub fn finish(mut self) -> Result<u64, RecordingError> {
+        self.writer.finish()?;
+        Ok(self.messages)
+    }
+}
+
+/// One recorded message.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recorded {
+    /// The key expression it was put on.
+    pub key: String,
+    /// Its header stamp (or receive time if it had no valid header), ns.
+    pub log_time_ns: u64,
+    /// When the recorder received it, Unix ns.
+    pub received_ns: u64,
+    /// The payload, as received.
+    pub payload: Vec<u8>,
+}
+
+/// Every message of the recording at `path`, in file order (the order received).
+pub fn read(path: &Path) -> Result<Vec<Recorded>, RecordingError> {
+    let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    read_bytes(&bytes)
+}
+
+/// [`read`] of a recording in memory.
+pub fn read_bytes(bytes: &[u8]) -> Result<Vec<Recorded>, RecordingError> {
+    let mut out = Vec::new();
+    for m in mcap::MessageStream::new(bytes)? {
+        let m = m?;
+        if m.channel.message_encoding != MESSAGE_ENCODING {
+            return Err(RecordingError::Encoding {
+                topic: m.channel.topic.clone(),
+                encoding: m.channel.message_encoding.clone(),
+            });
+        }
+        out.push(Recorded {
+            key: m.channel.topic.clone(),
+            log_time_ns: m.log_time,
+            received_ns: m.publish_time,
+            payload: m.data.into_owned(),
+        });
+    }
+    Ok(out)
+}
+
+/// The subscriber a recording reads: every key under `<namespace>/**`.
+pub type NamespaceSubscriber =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// Declares the recording's subscriber (so that a caller can have it in place before
+/// anything it must not miss starts publishing).
+pub async fn subscribe(
+    session: &zenoh::Session,
+    namespace: &str,
+) -> Result<NamespaceSubscriber, NodeError> {
+    session
+        .declare_subscriber(format!("{namespace}/**"))
+        .await
+        .map_err(NodeError::zenoh)
+}
+
+/// Records every sample put under `<namespace>/**` that `session` receives until `stop`
+/// completes or the subscription ends; `count` follows the messages recorded. Returns the
+/// number recorded (the caller finishes the file).
+pub async fn record<W: Write + Seek>(
+    session: &zenoh::Session,
+    namespace: &str,
+    recorder: &mut Recorder<W>,
+    count: Arc<AtomicU64>,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<u64, NodeError> {
+    let sub = subscribe(session, namespace).await?;
+    record_from(&sub, recorder, count, stop).await
+}
+
+/// [`record`] from a subscriber already declared ([`subscribe`]).
+pub async fn record_from<W: Write + Seek>(
+    sub: &NamespaceSubscriber,
+    recorder: &mut Recorder<W>,
+    count: Arc<AtomicU64>,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<u64, NodeError> {
+    let clock = WallClock::new();
+    tokio::pin!(stop);
+    loop {
+        tokio::select! {
+            biased;
+            s = sub.recv_async() => {
+                let Ok(s) = s else { break };
+                if s.kind() != SampleKind::Put {
+                    continue;
+                }
+                let t = clock.now_ns();
+                recorder.record(s.key_expr().as_str(), &s.payload().to_bytes(), t)?;
+                count.store(recorder.messages(), Ordering::Relaxed);
+            }
+            () = &mut stop => break,
+        }
+    }
+    Ok(recorder.messages())
+}
+
+/// When each message is due in a replay at `speed` (1: the recorded pace; `f64::INFINITY`:
+/// no waiting), from the replay's start: the gaps between the receive times, divided by
+/// the speed (a receive time earlier than the one before it counts as no gap).
+pub fn replay_offsets(recorded: &[Recorded], speed: f64) -> Vec<Duration> {
+    let first = recorded.first().map_or(0, |r| r.received_ns);
+    let mut latest = first;
+    recorded
+        .iter()
+        .map(|r| {
+            latest = latest.max(r.received_ns);
+            let ns = (latest - first) as f64 / speed;
+            if ns.is_finite() {
+                Duration::from_secs_f64(ns * 1e-9)
+            } else {
+                Duration::ZERO
+            }
+        })
+        .collect()
+}
+
+/// The key of a recorded message in `namespace` (its first segment replaced), or as
+/// recorded when `namespace` is `None`.
+pub fn rebased(key: &str, namespace: Option<&str>) -> String {
+    match (namespace, key.split_once('/')) {
+        (Some(ns), Some((_, rest))) => format!("{ns}/{rest}"),
+        (Some(ns), None) => ns.to_owned(),
+        (None, _) => key.to_owned(),
+    }
+}
+
+/// Publishes `recorded` on `session` at `speed` (see [`replay_offsets`]), each message on
+/// its key (rebased into `namespace` if given), payload unchanged, until done or `stop`.
+/// First waits up to `wait_for_subscribers` for every key to have a subscriber (a Zenoh
+/// peer puts only where it knows one, so messages sent before would be lost to a
+/// subscriber still being declared); keys nobody subscribes are replayed all the same.
+/// Returns the number published.
+pub async fn replay(
+    session: &zenoh::Session,
+    recorded: &[Recorded],
+    speed: f64,
+    namespace: Option<&str>,
+    wait_for_subscribers: Duration,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<u64, NodeError> {
+    let offsets = replay_offsets(recorded, speed);
+    let mut publishers: HashMap<&str, zenoh::pubsub::Publisher<'_>> = HashMap::new();
+    for r in recorded {
+        if !publishers.contains_key(r.key.as_str()) {
+            let p = session
+                .declare_publisher(rebased(&r.key, namespace))
+                .await
+                .map_err(NodeError::zenoh)?;
+            publishers.insert(r.key.as_str(), p);
+        }
+    }
+    let until = tokio::time::Instant::now() + wait_for_subscribers;
+    loop {
+        let mut matched = 0;
+        for p in publishers.values() {
+            if p.matching_status()
+                .await
+                .map_err(NodeError::zenoh)?
+                .matching()
+            {
+                matched += 1;
+            }
+        }
+        if matched == publishers.len() || tokio::time::Instant::now() >= until {
+            tracing::info!(
+                keys = publishers.len(),
+                with_subscribers = matched,
+                "replaying"
+            );
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let start = tokio::time::Instant::now();
+    tokio::pin!(stop);
+    let mut sent = 0u64;
+    for (r, at) in recorded.iter().zip(offsets) {
+        tokio::select! {
+            biased;
+            () = &mut stop => break,
+            () = tokio::time::sleep_until(start + at) => {}
+        }
+        if let Some(p) = publishers.get(r.key.as_str()) {
+            p.put(r.payload.clone()).await.map_err(NodeError::zenoh)?;
+            sent += 1;
+        }
+    }
+    Ok(sent)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use std::io::Cursor;
+
+    use handguide_protocol::msg::{CmdSource, CmdVel};
+    use handguide_protocol::{Header, NodeName};
+
+    use super::*;
+
+    fn cmd(seq: u64, stamp_ns: u64) -> Vec<u8> {
+        let header = Header::new(NodeName::new("guide").unwrap(), seq, stamp_ns);
+        codec::encode(&CmdVel {
+            header,
+            source: CmdSource::Guide,
+            x_mps: 0.1 * seq as f64,
+            y_mps: 0.0,
+            yaw_radps: 0.0,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_recording_reads_back_the_same_messages_keys_and_times_in_order() {
+        let msgs = [
+            ("irl1/cmd_vel/guide", cmd(0, 5_000)),
+            ("irl1/cmd_vel/teleop", vec![0xff, 0x00, 0x13]), // junk: no header
+            ("irl1/cmd_vel/guide", cmd(1, 15_000)),
+        ];
+        let mut buf = Cursor::new(Vec::new());
+        {
+            let mut rec = Recorder::new(&mut buf).unwrap();
+            for (i, (k, p)) in msgs.iter().enumerate() {
+                rec.record(k, p, 1_000_000 + i as u64).unwrap();
+            }
+            assert_eq!(rec.finish().unwrap(), 3);
+        }
+        let back = read_bytes(buf.get_ref()).unwrap();
+        let want: Vec<Recorded> = msgs
+            .iter()
+            .enumerate()
+            .map(|(i, (k, p))| Recorded {
+                key: (*k).to_owned(),
+                // The header's stamp where there is a header, the receive time otherwise.
+                log_time_ns: [5_000, 1_000_001, 15_000][i],
+                received_ns: 1_000_000 + i as u64,
+                payload: p.clone(),
+            })
+            .collect();
+        assert_eq!(back, want);
+    }
+
+    #[test]
+    fn bytes_that_are_not_a_recording_are_refused_with_an_error() {
+        assert!(read_bytes(b"not an mcap file at all").is_err());
+        let mut buf = Cursor::new(Vec::new());
+        {
+            let mut rec = Recorder::new(&mut buf).unwrap();
+            rec.record("irl1/estop", &cmd(0, 1), 2).unwrap();
+            rec.finish().unwrap();
+        }
+        let bytes = buf.into_inner();
+        // Cut short: the messages before the cut may be read, but the stream ends in an error.
+        let cut = &bytes[..bytes.len() / 2];
+        assert!(
+            read_bytes(cut).is_err(),
+            "a truncated file read as complete"
+        );
+        let missing = Path::new("/nonexistent/dir/x.mcap");
+        let e = read(missing).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/dir/x.mcap"), "{e}");
+    }
+
+    #[test]
+    fn a_replay_keeps_the_recorded_gaps_divided_by_its_speed() {
+        let at = |ns: u64| Recorded {
+            key: "irl1/x".into(),
+            log_time_ns: 0,
+            received_ns: ns,
+            payload: Vec::new(),
+        };
+        let r = [
+            at(1_000_000_000),
+            at(1_010_000_000),
+            at(1_005_000_000),
+            at(1_030_000_000),
+        ];
+        let ms = |v: Vec<Duration>| v.iter().map(|d| d.as_micros()).collect::<Vec<_>>();
+        assert_eq!(ms(replay_offsets(&r, 1.0)), [0, 10_000, 10_000, 30_000]);
+        assert_eq!(ms(replay_offsets(&r, 10.0)), [0, 1_000, 1_000, 3_000]);
+        assert_eq!(ms(replay_offsets(&r, f64::INFINITY)), [0, 0, 0, 0]);
+        assert!(replay_offsets(&[], 1.0).is_empty());
+    }
+
+    #[test]
+    fn a_replay_into_another_namespace_rebases_the_first_segment_only() {
+        assert_eq!(
+            rebased("irl1/torso/arm/left/joint_state", Some("replay")),
+            "replay/torso/arm/left/joint_state"
+        );
+        assert_eq!(rebased("irl1/estop", None), "irl1/estop");
+    }
+}
