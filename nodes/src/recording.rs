@@ -15,8 +15,9 @@
 //! - `sequence`: per channel, from 0, in receive order.
 //!
 //! Deletions and liveliness tokens are not samples of the data and are not recorded.
-//! Messages are written uncompressed (readers need no codec; an hour of the simulated
-//! doorway's traffic is about what its CAN tunnel carries, ~1 MB/s).
+//! Messages are written uncompressed (readers need no codec). A simulated run records about
+//! 1 MB per simulated second, most of it the CAN tunnel (measured: 4.2 MB for the 4 s
+//! `turn-in-place-stick`).
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
