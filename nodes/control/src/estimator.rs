@@ -64,14 +64,20 @@
 //!
 //! # Validity
 //!
-//! A spring's deflection measures a torque only while its joint is off its stops. A joint at
-//! (or past) a limit, the free tilt within [`EstimatorThresholds::tilt_limit_margin_rad`] of
-//! one and a stiff joint within [`EstimatorThresholds::joint_limit_margin_rad`], flags the
-//! estimate [`InvalidReason::JointAtLimit`] in every mode: a stop carries an unknown torque
-//! (issue 11: an arm resting on its tilt stop read 277 N for 26 N applied; in the tests, one
-//! pushed down onto it by 26 N read 71 N before this rule). Then come the singular poses (a
-//! straight elbow, an arm pointing straight up or down). An invalid estimate carries zero
-//! forces, never NaN.
+//! A spring's deflection measures a torque only while its joint is off its stops: a stop
+//! carries an unknown torque. The free tilt within [`EstimatorThresholds::tilt_limit_margin_rad`]
+//! of a limit flags the estimate [`InvalidReason::JointAtLimit`] in every mode (issue 11: an
+//! arm resting on its tilt stop read 277 N for 26 N applied; in the tests, one pushed down
+//! onto it by 26 N read 71 N before this rule). A stiff joint within
+//! [`EstimatorThresholds::joint_limit_margin_rad`] of a limit flags it in paper mode; the
+//! exact modes leave that joint's equation out and solve the others, which with the tilt's
+//! constraint still determine the force (least squares needs two of its three springs off
+//! their stops, the closed form its pan and elbow), and they accept the result only if the
+//! stop it implies pushes the way a stop can (into the joint's range, within the torque of
+//! the margin): a joint that the estimated force would pull off its stop is not resting on
+//! it under that force, so the estimate is refused. Then come the singular poses (a straight
+//! elbow, an arm pointing straight up or down). An invalid estimate carries zero forces,
+//! never NaN.
 //!
 //! # Scale of the paper's virtual spring
 //!
@@ -221,6 +227,42 @@ pub struct Conditioning {
     pub elbow_side_moment_arm_m: f64,
     /// Present in [`EstimatorMode::ExactLeastSquares`].
     pub least_squares: Option<LeastSquaresReport>,
+    /// The stiff joints resting on a stop whose equation an exact mode left out (joint
+    /// indices; paper mode refuses such a pose instead and lists none).
+    pub read_past_stops: JointSet,
+}
+
+/// A set of joint indices below [`MAX_DOF`] (a bit each).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub struct JointSet(u8);
+
+impl JointSet {
+    /// No joint.
+    pub const EMPTY: JointSet = JointSet(0);
+
+    /// Whether `joint` is in the set.
+    pub fn contains(self, joint: usize) -> bool {
+        joint < MAX_DOF && self.0 & (1 << joint) != 0
+    }
+
+    /// The set with `joint` added (indices at or past [`MAX_DOF`] are ignored).
+    pub fn with(self, joint: usize) -> JointSet {
+        if joint < MAX_DOF {
+            JointSet(self.0 | (1 << joint))
+        } else {
+            self
+        }
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// The indices in increasing order.
+    pub fn iter(self) -> impl Iterator<Item = usize> {
+        (0..MAX_DOF).filter(move |&j| self.contains(j))
+    }
 }
 
 /// The wrench of the hand force about the origin of `{B}` (eq. 8).
@@ -919,39 +961,102 @@ impl Estimator {
     /// the stiff joints from the shoulder outward (within
     /// [`EstimatorThresholds::joint_limit_margin_rad`]). A position past a limit counts.
     /// `q_rad` holds one value per joint (as for [`Estimator::estimate`]); joints past its
-    /// end are not checked.
+    /// end are not checked. (The exact modes read past a stiff joint on its stop, see
+    /// [`Estimator::estimate`].)
     pub fn joint_at_limit(&self, q_rad: &[f64]) -> Option<InvalidReason> {
-        let dof = self.model.dof().min(q_rad.len());
-        let check = |i: usize, margin: f64| {
-            let (lo, hi) = (self.min_rad[i], self.max_rad[i]);
-            let limit_rad = if q_rad[i] <= lo + margin {
-                lo
-            } else if q_rad[i] >= hi - margin {
-                hi
-            } else {
-                return None;
-            };
-            Some(InvalidReason::JointAtLimit {
-                joint: i,
-                role: self.model.joints()[i].role,
-                position_rad: q_rad[i],
-                limit_rad,
-            })
-        };
-        if self.tilt >= dof {
+        if self.tilt >= self.model.dof().min(q_rad.len()) {
             return None;
         }
-        check(self.tilt, self.thresholds.tilt_limit_margin_rad).or_else(|| {
-            (0..dof)
-                .filter(|&i| i != self.tilt)
-                .find_map(|i| check(i, self.thresholds.joint_limit_margin_rad))
+        self.tilt_at_limit(q_rad).or_else(|| {
+            let stops = self.stiff_joints_on_stops(q_rad);
+            stops.iter().next().and_then(|i| self.limit_of(i, q_rad))
         })
+    }
+
+    /// Joint `i` as at its limit, if `q_rad[i]` is within its margin of one (or past it).
+    fn limit_of(&self, i: usize, q_rad: &[f64]) -> Option<InvalidReason> {
+        let margin = if i == self.tilt {
+            self.thresholds.tilt_limit_margin_rad
+        } else {
+            self.thresholds.joint_limit_margin_rad
+        };
+        let (lo, hi) = (self.min_rad[i], self.max_rad[i]);
+        let q = *q_rad.get(i)?;
+        let limit_rad = if q <= lo + margin {
+            lo
+        } else if q >= hi - margin {
+            hi
+        } else {
+            return None;
+        };
+        Some(InvalidReason::JointAtLimit {
+            joint: i,
+            role: self.model.joints()[i].role,
+            position_rad: q,
+            limit_rad,
+        })
+    }
+
+    fn tilt_at_limit(&self, q_rad: &[f64]) -> Option<InvalidReason> {
+        self.limit_of(self.tilt, q_rad)
+    }
+
+    /// The stiff joints of `q_rad` within their margin of a limit.
+    fn stiff_joints_on_stops(&self, q_rad: &[f64]) -> JointSet {
+        (0..self.model.dof().min(q_rad.len()))
+            .filter(|&i| i != self.tilt && self.limit_of(i, q_rad).is_some())
+            .fold(JointSet::EMPTY, JointSet::with)
+    }
+
+    /// Whether the hand force `f_n` leaves every joint of `stops` resting on its stop: the
+    /// stop's reaction `τ_spring − J_v,iᵀ f` must push into the joint's range (up from the
+    /// lower limit, down from the upper) or be within the torque of the limit margin,
+    /// `k_i · joint_limit_margin_rad`, of zero. The first joint for which it is not, as the
+    /// reason to refuse the estimate.
+    fn stops_hold(
+        &self,
+        poses: &ArmPoses,
+        f_n: &Vector3<f64>,
+        tau_nm: &[f64; MAX_DOF],
+        stops: JointSet,
+        q_rad: &[f64],
+    ) -> Result<(), InvalidReason> {
+        let hand = poses.hand_position_m();
+        for i in stops.iter() {
+            let Some(reason @ InvalidReason::JointAtLimit { limit_rad, .. }) =
+                self.limit_of(i, q_rad)
+            else {
+                continue;
+            };
+            let external_nm = ArmModel::linear_column(poses, i, &hand).dot(f_n);
+            let reaction_nm = tau_nm[i] - external_nm;
+            let tolerance_nm =
+                self.stiffness_nm_per_rad[i] * self.thresholds.joint_limit_margin_rad;
+            let into_range = if limit_rad <= self.min_rad[i] {
+                reaction_nm
+            } else {
+                -reaction_nm
+            };
+            if !into_range.is_finite() || into_range < -tolerance_nm {
+                return Err(reason);
+            }
+        }
+        Ok(())
     }
 
     /// Estimates the hand force at measured joint positions `q_rad`, assuming static
     /// equilibrium and perfect gravity compensation. Input errors are `Err`; a joint on a stop
-    /// or a singular pose is an `Ok` estimate flagged [`Validity::Invalid`] with zero forces
-    /// (the moment arms and the least-squares report are still filled in).
+    /// that the mode cannot read past, or a singular pose, is an `Ok` estimate flagged
+    /// [`Validity::Invalid`] with zero forces (the moment arms and the least-squares report
+    /// are still filled in).
+    ///
+    /// Stops: the tilt on one is refused in every mode (the force then leaves the admissible
+    /// plane), and a stiff joint on one in paper mode. The exact modes leave a stiff joint on
+    /// its stop out (its stop carries an unknown share of its torque; the other equations do
+    /// not involve that share): least squares solves the remaining springs if two are left,
+    /// the closed form needs its pan and elbow (a roll on its stop does not enter it). The
+    /// result stands only if each such stop's implied reaction pushes into the joint's range
+    /// ([`Conditioning::read_past_stops`] lists the joints read past).
     pub fn estimate(&self, q_rad: &[f64]) -> Result<ForceEstimate, EstimatorError> {
         let poses = self.model.forward(q_rad)?;
         let mut tau_nm = [0.0; MAX_DOF];
@@ -962,30 +1067,69 @@ impl Estimator {
         let min = self.thresholds.min_moment_arm_m;
         let (tau_pan, tau_elbow) = (tau_nm[self.pan], tau_nm[self.elbow]);
 
+        let stops = self.stiff_joints_on_stops(q_rad);
+        let first_stop = |joints: JointSet| {
+            joints
+                .iter()
+                .find(|&i| stops.contains(i))
+                .and_then(|i| self.limit_of(i, q_rad))
+        };
         let mut least_squares = None;
+        let mut read_past_stops = JointSet::EMPTY;
         let solved = match self.mode {
-            EstimatorMode::Paper => paper_axial_force_n(
-                self.k_a_n_per_m,
-                arm_length_change_m,
-                self.stiffness_nm_per_rad[self.elbow],
-                tau_pan,
-                &geometry,
-                min,
-            )
-            .and_then(|f_a| side_force_n(tau_pan, &f_a, &geometry, min).map(|f_s| (f_a, f_s))),
-            EstimatorMode::ExactAxial => exact_axial_force_n(tau_pan, tau_elbow, &geometry, min)
+            EstimatorMode::Paper => match first_stop(stops) {
+                Some(reason) => Err(reason),
+                None => paper_axial_force_n(
+                    self.k_a_n_per_m,
+                    arm_length_change_m,
+                    self.stiffness_nm_per_rad[self.elbow],
+                    tau_pan,
+                    &geometry,
+                    min,
+                )
                 .and_then(|f_a| side_force_n(tau_pan, &f_a, &geometry, min).map(|f_s| (f_a, f_s))),
+            },
+            EstimatorMode::ExactAxial => {
+                match first_stop(JointSet::EMPTY.with(self.pan).with(self.elbow)) {
+                    Some(reason) => Err(reason),
+                    None => {
+                        exact_axial_force_n(tau_pan, tau_elbow, &geometry, min).and_then(|f_a| {
+                            side_force_n(tau_pan, &f_a, &geometry, min).map(|f_s| (f_a, f_s))
+                        })
+                    }
+                }
+                .inspect(|_| read_past_stops = stops)
+            }
             EstimatorMode::ExactLeastSquares => {
-                let (result, report) = self.solve_least_squares(&poses, &geometry, &tau_nm);
+                let (result, report) = self.solve_least_squares(&poses, &geometry, &tau_nm, stops);
                 least_squares = report;
-                result
+                match result {
+                    // Too few springs left off their stops, or too ill-conditioned without
+                    // the ones on them: the stops are the reason.
+                    Err(reason @ InvalidReason::IllConditioned { .. }) if !stops.is_empty() => {
+                        Err(first_stop(stops).unwrap_or(reason))
+                    }
+                    Err(reason) => Err(reason),
+                    Ok(f) => {
+                        read_past_stops = stops;
+                        Ok(f)
+                    }
+                }
             }
         };
-        // A joint on a stop overrides everything: its spring does not carry the whole load.
-        let solved = match self.joint_at_limit(q_rad) {
+        // Each stop read past must hold under the force read.
+        let solved = solved.and_then(|(f_a, f_s)| {
+            self.stops_hold(&poses, &(f_a + f_s), &tau_nm, read_past_stops, q_rad)
+                .map(|()| (f_a, f_s))
+        });
+        // The tilt on a stop overrides everything: the force leaves the admissible plane.
+        let solved = match self.tilt_at_limit(q_rad) {
             Some(reason) => Err(reason),
             None => solved,
         };
+        if solved.is_err() {
+            read_past_stops = JointSet::EMPTY;
+        }
         let (validity, axial_force_n, side_force_n) = match solved {
             Ok((f_a, f_s)) if f_a.iter().chain(f_s.iter()).all(|v| v.is_finite()) => {
                 (Validity::Valid, f_a, f_s)
@@ -1023,17 +1167,20 @@ impl Estimator {
                 elbow_moment_arm_m: geometry.elbow_moment_arm_m(),
                 elbow_side_moment_arm_m: geometry.elbow_side_moment_arm_m(),
                 least_squares,
+                read_past_stops,
             },
         })
     }
 
-    /// Damped least squares of `J_v,iᵀ (a û_A + s û_S) = τ_i` over the stiff joints.
+    /// Damped least squares of `J_v,iᵀ (a û_A + s û_S) = τ_i` over the stiff joints not in
+    /// `left_out` (fewer than two left: ill conditioned, σ_min 0).
     #[allow(clippy::type_complexity)]
     fn solve_least_squares(
         &self,
         poses: &ArmPoses,
         geometry: &ArmGeometry,
         tau_nm: &[f64; MAX_DOF],
+        left_out: JointSet,
     ) -> (
         Result<(Vector3<f64>, Vector3<f64>), InvalidReason>,
         Option<LeastSquaresReport>,
@@ -1046,7 +1193,7 @@ impl Estimator {
         let mut normal = Matrix2::zeros();
         let mut rhs = Vector2::zeros();
         for (i, row) in rows.iter_mut().enumerate().take(self.model.dof()) {
-            if i == self.tilt {
+            if i == self.tilt || left_out.contains(i) {
                 continue;
             }
             let column = ArmModel::linear_column(poses, i, &hand);

@@ -1227,10 +1227,16 @@ struct ModeStats {
     damped: Vec<f64>,
     /// Largest spring deflections among the cases read: pan, roll, elbow.
     largest_deflection_rad: [f64; 3],
+    /// Cases whose truth has a stiff joint on a stop (the tilt is held): all of them, and
+    /// those read past the stop, per number of stiff joints on stops (index 1 and 2).
+    stop_cases: [usize; 3],
+    read_past_stops: [usize; 3],
 }
 
 /// Runs `mode` over the grid, asserting what holds in every mode: a truth with a joint on a
-/// stop is flagged [`InvalidReason::JointAtLimit`]; that flag is raised only when a joint is
+/// stop is flagged [`InvalidReason::JointAtLimit`] in paper mode, and in the exact modes
+/// either flagged or read past the stop (then exactly, by the bounds of the callers, and
+/// naming every joint the truth has on a stop); that flag is raised only when a joint is
 /// within its margin of a limit; no grid pose is singular; damped estimates never overstate
 /// the force and point its way.
 fn mode_stats(mode: EstimatorMode) -> ModeStats {
@@ -1252,11 +1258,24 @@ fn mode_stats(mode: EstimatorMode) -> ModeStats {
         let d = c.direction;
         s.cases_by_magnitude[m] += 1;
         if c.truth.any_on_stop() {
-            assert_eq!(
-                o,
-                Outcome::AtLimit,
-                "{mode:?}: a stop read as a spring: {c:?}"
-            );
+            let stiff_on_stops = (0..4).filter(|&j| j != 1 && c.truth.on_stop[j]).count();
+            let read = matches!(o, Outcome::Read(_) | Outcome::Damped(_));
+            if mode == EstimatorMode::Paper || c.truth.on_stop[1] || !read {
+                assert_eq!(
+                    o,
+                    Outcome::AtLimit,
+                    "{mode:?}: a stop read as a spring: {c:?}"
+                );
+            } else {
+                for j in (0..4).filter(|&j| c.truth.on_stop[j]) {
+                    assert!(
+                        e.conditioning.read_past_stops.contains(j),
+                        "{mode:?}: joint {j} on its stop read as a spring: {c:?} {e:?}"
+                    );
+                }
+                s.read_past_stops[stiff_on_stops.min(2)] += 1;
+            }
+            s.stop_cases[stiff_on_stops.min(2)] += 1;
         }
         match o {
             Outcome::Read(error) | Outcome::Damped(error) => {
@@ -1328,13 +1347,17 @@ fn exact_modes_recover_every_force_of_the_working_grid() {
         let cases: usize = s.cases_by_magnitude.iter().sum();
         let read: usize = s.read.iter().sum();
         eprintln!(
-            "{mode:?}: {read} of {cases} grid cases read ({:?} of {:?} by magnitude), worst relative error {:.1e} ({} damped, worst {:.1e}); largest deflections read (pan, roll, elbow) {:.2?} rad",
+            "{mode:?}: {read} of {cases} grid cases read ({:?} of {:?} by magnitude), worst relative error {:.1e} ({} damped, worst {:.1e}); largest deflections read (pan, roll, elbow) {:.2?} rad; read past stops: {} of {} with one stiff joint on a stop, {} of {} with two",
             s.read_by_magnitude,
             s.cases_by_magnitude,
             s.worst_undamped,
             s.damped.len(),
             s.damped.iter().copied().fold(0.0, f64::max),
-            s.largest_deflection_rad
+            s.largest_deflection_rad,
+            s.read_past_stops[1],
+            s.stop_cases[1],
+            s.read_past_stops[2],
+            s.stop_cases[2],
         );
         // Damped estimates (least squares within 2 cm of a singularity) are checked in
         // `mode_stats`; everything else is exact.
@@ -1343,7 +1366,25 @@ fn exact_modes_recover_every_force_of_the_working_grid() {
             "{mode:?}: {:e}",
             s.worst_undamped
         );
-        assert!(s.damped.len() <= 5, "{mode:?}: {} damped", s.damped.len());
+        // Measured: none in the closed form; 38 in least squares, most of them read past a
+        // stop with two springs left, whose system is worse conditioned than three.
+        assert!(s.damped.len() <= 45, "{mode:?}: {} damped", s.damped.len());
+        // Reading past a stop: with one stiff joint on a stop, least squares reads measured
+        // 94 % of the cases (1,777 of 1,884), the closed form 76 % (1,436: those with the roll
+        // on its stop); with two, neither can (one spring left, or the closed form's own).
+        let share = |m: usize| s.read_past_stops[m] as f64 / s.stop_cases[m].max(1) as f64;
+        let least = match mode {
+            EstimatorMode::ExactLeastSquares => 0.9,
+            _ => 0.7,
+        };
+        assert!(s.stop_cases[1] > 1000, "{:?}", s.stop_cases);
+        assert!(
+            share(1) > least,
+            "{mode:?}: {:?} of {:?}",
+            s.read_past_stops,
+            s.stop_cases
+        );
+        assert_eq!(s.read_past_stops[2], 0);
         // Coverage: most of the grid is read, and half of the 60 N pulls (the others put a
         // spring on its stop), with big deflections.
         assert!(read * 100 > cases * 80, "{mode:?}: {read} of {cases}");
@@ -1411,11 +1452,21 @@ fn paper_mode_errors_over_the_working_grid_stay_at_their_measured_level() {
         .fold(0.0, f64::max);
     eprintln!("Paper: side pulls at home up to 10 N, worst relative error {side:.3}");
     assert!(side < PAPER_SIDE_PULL_AT_HOME, "{side}");
-    // Same coverage as the exact modes: the limit rule does not depend on the mode.
+    // Paper mode refuses every pose with a joint on a stop; the exact modes read past some
+    // (least squares more than the closed form), so they refuse fewer, in every direction.
     let axial = mode_stats(EstimatorMode::ExactAxial);
     let ls = mode_stats(EstimatorMode::ExactLeastSquares);
-    assert_eq!(s.at_limit, ls.at_limit);
-    assert_eq!(s.at_limit, axial.at_limit);
+    for d in 0..DIRECTIONS.len() {
+        assert!(ls.at_limit[d] <= axial.at_limit[d] && axial.at_limit[d] <= s.at_limit[d]);
+    }
+    assert_eq!(s.read_past_stops, [0; 3]);
+    eprintln!(
+        "flagged at a limit: paper {}, exact axial {}, least squares {} of {} grid cases",
+        s.at_limit.iter().sum::<usize>(),
+        axial.at_limit.iter().sum::<usize>(),
+        ls.at_limit.iter().sum::<usize>(),
+        grid().cases.len()
+    );
     // The table of docs/ESTIMATOR.md.
     let cell = |v: Option<f64>| match v {
         Some(v) if v.is_nan() => "limit".to_string(),
@@ -1532,37 +1583,109 @@ fn ground_truth_agrees_with_the_fixed_point_settle() {
 }
 
 #[test]
-fn strong_pulls_put_springs_on_their_stops_and_the_estimate_is_invalid() {
+fn strong_pulls_put_springs_on_their_stops_paper_mode_refuses_and_the_exact_modes_read_past_one() {
     // Pushing an arm back along itself beats the pan spring past about k_pan / l_A ≈ 22 N:
     // the arm swings out sideways (a strut buckling) onto the pan stop, and the roll onto its
     // own. A 60 N pull across an arm already panned 0.5 rad that way takes the pan to its
-    // stop. The springs on a stop no longer measure their share of the load, and every mode
-    // says so, naming a joint that is on its stop.
+    // stop; a strong pull back and to the side of the left arm (a one-handed guide turning
+    // the robot toward that arm) rolls the upper arm onto its stop. A spring on a stop no
+    // longer measures its share of the load: paper mode refuses the pose, naming a joint on
+    // its stop; the exact modes leave that joint's equation out and read the others, exactly,
+    // while enough are left (least squares: two springs off their stops; the closed form: its
+    // pan and elbow), and refuse it otherwise.
     let cases = [
         (true, HOME, Vector3::new(-40.0, 0.0, 0.0)),
         (false, HOME, Vector3::new(-40.0, 0.0, 0.0)),
         (true, [-0.5, -0.45, 0.0, 0.9], Vector3::new(0.0, -60.0, 0.0)),
         (true, HOME, Vector3::new(-30.0, 30.0, 0.0)),
+        (true, HOME, Vector3::new(-25.0, 40.0, 0.0)),
+        (false, HOME, Vector3::new(-25.0, -40.0, 0.0)),
     ];
+    let (mut read, mut refused) = ([0; 3], [0; 3]);
     for (left, pose, v) in cases {
         let arm = TruthArm::irl1(left).with_reference(&pose);
         let t = arm.equilibrium(TiltHold::Held(pose[1]), v);
         assert!(t.any_on_stop(), "{left} {v:?}: {t:?}");
-        for mode in MODES {
+        assert!(!t.on_stop[1], "the tilt is held");
+        let stiff_on_stops: Vec<usize> = [0, 2, 3].into_iter().filter(|&j| t.on_stop[j]).collect();
+        for (m, mode) in MODES.into_iter().enumerate() {
             let e = estimator_for(left, &pose, mode).estimate(&t.q).unwrap();
-            let Some(InvalidReason::JointAtLimit {
-                joint, limit_rad, ..
-            }) = e.invalid_reason()
-            else {
-                panic!("{mode:?}: {:?} for {t:?}", e.validity)
+            let can_read = match mode {
+                EstimatorMode::Paper => false,
+                EstimatorMode::ExactAxial => stiff_on_stops == [2],
+                EstimatorMode::ExactLeastSquares => stiff_on_stops.len() == 1,
             };
-            assert!(
-                t.on_stop[joint] && t.q[joint] == limit_rad,
-                "{mode:?}: joint {joint}"
-            );
-            assert_eq!(e.hand_force_n, Vector3::zeros());
+            if can_read {
+                assert!(e.is_valid(), "{mode:?}: {:?} for {t:?}", e.validity);
+                let error = relative_error(&e.hand_force_n, &t.f);
+                assert!(error < EXACT_RELATIVE_BOUND, "{mode:?}: {error:e}");
+                for &j in &stiff_on_stops {
+                    assert!(e.conditioning.read_past_stops.contains(j));
+                }
+                read[m] += 1;
+            } else {
+                let Some(InvalidReason::JointAtLimit {
+                    joint, limit_rad, ..
+                }) = e.invalid_reason()
+                else {
+                    panic!("{mode:?}: {:?} for {t:?}", e.validity)
+                };
+                assert!(
+                    t.on_stop[joint] && t.q[joint] == limit_rad,
+                    "{mode:?}: joint {joint}"
+                );
+                assert_eq!(e.hand_force_n, Vector3::zeros());
+                assert!(e.conditioning.read_past_stops.is_empty());
+                refused[m] += 1;
+            }
         }
         eprintln!("{v:?} at {pose:?}: on stops {:?}, q {:.3?}", t.on_stop, t.q);
+    }
+    // Every branch is exercised: each exact mode reads past a stop and refuses a pose.
+    eprintln!("read {read:?}, refused {refused:?} (paper, exact axial, least squares)");
+    assert_eq!(read[0], 0);
+    assert!(read[1] > 0 && read[2] > read[1] && refused[1] > 0 && refused[2] > 0);
+}
+
+#[test]
+fn a_joint_merely_resting_on_its_stop_under_a_force_that_would_lift_it_off_is_not_read_past() {
+    // The left arm with its roll on the lower stop (−0.8 rad, spring at rest 0: the spring
+    // reads k_roll · (−0.8) = −4 N·m), pan and elbow balancing a side pull exactly. A stop
+    // can only push the joint back into its range: at the lower stop the hand's roll torque
+    // J_rollᵀ f must be at most the spring's reading (the stop carries the rest). Under a
+    // pull that presses the roll into its stop (−6 N·m) the exact modes read the force; under
+    // one that would need the stop to pull (−2 N·m: the spring alone would lift the roll off
+    // the stop) the arm cannot be resting there, and the estimate is refused.
+    let q = [0.3, -0.45, -0.8, 1.0];
+    let est = irl1(true);
+    let unit = admissible(&est, &q, Vector3::new(0.0, 1.0, 0.0)).normalize();
+    let roll_per_n = joint_torques(&est, &q, &unit)[2];
+    assert!(roll_per_n.abs() > 0.05, "{roll_per_n}");
+    for (roll_torque_nm, holds) in [(-6.0, true), (-4.3, true), (-2.0, false), (1.0, false)] {
+        let f = unit * (roll_torque_nm / roll_per_n);
+        let mut reference = equilibrium_reference(&est, &q, &f);
+        reference[2] = 0.0;
+        for mode in MODES {
+            let mut e = est.clone();
+            e.set_mode(mode);
+            e.set_reference_rad(&reference).unwrap();
+            let r = e.estimate(&q).unwrap();
+            if holds && mode != EstimatorMode::Paper {
+                assert!(r.is_valid(), "{mode:?} {roll_torque_nm}: {:?}", r.validity);
+                assert!(relative_error(&r.hand_force_n, &f) < EXACT_RELATIVE_BOUND);
+                assert!(r.conditioning.read_past_stops.contains(2));
+            } else {
+                assert!(
+                    matches!(
+                        r.invalid_reason(),
+                        Some(InvalidReason::JointAtLimit { joint: 2, limit_rad, .. }) if limit_rad == -0.8
+                    ),
+                    "{mode:?} {roll_torque_nm}: {:?}",
+                    r.validity
+                );
+                assert_eq!(r.hand_force_n, Vector3::zeros());
+            }
+        }
     }
 }
 
