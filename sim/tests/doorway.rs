@@ -672,3 +672,45 @@ fn the_doorway_loads_the_bus_as_the_schedule_of_the_deployed_rates_says() {
     assert!(measured >= 0.8 * analytic, "{measured} vs {analytic}");
     assert!(analytic <= MAX_LOAD_FRACTION);
 }
+
+/// A guide holding only the left gripper turns the robot left round the L corridor's corner:
+/// they pull that gripper back and inward, which rolls the upper arm onto its −0.8 rad stop
+/// for seconds. The estimator reads the force past the stop (docs/ESTIMATOR.md, "Reading
+/// past a stiff joint on its stop"); when it refused such a pose the wrench was zero while
+/// the person pulled at their force limit, and the robot stood at the corner until the
+/// time ran out (120 s; 10,916 estimates refused, about every guide step from the corner on).
+#[test]
+fn a_one_handed_guide_who_rolls_the_held_arm_onto_its_stop_still_walks_the_robot_round_the_corner()
+{
+    let text = r#"
+name = "l-corridor-left-hand"
+description = "L corridor, left gripper only"
+seed = 1
+world = "l-corridor"
+robot = "irl1"
+start_pose = "start"
+duration_s = 120.0
+
+[end]
+operator_finished = true
+in_region = "goal"
+
+[operator]
+kind = "guide"
+hold = "left"
+path = "guide"
+"#;
+    let scenario = Scenario::from_toml_str(text, None).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let (mut on_stop_s, dt_s) = (0.0, runner.dt_s());
+    let s = runner.run_with(&mut |snap| {
+        if snap.q_rad[0][2] <= -0.8 + 0.01 {
+            on_stop_s += dt_s;
+        }
+    });
+    assert!(on_stop_s > 1.0, "roll on its stop for {on_stop_s} s");
+    assert!(s.completed, "{}", s.to_text());
+    assert!(s.duration_s < 40.0, "{}", s.to_text());
+    // The estimate was refused for a few steps at most (the roll's passage onto the stop).
+    assert!(s.estimator_invalid_count < 200, "{}", s.to_text());
+}
