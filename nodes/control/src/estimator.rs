@@ -191,6 +191,19 @@ pub enum InvalidReason {
     DegenerateGeometry,
 }
 
+impl InvalidReason {
+    /// A short snake-case name of the reason (for counters and logs), without its values.
+    pub fn word(&self) -> &'static str {
+        match self {
+            InvalidReason::JointAtLimit { .. } => "joint_at_limit",
+            InvalidReason::PanMomentArmTooSmall { .. } => "pan_moment_arm_too_small",
+            InvalidReason::ElbowMomentArmTooSmall { .. } => "elbow_moment_arm_too_small",
+            InvalidReason::IllConditioned { .. } => "ill_conditioned",
+            InvalidReason::DegenerateGeometry => "degenerate_geometry",
+        }
+    }
+}
+
 /// Whether an estimate's forces can be used.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Validity {

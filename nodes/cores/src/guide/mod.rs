@@ -239,6 +239,7 @@ impl GuideCore {
             match self.estimators[i].estimate(&latest.q_rad) {
                 Ok(e) => match wrench_of(side, &e) {
                     Some(w) => {
+                        count_estimate(&mut self.counters, &e);
                         inputs[i] = e.guidance_input();
                         wrenches[i] = Some(w);
                     }
@@ -299,6 +300,28 @@ impl GuideCore {
         let j = model.joints().iter().position(|d| d.name == joint)?;
         (model.joints()[j].role != JointRole::Tilt).then_some((s, j))
     }
+}
+
+/// Counts why an estimate carries no force (`guide.estimate_invalid.<reason>`, the
+/// estimator's [`InvalidReason::word`]), or that it was read past a spring on its stop
+/// (`guide.estimate_read_past_stop`), so a monitor can tell a held arm the robot cannot read
+/// from one it does not follow.
+///
+/// [`InvalidReason::word`]: handguide_control::estimator::InvalidReason::word
+fn count_estimate(counters: &mut Counters, e: &ForceEstimate) {
+    use handguide_control::estimator::InvalidReason as R;
+    let name = match e.invalid_reason() {
+        Some(R::JointAtLimit { .. }) => "guide.estimate_invalid.joint_at_limit",
+        Some(R::PanMomentArmTooSmall { .. }) => "guide.estimate_invalid.pan_moment_arm_too_small",
+        Some(R::ElbowMomentArmTooSmall { .. }) => {
+            "guide.estimate_invalid.elbow_moment_arm_too_small"
+        }
+        Some(R::IllConditioned { .. }) => "guide.estimate_invalid.ill_conditioned",
+        Some(R::DegenerateGeometry) => "guide.estimate_invalid.degenerate_geometry",
+        None if !e.conditioning.read_past_stops.is_empty() => "guide.estimate_read_past_stop",
+        None => return,
+    };
+    counters.incr(name);
 }
 
 fn wrench_of(side: ArmSide, e: &ForceEstimate) -> Option<ArmWrench> {

@@ -374,3 +374,79 @@ fn a_guide_whose_clock_jumps_never_commands_from_an_undatable_pull_and_recovers(
     pull(&mut g, fwd_t + 10 * MS, fwd_t + 10 * MS);
     assert!(g.step(fwd_t + 10 * MS).cmd.is_some_and(|c| c.x_mps > 0.05));
 }
+
+/// The left arm at the tilt `LEVEL` with its roll held on the −0.8 rad stop and the pan and
+/// elbow springs (at rest references) balancing the admissible part of `pull_n`: a fixed
+/// point of `q_i = q_rest,i + (J_v,iᵀ f)_i / k_i` on those two joints (damped iteration). Returns the angles and
+/// the force applied.
+fn pulled_onto_roll_stop(pull_n: Vector3<f64>) -> (Vec<f64>, Vector3<f64>) {
+    use handguide_control::kinematics::ArmModel;
+    let robot = RobotDescription::irl1();
+    let arm = &robot.arms.left;
+    let model = ArmModel::new(arm, robot.gravity_mps2).unwrap();
+    let k: Vec<f64> = arm
+        .joints
+        .iter()
+        .map(|j| j.impedance.stiffness_nm_per_rad)
+        .collect();
+    let mut q = vec![0.0, LEVEL, -0.8, 0.9];
+    let mut f = Vector3::zeros();
+    for _ in 0..2000 {
+        let jac = model.hand_jacobian(&model.forward(&q).unwrap()).linear;
+        let c = jac.column(1).normalize();
+        f = pull_n - c * c.dot(&pull_n);
+        let tau = jac.transpose() * f;
+        // Damped: the plain iteration overshoots at this pull.
+        q[0] += 0.2 * (tau[0] / k[0] - q[0]);
+        q[3] += 0.2 * (0.9 + tau[3] / k[3] - q[3]);
+    }
+    let jac = model.hand_jacobian(&model.forward(&q).unwrap()).linear;
+    let tau = jac.transpose() * f;
+    assert!((tau[0] - k[0] * q[0]).abs() < 1e-9, "not converged");
+    assert!((tau[3] - k[3] * (q[3] - 0.9)).abs() < 1e-9, "not converged");
+    // The roll presses into its stop: the hand's roll torque is below the spring's.
+    assert!(
+        tau[2] < k[2] * -0.8,
+        "the pull does not press the roll onto its stop: {} N·m",
+        tau[2]
+    );
+    (q, f)
+}
+
+#[test]
+fn why_an_arm_gives_no_force_is_counted_and_a_spring_on_its_stop_is_read_past() {
+    let mut c = core();
+    let t = 1_000 * MS;
+    // The tilt on its upper stop: no force can be read (the stop takes the moment).
+    c.on_joint_state(&js(ArmSide::Left, vec![0.05, 1.6, 0.0, 0.9], t), t);
+    let out = c.step(t);
+    let w = out.wrenches[0].as_ref().unwrap();
+    assert!(!w.valid && w.force_base_n == [0.0; 3]);
+    let reason = handguide_control::estimator::InvalidReason::JointAtLimit {
+        joint: 1,
+        role: JointRole::Tilt,
+        position_rad: 1.6,
+        limit_rad: 1.6,
+    };
+    let name = format!("guide.estimate_invalid.{}", reason.word());
+    assert_eq!(c.counters().get(&name), 1, "{:?}", c.counters());
+    // The roll at rest on its stop, nobody pulling: the spring would lift it off, so it is
+    // not resting there under no force; refused too.
+    c.on_joint_state(
+        &js(ArmSide::Left, vec![0.0, LEVEL, -0.8, 0.9], t + MS),
+        t + MS,
+    );
+    assert!(!c.step(t + MS).wrenches[0].as_ref().unwrap().valid);
+    assert_eq!(c.counters().get(&name), 2);
+    // A pull back and inward presses the roll onto its stop: read past it, exactly.
+    let (q, f) = pulled_onto_roll_stop(Vector3::new(-25.0, 40.0, 0.0));
+    c.on_joint_state(&js(ArmSide::Left, q, t + 2 * MS), t + 2 * MS);
+    let out = c.step(t + 2 * MS);
+    let w = out.wrenches[0].as_ref().unwrap();
+    assert!(w.valid);
+    let read = Vector3::from(w.force_base_n);
+    assert!((read - f).norm() < 1e-6 * f.norm(), "{read:?} for {f:?}");
+    assert_eq!(c.counters().get("guide.estimate_read_past_stop"), 1);
+    assert_ne!(out.cmd, Some(Twist2::ZERO), "the pull moves the robot");
+    assert_eq!(c.counters().get(&name), 2);
+}
