@@ -205,6 +205,11 @@ struct Base {
 
 impl Base {
     async fn start() -> Base {
+        Base::start_with(|_| {}).await
+    }
+
+    /// [`Base::start`] with the deployed config changed by `edit` first.
+    async fn start_with(edit: impl FnOnce(&mut zenoh::Config)) -> Base {
         if std::env::var_os("RUST_LOG").is_some() {
             let _ = tracing_subscriber::fmt()
                 .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -212,6 +217,7 @@ impl Base {
         }
         let port = free_loopback_port().unwrap();
         let mut config = deployed_live("base");
+        edit(&mut config);
         set(
             &mut config,
             "listen/endpoints",
@@ -772,5 +778,92 @@ fn secure_configs_are_tls_only_and_deny_by_default() {
                 assert!(endpoints.is_empty(), "{role} listens: {endpoints:?}");
             }
         }
+    }
+}
+
+/// (f) The ROS 2 bridge (docs/ROS2.md, "Driving") on the torso host forwards a ROS 2
+/// `cmd_vel` as `<ns>/cmd_vel/nav`: the deployed base refuses it (its rules give the torso
+/// identity `cmd_vel/guide` only), and a base whose torso rule also names `*/cmd_vel/nav`
+/// obeys it. The torso's guide commands arrive in both, so a zero is a refusal.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_ros2_bridge_drives_the_base_only_where_access_control_allows_nav() {
+    use handguide::ros2::{Ros2NodeConfig, run_ros2_node};
+    use handguide::runtime::shutdown_pair;
+    use handguide_protocol::ros2::msgs::{RosMessage, Twist};
+    use handguide_protocol::ros2::rmw::Attachment;
+    const CMD_VEL: &str = "0/cmd_vel/geometry_msgs::msg::dds_::Twist_/\
+                           RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a";
+    for allow_nav in [false, true] {
+        let base = Base::start_with(|config| {
+            if allow_nav {
+                let rules: serde_json::Value =
+                    serde_json::from_str(&config.get_json("access_control/rules").unwrap())
+                        .unwrap();
+                let mut rules = rules.as_array().unwrap().clone();
+                let torso = rules
+                    .iter_mut()
+                    .find(|r| r["id"] == "torso_put_in")
+                    .expect("the deployed base has a torso_put_in rule");
+                torso["key_exprs"]
+                    .as_array_mut()
+                    .unwrap()
+                    .push(json!("*/cmd_vel/nav"));
+                set(config, "access_control/rules", json!(rules));
+            }
+        })
+        .await;
+        let torso = torso_control(&base, "guide").await;
+        let (trigger, shutdown) = shutdown_pair();
+        let config = Ros2NodeConfig {
+            accept_cmd_vel: true,
+            ..Ros2NodeConfig::default()
+        };
+        let bridge = tokio::spawn(run_ros2_node(config, torso.clone(), shutdown));
+        // A ROS 2 publisher on the bridge's host (its session delivers to its own
+        // subscribers); repeated until the bridge's subscription is up.
+        let ros_pub = torso.declare_publisher(CMD_VEL).await.unwrap();
+        let nav = keys().cmd_vel(CmdSource::Nav);
+        let mut twist = Twist::default();
+        twist.linear.x = 0.2;
+        for seq in 1..=(3 * N) as i64 {
+            let attachment = Attachment {
+                sequence_number: seq,
+                source_timestamp_ns: now_ns() as i64,
+                source_gid: [1; 16],
+            };
+            ros_pub
+                .put(twist.to_cdr())
+                .attachment(attachment.encode().to_vec())
+                .await
+                .unwrap();
+            tokio::time::sleep(PERIOD).await;
+        }
+        tokio::time::sleep(SETTLE).await;
+        let got = base.count(&nav, "ros2");
+        trigger.trigger();
+        let exit = bridge.await.unwrap().unwrap();
+        let forwarded = exit
+            .counters
+            .iter()
+            .find(|(k, _)| k == "ros2.cmd_vel.accepted")
+            .map_or(0, |(_, v)| *v);
+        println!("allow nav = {allow_nav}: bridge forwarded {forwarded}, base received {got}");
+        assert!(
+            forwarded >= N as u64,
+            "the bridge forwarded only {forwarded}"
+        );
+        if allow_nav {
+            assert!(
+                got >= N,
+                "allowed, yet the base received {got} of {forwarded}"
+            );
+        } else {
+            assert_eq!(
+                got, 0,
+                "the deployed base accepted cmd_vel/nav from CN=torso"
+            );
+        }
+        torso.close().await.unwrap();
+        base.session.close().await.unwrap();
     }
 }

@@ -35,6 +35,7 @@ pub mod io;
 pub mod monitor;
 pub mod params;
 pub mod recording;
+pub mod ros2;
 pub mod runtime;
 pub mod shell;
 pub mod sim_node;

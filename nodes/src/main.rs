@@ -13,6 +13,7 @@
 //!               (everything embedded on loopback)
 //! handguide record --mcap FILE [--namespace NS] [--duration-s S] [zenoh flags]
 //! handguide replay FILE [--speed X|inf] [--namespace NS] [--wait-s S] [zenoh flags]
+//! handguide ros2 --config deploy/nodes/ros2.toml [--accept-cmd-vel] [zenoh flags]
 //! handguide monitor [--namespace NS] (--spawn | --connect URL | --save FILE.rrd)
 //!                   [--duration-s S] [--scenario S] [--zenoh-config F] [--zenoh-connect EP]...
 //! ```
@@ -95,6 +96,19 @@ enum Command {
         /// message (keys nobody subscribes are replayed all the same).
         #[arg(long, default_value_t = 2.0, value_name = "S")]
         wait_s: f64,
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    },
+    /// Republish the robot's state as ROS 2 topics the way rmw_zenoh does (odometry, TF, joint
+    /// states, hand wrenches), and optionally take a ROS 2 `cmd_vel` as the `nav` command
+    /// source (docs/ROS2.md); until SIGINT/SIGTERM.
+    Ros2 {
+        /// Bridge config file.
+        #[arg(long, default_value = "deploy/nodes/ros2.toml")]
+        config: PathBuf,
+        /// Forward `cmd_vel` (overrides the config's `accept_cmd_vel`).
+        #[arg(long)]
+        accept_cmd_vel: bool,
         #[command(flatten)]
         zenoh: ZenohArgs,
     },
@@ -233,6 +247,11 @@ async fn run_other(command: Command) -> Result<(), NodeError> {
         #[cfg(feature = "viz")]
         Command::Monitor(args) => monitor(args).await,
         Command::Tool { tool } => tool::run(tool).await,
+        Command::Ros2 {
+            config,
+            accept_cmd_vel,
+            zenoh,
+        } => ros2(config, accept_cmd_vel, zenoh).await,
         Command::Record {
             mcap,
             namespace,
@@ -263,6 +282,24 @@ async fn base(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeErr
     let can = open_can(spec, &session, &keys, &node, ctx.clock.clone()).await?;
     let exit = run_base_node(config, session.clone(), can, ctx).await?;
     tracing::info!(steps = exit.steps, "base node exited");
+    session.close().await.map_err(NodeError::zenoh)?;
+    Ok(())
+}
+
+/// `handguide ros2`: the ROS 2 bridge until a signal.
+async fn ros2(
+    config_path: PathBuf,
+    accept_cmd_vel: bool,
+    zenoh_args: ZenohArgs,
+) -> Result<(), NodeError> {
+    use handguide::ros2::{Ros2NodeConfig, run_ros2_node};
+    let mut config = Ros2NodeConfig::load(&config_path)?;
+    config.accept_cmd_vel |= accept_cmd_vel;
+    let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
+    let (trigger, shutdown) = shutdown_pair();
+    trigger_on_signals(trigger).map_err(|e| NodeError::Config(e.to_string()))?;
+    let exit = run_ros2_node(config, session.clone(), shutdown).await?;
+    tracing::info!(counters = ?exit.counters, "ROS 2 bridge exited");
     session.close().await.map_err(NodeError::zenoh)?;
     Ok(())
 }

@@ -11,6 +11,7 @@
 //! - [`keys`]: key-expression builders under one robot namespace.
 //! - [`can`]: CAN frames, bit timing, IRL-1 frame layouts and the bus schedule.
 //! - [`robot`]: the robot description.
+//! - [`ros2`]: ROS 2 interop: CDR messages, type hashes, rmw_zenoh key expressions.
 //!
 //! The wire format is specified for other languages in `docs/PROTOCOL.md`.
 
@@ -21,6 +22,7 @@ pub mod keys;
 pub mod msg;
 pub mod name;
 pub mod robot;
+pub mod ros2;
 pub mod validate;
 
 pub use header::{Header, SCHEMA_VERSION, Sequencer};
