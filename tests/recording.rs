@@ -300,5 +300,71 @@ fn the_embedded_sim_records_its_run_through_the_nodes() {
     // The gamepad's commands and the CAN tunnel are in it too.
     assert!(!of("irl1/cmd_vel/teleop").is_empty());
     assert!(!of("irl1/sim/can/base/to_devices").is_empty());
+
+    // The ROS 2 view (docs/ROS2.md, "MCAP"): a `cdr` channel per ROS topic with its
+    // `ros2msg` schema; one odometry per base state, same stamps; joint states of both arms.
+    use handguide_protocol::ros2::msgs::{JointState, Odometry, RosMessage};
+    let bytes = std::fs::read(&file).unwrap();
+    let mut odom = Vec::new();
+    let mut joints = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.message_encoding == "cbor" {
+            // Every CBOR channel of a run names its message's JSON Schema.
+            let schema = m.channel.schema.as_ref().unwrap_or_else(|| {
+                panic!("{}: a cbor channel without its schema", m.channel.topic)
+            });
+            assert_eq!(schema.encoding, "jsonschema");
+            let kind = handguide_protocol::msg::schema::kind_of_key(
+                m.channel.topic.strip_prefix("irl1/").unwrap(),
+            )
+            .unwrap();
+            assert_eq!(schema.name, format!("handguide.{kind}"));
+            let json: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+            assert_eq!(json["type"], "object", "{}", m.channel.topic);
+            continue;
+        }
+        if m.channel.message_encoding == "json" {
+            assert_eq!(m.channel.topic, "irl1/sim/summary");
+            continue;
+        }
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("a cdr channel has its schema");
+        assert_eq!(schema.encoding, "ros2msg");
+        match m.channel.topic.as_str() {
+            "/odom" => {
+                assert_eq!(schema.name, "nav_msgs/msg/Odometry");
+                let text = String::from_utf8(schema.data.to_vec()).unwrap();
+                assert!(
+                    text.contains("MSG: geometry_msgs/PoseWithCovariance\n"),
+                    "{text}"
+                );
+                let o = Odometry::from_cdr(&m.data).unwrap();
+                let ns = o.header.stamp.sec as u64 * 1_000_000_000 + o.header.stamp.nanosec as u64;
+                assert_eq!(ns, m.log_time);
+                odom.push(ns);
+            }
+            "/left_arm/joint_states" | "/right_arm/joint_states" => {
+                assert_eq!(schema.name, "sensor_msgs/msg/JointState");
+                assert_eq!(JointState::from_cdr(&m.data).unwrap().name.len(), 4);
+                joints += 1;
+            }
+            _ => {}
+        }
+    }
+    let stamps: Vec<u64> = states
+        .iter()
+        .map(|m| {
+            codec::decode::<BaseState>(&m.payload)
+                .unwrap()
+                .header
+                .stamp_ns
+        })
+        .collect();
+    assert_eq!(odom, stamps, "one /odom per base state");
+    assert!(joints > 0, "no joint states in the ROS 2 view");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -3,9 +3,10 @@
 //!
 //! A recording holds every sample put under `<ns>/**` while it ran, byte for byte as it
 //! came off the wire, in the order the recorder's session received it: one MCAP channel per
-//! key expression (topic = the key, message encoding `cbor`, no schema record: the payloads
-//! are the protocol crate's CBOR, docs/PROTOCOL.md, and the channel's metadata names the
-//! wire schema version), and per message
+//! key expression (topic = the key, message encoding `cbor`, the schema record of its
+//! message kind: a JSON Schema of the CBOR payload's JSON equivalent, named
+//! `handguide.<kind>`, from `handguide_protocol::msg::schema`; the channel's metadata names
+//! the wire schema version; `<ns>/sim/summary` is `json`, without schema), and per message
 //!
 //! - `log_time`: the message's own header stamp (`header.stamp_ns`: the sender's clock, wall
 //!   time on the robot, simulated time in simulation), or, for a payload whose header does
@@ -13,6 +14,13 @@
 //! - `publish_time`: the receive time on the recorder's wall clock (Unix ns), which is also
 //!   what a replay paces itself by;
 //! - `sequence`: per channel, from 0, in receive order.
+//!
+//! Beside them, the robot's state in its ROS 2 form (docs/ROS2.md, "MCAP"): each base state,
+//! joint state and hand-force estimate is also written, converted as `handguide ros2`
+//! converts it, to a channel of message encoding `cdr` with a `ros2msg` schema (`/odom`,
+//! `/tf`, `/base/twist`, `/<side>_arm/joint_states`, `/<side>_arm/wrench`), so Foxglove and
+//! the MCAP ROS 2 readers decode them with no plug-in; joint names are the built-in IRL-1
+//! description's. Those channels are a view of the CBOR ones: a replay skips them.
 //!
 //! Deletions and liveliness tokens are not samples of the data and are not recorded.
 //! Messages are written uncompressed (readers need no codec). A simulated run records about
@@ -27,6 +35,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use handguide_protocol::msg::schema;
 use handguide_protocol::{SCHEMA_VERSION, codec};
 use zenoh::sample::SampleKind;
 
@@ -35,6 +44,18 @@ use crate::runtime::NodeError;
 
 /// The message encoding of every channel (MCAP's well-known name for CBOR).
 pub const MESSAGE_ENCODING: &str = "cbor";
+
+/// The message encoding of `<ns>/sim/summary` (the simulator's run summary is JSON).
+pub const JSON_MESSAGE_ENCODING: &str = "json";
+
+/// The schema encoding of the CBOR channels' schema records.
+pub const JSON_SCHEMA_ENCODING: &str = "jsonschema";
+
+/// The message encoding of the ROS 2 view channels (MCAP's well-known name for ROS 2 CDR).
+pub const ROS2_MESSAGE_ENCODING: &str = "cdr";
+
+/// The schema encoding of the ROS 2 view channels.
+pub const ROS2_SCHEMA_ENCODING: &str = "ros2msg";
 
 /// Channel metadata key holding the wire schema version the recorder was built with.
 pub const SCHEMA_VERSION_KEY: &str = "handguide.schema_version";
@@ -54,7 +75,10 @@ pub enum RecordingError {
     #[error("MCAP: {0}")]
     Mcap(#[from] mcap::McapError),
     /// A channel of the file is not one of ours (another encoding).
-    #[error("channel {topic:?}: message encoding {encoding:?}, expected {MESSAGE_ENCODING:?}")]
+    #[error(
+        "channel {topic:?}: message encoding {encoding:?}, expected {MESSAGE_ENCODING:?} or \
+         {JSON_MESSAGE_ENCODING:?} (or {ROS2_MESSAGE_ENCODING:?}, skipped)"
+    )]
     Encoding {
         /// The channel's topic.
         topic: String,
@@ -67,7 +91,51 @@ pub enum RecordingError {
 pub struct Recorder<W: Write + Seek> {
     writer: mcap::Writer<W>,
     channels: HashMap<String, (u16, u32)>,
+    schemas: HashMap<&'static str, u16>,
     messages: u64,
+    ros2: Ros2View,
+}
+
+/// The ROS 2 view channels of a recording.
+struct Ros2View {
+    schemas: HashMap<&'static str, u16>,
+    channels: HashMap<String, (u16, u32)>,
+    joint_names: [Vec<String>; 2],
+    frames: handguide_protocol::ros2::convert::Frames,
+    messages: u64,
+}
+
+impl Ros2View {
+    fn new() -> Self {
+        let robot = handguide_protocol::robot::RobotDescription::irl1();
+        let names = |side: ArmSide| -> Vec<String> {
+            robot
+                .arms
+                .get(side)
+                .joints
+                .iter()
+                .map(|j| format!("{}_{}", side.as_str(), j.name))
+                .collect()
+        };
+        Ros2View {
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            joint_names: [names(ArmSide::Left), names(ArmSide::Right)],
+            frames: Default::default(),
+            messages: 0,
+        }
+    }
+}
+
+use handguide_protocol::msg::ArmSide;
+use handguide_protocol::ros2::msgs::RosMessage;
+use handguide_protocol::ros2::types::TypeDef;
+
+/// One ROS 2 view message: topic, type, CDR payload, log time.
+type RosView = (String, &'static TypeDef, Vec<u8>, u64);
+
+fn view<M: RosMessage>(topic: String, m: &M, log_time: u64) -> RosView {
+    (topic, M::TYPE, m.to_cdr(), log_time)
 }
 
 impl Recorder<BufWriter<File>> {
@@ -91,7 +159,9 @@ impl<W: Write + Seek> Recorder<W> {
         Ok(Recorder {
             writer,
             channels: HashMap::new(),
+            schemas: HashMap::new(),
             messages: 0,
+            ros2: Ros2View::new(),
         })
     }
 
@@ -110,9 +180,17 @@ impl<W: Write + Seek> Recorder<W> {
             None => {
                 let metadata =
                     BTreeMap::from([(SCHEMA_VERSION_KEY.to_owned(), SCHEMA_VERSION.to_string())]);
+                let kind = key
+                    .split_once('/')
+                    .and_then(|(_, rest)| schema::kind_of_key(rest));
+                let (schema_id, encoding) = match kind {
+                    Some(schema::SIM_SUMMARY_KIND) => (0, JSON_MESSAGE_ENCODING),
+                    Some(kind) => (self.json_schema(kind)?, MESSAGE_ENCODING),
+                    None => (0, MESSAGE_ENCODING),
+                };
                 let id = self
                     .writer
-                    .add_channel(0, key, MESSAGE_ENCODING, &metadata)?;
+                    .add_channel(schema_id, key, encoding, &metadata)?;
                 self.channels.insert(key.to_owned(), (id, 0));
                 (id, 0)
             }
@@ -128,7 +206,134 @@ impl<W: Write + Seek> Recorder<W> {
             payload,
         )?;
         self.messages += 1;
+        self.record_ros2(key, payload, received_ns)
+    }
+
+    /// The id of the schema record of message kind `kind` (written on first use); 0 (no
+    /// schema) for a kind without one.
+    fn json_schema(&mut self, kind: &'static str) -> Result<u16, RecordingError> {
+        if let Some(id) = self.schemas.get(kind) {
+            return Ok(*id);
+        }
+        let id = match schema::json_schema(kind) {
+            Some(text) => self.writer.add_schema(
+                &format!("handguide.{kind}"),
+                JSON_SCHEMA_ENCODING,
+                text.as_bytes(),
+            )?,
+            None => 0,
+        };
+        self.schemas.insert(kind, id);
+        Ok(id)
+    }
+
+    /// The ROS 2 form of a base state, joint state or hand-force estimate (nothing for
+    /// other keys, or for a payload that does not decode: its CBOR channel has it as is).
+    fn record_ros2(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        received_ns: u64,
+    ) -> Result<(), RecordingError> {
+        use handguide_protocol::msg::{ArmWrench, BaseState, JointState};
+        use handguide_protocol::ros2::convert;
+        let Some((_, rest)) = key.split_once('/') else {
+            return Ok(());
+        };
+        let frames = &self.ros2.frames;
+        let mut out: Vec<RosView> = Vec::new();
+        match rest {
+            "base/state" => {
+                if let Ok(m) = codec::decode::<BaseState>(payload) {
+                    let t = m.header.stamp_ns;
+                    out.push(view("/odom".into(), &convert::odometry(&m, frames), t));
+                    out.push(view(
+                        "/base/twist".into(),
+                        &convert::twist_stamped(&m, frames),
+                        t,
+                    ));
+                    out.push(view("/tf".into(), &convert::tf(&m, frames), t));
+                }
+            }
+            _ => {
+                let Some((side, what)) = rest
+                    .strip_prefix("torso/arm/")
+                    .and_then(|r| r.split_once('/'))
+                else {
+                    return Ok(());
+                };
+                let side = match side {
+                    "left" => ArmSide::Left,
+                    "right" => ArmSide::Right,
+                    _ => return Ok(()),
+                };
+                let prefix = format!("/{}_arm/", side.as_str());
+                match what {
+                    "joint_state" => {
+                        if let Ok(m) = codec::decode::<JointState>(payload)
+                            && let Ok(j) =
+                                convert::joint_state(&m, &self.ros2.joint_names[side as usize])
+                        {
+                            out.push(view(prefix + "joint_states", &j, m.header.stamp_ns));
+                        }
+                    }
+                    "wrench" => {
+                        if let Ok(m) = codec::decode::<ArmWrench>(payload) {
+                            let w = convert::wrench(&m, frames);
+                            out.push(view(prefix + "wrench", &w, m.header.stamp_ns));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        for (topic, ty, bytes, log_time) in out {
+            let (channel_id, sequence) = match self.ros2.channels.get_mut(&topic) {
+                Some((id, seq)) => {
+                    *seq = seq.wrapping_add(1);
+                    (*id, *seq)
+                }
+                None => {
+                    let name = ty.full_name();
+                    let schema_id = match self.ros2.schemas.get(ty.name) {
+                        Some(id) => *id,
+                        None => {
+                            let id = self.writer.add_schema(
+                                &name,
+                                ROS2_SCHEMA_ENCODING,
+                                ty.ros2msg_schema().as_bytes(),
+                            )?;
+                            self.ros2.schemas.insert(ty.name, id);
+                            id
+                        }
+                    };
+                    let id = self.writer.add_channel(
+                        schema_id,
+                        &topic,
+                        ROS2_MESSAGE_ENCODING,
+                        &BTreeMap::new(),
+                    )?;
+                    self.ros2.channels.insert(topic, (id, 0));
+                    (id, 0)
+                }
+            };
+            self.writer.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence,
+                    log_time,
+                    publish_time: received_ns,
+                },
+                &bytes,
+            )?;
+            self.ros2.messages += 1;
+        }
         Ok(())
+    }
+
+    /// Messages written to the ROS 2 view channels so far.
+    pub fn ros2_messages(&self) -> u64 {
+        self.ros2.messages
     }
 
     /// Messages recorded so far.
@@ -170,7 +375,13 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Vec<Recorded>, RecordingError> {
     let mut out = Vec::new();
     for m in mcap::MessageStream::new(bytes)? {
         let m = m?;
-        if m.channel.message_encoding != MESSAGE_ENCODING {
+        // The ROS 2 view of the CBOR channels (see the module docs): not replayed.
+        if m.channel.message_encoding == ROS2_MESSAGE_ENCODING {
+            continue;
+        }
+        if m.channel.message_encoding != MESSAGE_ENCODING
+            && m.channel.message_encoding != JSON_MESSAGE_ENCODING
+        {
             return Err(RecordingError::Encoding {
                 topic: m.channel.topic.clone(),
                 encoding: m.channel.message_encoding.clone(),

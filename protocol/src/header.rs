@@ -11,7 +11,7 @@ use crate::validate::{ValidationError, invalid};
 pub const SCHEMA_VERSION: u16 = 1;
 
 /// Envelope fields common to every message.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Header {
     /// Wire schema version; [`SCHEMA_VERSION`] for everything this crate sends.
     pub schema: u16,

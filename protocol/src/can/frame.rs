@@ -182,3 +182,40 @@ mod wire {
         }
     }
 }
+
+impl schemars::JsonSchema for CanId {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "CanId".into()
+    }
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": "integer",
+            "minimum": 0,
+            "maximum": 0x7ff,
+            "description": "an 11-bit CAN identifier"
+        })
+    }
+}
+
+impl schemars::JsonSchema for CanFrame {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "CanFrame".into()
+    }
+    /// `{"id": <u16>, "data": <0..=8 bytes>}`; the data is a CBOR byte string, which JSON
+    /// (RFC 8949 §6.1) writes as base64url.
+    fn json_schema(generator: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        let id = generator.subschema_for::<CanId>();
+        schemars::json_schema!({
+            "type": "object",
+            "properties": {
+                "id": id,
+                "data": {
+                    "type": "string",
+                    "contentEncoding": "base64url",
+                    "description": "0 to 8 data bytes (a CBOR byte string)"
+                }
+            },
+            "required": ["id", "data"]
+        })
+    }
+}

@@ -8,7 +8,7 @@ use crate::header::Header;
 use crate::validate::{ValidationError, check, check_len};
 
 /// What the base's steering state machine is doing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SteeringMode {
     /// Following the commanded twist. Wire: `"driving"`.
@@ -25,7 +25,7 @@ pub enum SteeringMode {
 }
 
 /// Whether the base's odometry is being integrated (docs/PROTOCOL.md §4.4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum OdometryStatus {
     /// Integrated this step from fresh feedback of every wheel. Wire: `"tracking"`.
@@ -40,7 +40,7 @@ pub enum OdometryStatus {
 }
 
 /// What latched the base's wheel-module stop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum WheelFaultKind {
     /// A module heard before fell silent for longer than the wheel timeout. Wire: `"silent"`.
@@ -56,7 +56,7 @@ pub enum WheelFaultKind {
 }
 
 /// A latched wheel-module stop, as the base reports it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WheelFaultState {
     /// What happened.
     pub kind: WheelFaultKind,
@@ -83,7 +83,7 @@ impl WheelFaultState {
 pub type Wheels = arrayvec::ArrayVec<WheelState, { bounds::MAX_WHEELS }>;
 
 /// One steerable, drivable wheel module.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WheelState {
     /// Measured steer angle, rad.
     pub steer_rad: f64,
@@ -110,7 +110,7 @@ impl WheelState {
 }
 
 /// The state of the base, published by the base node at its control rate.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct BaseState {
     /// Envelope.
     pub header: Header,

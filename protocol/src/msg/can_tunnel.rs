@@ -10,7 +10,7 @@ use crate::name::BusName;
 use crate::validate::{ValidationError, check_len};
 
 /// A frame with the time it was put on (or taken off) the bus.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StampedCanFrame {
     /// Bus time of the frame's end of transmission, ns, from the bus model's clock.
     pub stamp_ns: u64,
@@ -19,7 +19,7 @@ pub struct StampedCanFrame {
 }
 
 /// A batch of frames, in bus order (the order arbitration put them on the wire).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CanFrames {
     /// Envelope.
     pub header: Header,

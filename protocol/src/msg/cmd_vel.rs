@@ -15,7 +15,19 @@ use crate::validate::{ValidationError, check};
 /// pulling the arms), [`Nav`](CmdSource::Nav) (autonomy), [`Scripted`](CmdSource::Scripted)
 /// (test scripts and simulator scenarios). The emergency stop is not a source: it is its own
 /// message on `<ns>/estop`, latched, and above all of them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum CmdSource {
     /// Gamepad teleoperation. Wire and key chunk: `"teleop"`.
@@ -80,7 +92,7 @@ impl std::str::FromStr for CmdSource {
 }
 
 /// A requested base velocity, in `{B}` (x forward, y left, yaw counter-clockwise).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CmdVel {
     /// Envelope.
     pub header: Header,

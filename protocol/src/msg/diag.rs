@@ -75,7 +75,7 @@ pub mod names {
 }
 
 /// A monotonic count.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Counter {
     /// Metric name (dotted words of `[a-z0-9_]`, at most 64 bytes).
     pub name: String,
@@ -84,7 +84,7 @@ pub struct Counter {
 }
 
 /// A sampled value.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Gauge {
     /// Metric name (dotted words of `[a-z0-9_]`, at most 64 bytes), unit in the name.
     pub name: String,
@@ -93,7 +93,7 @@ pub struct Gauge {
 }
 
 /// A node's self-report.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Diagnostics {
     /// Envelope.
     pub header: Header,

@@ -7,7 +7,7 @@ use crate::header::Header;
 use crate::validate::{ValidationError, check_len};
 
 /// What an [`EStop`] message asks for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EStopAction {
     /// Stop now and latch: zero wheel speed, arms to their safe state. Wire: `"engage"`.
@@ -18,7 +18,7 @@ pub enum EStopAction {
 
 /// An emergency-stop request. The stop latches on `Engage` and is cleared only by an
 /// explicit `Reset`; silence clears nothing.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct EStop {
     /// Envelope.
     pub header: Header,

@@ -6,7 +6,7 @@ use super::bounds;
 use crate::validate::{ValidationError, check};
 
 /// A planar pose: position and heading of `{B}` in the odometry (or world) frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Pose2 {
     /// x, m.
     pub x_m: f64,
@@ -26,7 +26,7 @@ impl Pose2 {
 }
 
 /// A planar twist of `{B}`, expressed in `{B}` (x forward, y left).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Twist2 {
     /// Forward speed, m/s.
     pub x_mps: f64,

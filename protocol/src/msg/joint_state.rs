@@ -20,7 +20,7 @@ pub fn joint_values(values: &[f64]) -> Option<JointValues> {
 }
 
 /// One arm's joints, in the order of the robot description (IRL-1: pan, tilt, roll, elbow).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct JointState {
     /// Envelope.
     pub header: Header,

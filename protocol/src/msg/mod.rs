@@ -15,6 +15,7 @@ mod estop;
 mod geometry;
 mod joint_state;
 mod param;
+pub mod schema;
 mod sim;
 mod wrench;
 

@@ -15,7 +15,7 @@ use crate::validate::{ValidationError, check, check_dotted_name, check_len, inva
 
 /// A parameter value. On the wire, a one-entry map: `{"f64": 0.03}`, `{"bool": true}`,
 /// `{"text": "paper"}`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ParamValue {
     /// A number (finite), in the unit the parameter's name gives.
@@ -42,7 +42,7 @@ fn check_param_name(name: &str) -> Result<(), ValidationError> {
 }
 
 /// A request to change one parameter.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ParamSet {
     /// Envelope.
     pub header: Header,
@@ -71,7 +71,7 @@ impl Message for ParamSet {
 }
 
 /// A node's answer to a get or set.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ParamReply {
     /// Envelope.
     pub header: Header,

@@ -9,7 +9,7 @@ use crate::validate::{ValidationError, check, check_all, check_len};
 
 /// The simulated clock. In simulation every node reads time from the latest of these
 /// instead of the wall clock.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimClock {
     /// Envelope (its `stamp_ns` equals `sim_time_ns`).
     pub header: Header,
@@ -37,7 +37,7 @@ impl Message for SimClock {
 /// `<ns>/sim/tick_done/<node>`): every message the node publishes stamped at or before
 /// `tick_ns` has been put before this one. The simulator advances only when every
 /// participating node has acknowledged the current tick.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimTickDone {
     /// Envelope (`source` is the acknowledging node).
     pub header: Header,
@@ -81,7 +81,7 @@ mod tick_done_tests {
 
 /// One Linux input event of a simulated gamepad (`struct input_event` without its
 /// timestamp): what the kernel's evdev interface would deliver from a real device.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct InputEvent {
     /// `EV_*` (`EV_SYN` 0, `EV_KEY` 1, `EV_ABS` 3).
     pub kind: u16,
@@ -95,7 +95,7 @@ pub struct InputEvent {
 /// operator produced since the last message, in order, as a real F710 in XInput mode would
 /// send them (only changed values, each report closed by `SYN_REPORT`). A teleop node whose
 /// `device = "sim"` reads these instead of an evdev character device.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimGamepad {
     /// Envelope.
     pub header: Header,
@@ -156,7 +156,7 @@ mod gamepad_tests {
 }
 
 /// A value per arm. On the wire: `{"left": ..., "right": ...}`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Sided<T> {
     /// The left arm's value.
     pub left: T,
@@ -165,7 +165,7 @@ pub struct Sided<T> {
 }
 
 /// A wall as a line segment in the world frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WallSegment {
     /// One end `[x, y]`, m.
     pub start_m: [f64; 2],
@@ -175,7 +175,7 @@ pub struct WallSegment {
 
 /// Ground truth of the simulated world, for monitoring and scoring; never an input to the
 /// robot's own nodes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimTruth {
     /// Envelope.
     pub header: Header,

@@ -9,7 +9,7 @@ use crate::robot::ArmSide;
 use crate::validate::{ValidationError, check, check_all};
 
 /// Which force estimate produced an [`ArmWrench`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatorMode {
     /// The paper's virtual spring along `r_2H` (`f_A = k_A Δl_A r̂_2H`). Wire: `"paper"`.
@@ -19,7 +19,7 @@ pub enum EstimatorMode {
 }
 
 /// The estimated end-point force of one arm, in `{B}` (x forward, y left, z up).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ArmWrench {
     /// Envelope.
     pub header: Header,
