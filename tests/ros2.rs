@@ -57,6 +57,34 @@ async fn wait_for(mut cond: impl FnMut() -> bool) -> bool {
 
 type Seen = Arc<Mutex<Vec<(Vec<u8>, Option<Vec<u8>>)>>>;
 
+/// Liveliness samples under rmw_zenoh's graph prefix: (key, put or delete), in order.
+type Graph = Arc<Mutex<Vec<(String, bool)>>>;
+
+/// The ROS 2 graph as rmw_zenoh's discovery reads it: the liveliness tokens under
+/// `@ros2_lv/<domain>/**`, those already declared included.
+async fn ros2_graph_watch(ros: &Session) -> (Graph, zenoh::pubsub::Subscriber<()>) {
+    ros2_graph_watch_in(ros, 0).await
+}
+
+/// [`ros2_graph_watch`] in ROS domain `domain`.
+async fn ros2_graph_watch_in(ros: &Session, domain: u32) -> (Graph, zenoh::pubsub::Subscriber<()>) {
+    let graph: Graph = Arc::default();
+    let g = graph.clone();
+    let sub = ros
+        .liveliness()
+        .declare_subscriber(format!("@ros2_lv/{domain}/**"))
+        .history(true)
+        .callback(move |s| {
+            g.lock().unwrap().push((
+                s.key_expr().as_str().to_owned(),
+                s.kind() == SampleKind::Put,
+            ));
+        })
+        .await
+        .unwrap();
+    (graph, sub)
+}
+
 async fn watch(ros: &Session, key: &str) -> (Seen, zenoh::pubsub::Subscriber<()>) {
     let seen: Seen = Arc::default();
     let s = seen.clone();
@@ -100,20 +128,7 @@ fn tokens(ros_tokens: &Mutex<Vec<(String, bool)>>) -> Vec<String> {
 async fn a_ros2_system_sees_the_robot_as_rmw_zenoh_nodes_publish_and_drives_it_as_nav() {
     let (bridge_session, ros, port) = pair().await;
     // The ROS 2 graph: rmw_zenoh's liveliness tokens under `@ros2_lv/<domain>/**`.
-    let graph: Arc<Mutex<Vec<(String, bool)>>> = Arc::default();
-    let g = graph.clone();
-    let _graph_sub = ros
-        .liveliness()
-        .declare_subscriber("@ros2_lv/0/**")
-        .history(true)
-        .callback(move |s| {
-            g.lock().unwrap().push((
-                s.key_expr().as_str().to_owned(),
-                s.kind() == SampleKind::Put,
-            ));
-        })
-        .await
-        .unwrap();
+    let (graph, _graph_sub) = ros2_graph_watch(&ros).await;
     let (odom, _s1) = watch(&ros, ODOM).await;
     let (tf, _s2) = watch(&ros, TF).await;
     let (joints, _s3) = watch(&ros, LEFT_JOINTS).await;
@@ -364,20 +379,7 @@ fn futures_put(p: &zenoh::pubsub::Publisher<'static>, bytes: Vec<u8>) {
 async fn without_accept_cmd_vel_there_is_no_subscription_and_no_command() {
     let (bridge_session, ros, _) = pair().await;
     let (nav, _s) = watch(&ros, &format!("{NS}/cmd_vel/*")).await;
-    let graph: Arc<Mutex<Vec<(String, bool)>>> = Arc::default();
-    let g = graph.clone();
-    let _graph_sub = ros
-        .liveliness()
-        .declare_subscriber("@ros2_lv/0/**")
-        .history(true)
-        .callback(move |s| {
-            g.lock().unwrap().push((
-                s.key_expr().as_str().to_owned(),
-                s.kind() == SampleKind::Put,
-            ));
-        })
-        .await
-        .unwrap();
+    let (graph, _graph_sub) = ros2_graph_watch(&ros).await;
     let (trigger, shutdown) = shutdown_pair();
     let config = Ros2NodeConfig {
         namespace: NS.into(),
@@ -401,4 +403,146 @@ async fn without_accept_cmd_vel_there_is_no_subscription_and_no_command() {
     assert!(nav.lock().unwrap().is_empty());
     trigger.trigger();
     bridge.await.unwrap().unwrap();
+}
+
+/// The ROS namespace, the domain and the frame ids are the configuration's: keys, tokens and
+/// headers follow them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_ros_namespace_domain_and_frames_are_the_configurations() {
+    let (bridge_session, ros, port) = pair().await;
+    let odom_key = "3/irl1/odom/nav_msgs::msg::dds_::Odometry_/\
+                    RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0";
+    let (odom, _s) = watch(&ros, odom_key).await;
+    let (graph, _graph_sub) = ros2_graph_watch_in(&ros, 3).await;
+    let (trigger, shutdown) = shutdown_pair();
+    let config = Ros2NodeConfig {
+        namespace: NS.into(),
+        ros_domain_id: 3,
+        ros_namespace: "/irl1".into(),
+        ros_node: "bridge".into(),
+        odom_frame: "irl1/odom".into(),
+        base_frame: "irl1/base_link".into(),
+        ..Ros2NodeConfig::default()
+    };
+    let bridge = tokio::spawn(run_ros2_node(config, bridge_session.clone(), shutdown));
+    let zid = bridge_session.zid().to_string();
+    assert!(
+        wait_for(|| tokens(&graph).len() == 8).await,
+        "{:?}",
+        tokens(&graph)
+    );
+    let live = tokens(&graph);
+    assert!(
+        live.contains(&format!("@ros2_lv/3/{zid}/0/0/NN/%/%irl1/bridge")),
+        "{live:?}"
+    );
+    assert!(
+        live.iter().any(|t| t.starts_with(&format!(
+            "@ros2_lv/3/{zid}/0/1/MP/%/%irl1/bridge/%irl1%odom/nav_msgs::msg::dds_::Odometry_/"
+        ))),
+        "{live:?}"
+    );
+    let hg = zenoh::open(loopback_config(None, &[port]).unwrap())
+        .await
+        .unwrap();
+    let base_pub = hg
+        .declare_publisher(format!("{NS}/base/state"))
+        .await
+        .unwrap();
+    let wheel = WheelState {
+        steer_rad: 0.0,
+        speed_mps: 0.0,
+        steer_cmd_rad: 0.0,
+        speed_cmd_mps: 0.0,
+    };
+    let got = wait_for(|| {
+        let state = BaseState {
+            header: header("base", 1),
+            pose: Pose2::default(),
+            twist: Twist2::default(),
+            wheels: [wheel; 4].into_iter().collect(),
+            mode: SteeringMode::Stopped,
+            reorientation_count: 0,
+            active_source: None,
+            estop_latched: false,
+            odometry: None,
+            wheel_fault: None,
+        };
+        futures_put(&base_pub, codec::encode(&state).unwrap());
+        !odom.lock().unwrap().is_empty()
+    })
+    .await;
+    assert!(got, "no odometry on {odom_key}");
+    let o = Odometry::from_cdr(&odom.lock().unwrap()[0].0).unwrap();
+    assert_eq!(o.header.frame_id, "irl1/odom");
+    assert_eq!(o.child_frame_id, "irl1/base_link");
+    trigger.trigger();
+    bridge.await.unwrap().unwrap();
+}
+
+/// `handguide sim --ros2`: a ROS 2 system joining the embedded run through `--listen` sees
+/// the walk as odometry in simulated time, from a node in its graph.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_embedded_simulation_is_visible_to_ros2_through_its_listen_endpoint() {
+    let port = free_loopback_port().unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_handguide"))
+        .args([
+            "sim",
+            "--scenario",
+            "turn-in-place-stick",
+            "--realtime",
+            "--ros2",
+        ])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The ROS side joins as soon as the run listens.
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed() < WAIT, "the run never listened on {port}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let ros = zenoh::open(loopback_config(None, &[port]).unwrap())
+        .await
+        .unwrap();
+    let (odom, _s) = watch(&ros, ODOM).await;
+    let (graph, _graph_sub) = ros2_graph_watch(&ros).await;
+    let out = tokio::task::spawn_blocking(move || child.wait_with_output().unwrap())
+        .await
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seen = graph.lock().unwrap().clone();
+    assert!(
+        seen.iter()
+            .any(|(k, put)| *put && k.ends_with("/NN/%/%/handguide")),
+        "the bridge's node never appeared: {seen:?}"
+    );
+    let stamps: Vec<f64> = odom
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(p, _)| {
+            let o = Odometry::from_cdr(p).unwrap();
+            f64::from(o.header.stamp.sec) + f64::from(o.header.stamp.nanosec) * 1e-9
+        })
+        .collect();
+    // 4 s of base states at 100 Hz in simulated time; the first ones may go before the link.
+    assert!(stamps.len() > 200, "{} odometry messages", stamps.len());
+    assert!(
+        stamps.windows(2).all(|w| w[0] < w[1]),
+        "stamps out of order"
+    );
+    assert!(
+        *stamps.last().unwrap() <= 4.1,
+        "not simulated time: {stamps:?}"
+    );
 }

@@ -92,6 +92,9 @@ pub struct EmbeddedExtras {
     /// Stops the run from outside (Ctrl-C): the summary is then partial and says
     /// `interrupted`, the recording is flushed.
     pub interrupt: Option<Shutdown>,
+    /// Run the ROS 2 bridge too (`handguide sim --ros2`; docs/ROS2.md): one more loopback
+    /// session, on the simulator's clock, in the run's namespace.
+    pub ros2: Option<crate::ros2::Ros2NodeConfig>,
 }
 
 /// Runs the scenario to its end with every node on loopback Zenoh.
@@ -253,8 +256,31 @@ pub async fn run_embedded_with(
         Some(path) => Some(start_mcap(&opts.namespace, path, &ports).await?),
         None => None,
     };
-    let start = Instant::now();
     let (trigger, shutdown) = shutdown_pair();
+    let ros2 = match &extras.ros2 {
+        Some(config) => {
+            // It listens too: a ROS 2 system joining through the simulator's `--listen`
+            // learns this endpoint by gossip and takes the bridge's topics from it directly.
+            let port = free_loopback_port().map_err(cfg)?;
+            let session = zenoh::open(loopback_config(Some(port), &ports).map_err(cfg)?)
+                .await
+                .map_err(NodeError::zenoh)?;
+            let config = crate::ros2::Ros2NodeConfig {
+                namespace: opts.namespace.clone(),
+                clock: ClockKind::Sim,
+                ..config.clone()
+            };
+            config.validate()?;
+            let task = tokio::spawn(crate::ros2::run_ros2_node(
+                config,
+                session.clone(),
+                shutdown.clone(),
+            ));
+            Some((session, task))
+        }
+        None => None,
+    };
+    let start = Instant::now();
     let mut clocks: Vec<Arc<dyn Clock>> = Vec::new();
     for (name, session) in names.iter().zip(&sessions).skip(1) {
         let node = NodeName::new(name).map_err(cfg)?;
@@ -363,6 +389,14 @@ pub async fn run_embedded_with(
             Ok(Err(e)) => tracing::warn!(node = name, error = %e, "node ended with an error"),
             Err(e) => tracing::warn!(node = name, error = %e, "node task failed"),
         }
+    }
+    if let Some((session, task)) = ros2 {
+        match task.await {
+            Ok(Ok(exit)) => tracing::info!(counters = ?exit.counters, "ROS 2 bridge finished"),
+            Ok(Err(e)) => tracing::warn!(error = %e, "the ROS 2 bridge ended with an error"),
+            Err(e) => tracing::warn!(error = %e, "the ROS 2 bridge task failed"),
+        }
+        let _ = session.close().await;
     }
     #[cfg(feature = "viz")]
     let monitor = match recorder {

@@ -9,7 +9,7 @@
 //! handguide node sim    --config deploy/nodes/sim.toml [--scenario S] [--seed N]
 //!                       [--summary FILE] [--realtime] [zenoh flags]
 //! handguide sim [--scenario S] [--seed N] [--operator guide|gamepad] [--summary FILE]
-//!               [--save FILE.rrd] [--mcap FILE.mcap] [--listen EP] [--realtime]
+//!               [--save FILE.rrd] [--mcap FILE.mcap] [--listen EP] [--realtime] [--ros2]
 //!               (everything embedded on loopback)
 //! handguide record --mcap FILE [--namespace NS] [--duration-s S] [zenoh flags]
 //! handguide replay FILE [--speed X|inf] [--namespace NS] [--wait-s S] [zenoh flags]
@@ -536,6 +536,11 @@ struct SimArgs {
     /// ENDPOINT` can watch the run (repeatable; default: loopback sessions only).
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
+    /// Also run the ROS 2 bridge (deploy/nodes/ros2.toml's defaults; docs/ROS2.md): the run
+    /// as ROS 2 topics the way rmw_zenoh puts them, and a ROS 2 `cmd_vel` accepted as the
+    /// `nav` command source. Give a ROS 2 system a way in with `--listen`.
+    #[arg(long)]
+    ros2: bool,
 }
 
 async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeError> {
@@ -565,6 +570,10 @@ async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeErro
         mcap: args.mcap.clone(),
         listen: args.listen.clone(),
         interrupt: Some(interrupt),
+        ros2: args.ros2.then(|| handguide::ros2::Ros2NodeConfig {
+            accept_cmd_vel: true,
+            ..Default::default()
+        }),
     };
     let run = handguide::embedded::run_embedded_with(opts, &extras).await?;
     println!("{}", run.summary.to_text());
