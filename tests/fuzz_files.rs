@@ -236,6 +236,9 @@ fn mutated_node_configs_are_refused_by_name_never_panic() {
                 "sim" => SimNodeConfig::load(&tmp)
                     .map(|_| ())
                     .map_err(|e| e.to_string()),
+                "ros2" => handguide::ros2::Ros2NodeConfig::load(&tmp)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string()),
                 other => panic!("a node config of unknown kind: {other}"),
             }
         };

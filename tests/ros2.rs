@@ -223,7 +223,8 @@ async fn a_ros2_system_sees_the_robot_as_rmw_zenoh_nodes_publish_and_drives_it_a
         header: header("guide", 1),
         side: ArmSide::Left,
         force_base_n: [12.0, 3.0, 0.0],
-        torque_base_z_nm: 0.0,
+        // (r_BH × f_H)_z for the hand below: 0.6·3 − 0.4·12.
+        torque_base_z_nm: -3.0,
         f_a_base_n: [12.0, 3.0, 0.0],
         f_s_base_n: [0.0; 3],
         hand_in_base_m: [0.6, 0.4, 0.9],
@@ -271,7 +272,16 @@ async fn a_ros2_system_sees_the_robot_as_rmw_zenoh_nodes_publish_and_drives_it_a
         assert!(a.source_timestamp_ns > 0);
     }
     let t = TfMessage::from_cdr(&tf.lock().unwrap()[0].0).unwrap();
-    assert_eq!(t.transforms[0].child_frame_id, "base_link");
+    let tr = &t.transforms[0];
+    assert_eq!(
+        (tr.header.frame_id.as_str(), tr.child_frame_id.as_str()),
+        ("odom", "base_link")
+    );
+    assert_eq!(
+        (tr.translation.x, tr.translation.y, tr.translation.z),
+        (1.25, -0.5, 0.0)
+    );
+    assert!((2.0 * tr.rotation.z.atan2(tr.rotation.w) - 0.75).abs() < 1e-12);
     let j = RosJointState::from_cdr(&joints.lock().unwrap()[0].0).unwrap();
     assert_eq!(
         j.name,
@@ -361,12 +371,42 @@ async fn a_ros2_system_sees_the_robot_as_rmw_zenoh_nodes_publish_and_drives_it_a
     assert_eq!(counter("ros2.cmd_vel.accepted"), 2);
     assert_eq!(counter("ros2.cmd_vel.refused"), 3);
     assert_eq!(counter("ros2.cmd_vel.malformed"), 1);
+    assert_eq!(counter("ros2.cmd_vel.stale"), 0);
     assert!(counter("ros2.put") >= 6);
     assert!(
         wait_for(|| tokens(&graph).is_empty()).await,
         "tokens left: {:?}",
         tokens(&graph)
     );
+}
+
+/// `handguide sim <args> --listen tcp/127.0.0.1:<port>` as a process, returned once it
+/// listens (a run that exits first fails the test with its output).
+async fn sim_listening(args: &[&std::ffi::OsStr], port: u16) -> std::process::Child {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_handguide"))
+        .arg("sim")
+        .args(args)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if child.try_wait().unwrap().is_some() {
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "the run ended before listening:\n{}\n{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        assert!(t0.elapsed() < WAIT, "the run never listened on {port}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    child
 }
 
 /// Fire-and-forget put from a sync closure (the wait loop polls).
@@ -485,27 +525,16 @@ async fn the_ros_namespace_domain_and_frames_are_the_configurations() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_embedded_simulation_is_visible_to_ros2_through_its_listen_endpoint() {
     let port = free_loopback_port().unwrap();
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_handguide"))
-        .args([
-            "sim",
-            "--scenario",
-            "turn-in-place-stick",
-            "--realtime",
-            "--ros2",
-        ])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // The ROS side joins as soon as the run listens.
-    let t0 = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(t0.elapsed() < WAIT, "the run never listened on {port}");
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    let child = sim_listening(
+        &[
+            "--scenario".as_ref(),
+            "turn-in-place-stick".as_ref(),
+            "--realtime".as_ref(),
+            "--ros2".as_ref(),
+        ],
+        port,
+    )
+    .await;
     let ros = zenoh::open(loopback_config(None, &[port]).unwrap())
         .await
         .unwrap();
@@ -545,4 +574,102 @@ async fn the_embedded_simulation_is_visible_to_ros2_through_its_listen_endpoint(
         *stamps.last().unwrap() <= 4.1,
         "not simulated time: {stamps:?}"
     );
+}
+
+/// `handguide sim --ros2`: a ROS 2 `cmd_vel` drives the simulated base while nobody pulls the
+/// arms (the embedded guide yields the base then), under the base's own arbitration: the
+/// robot goes forward as commanded and stops once the commands stop.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ros2_cmd_vel_drives_the_simulated_base_while_nobody_pulls() {
+    let dir = std::env::temp_dir().join(format!("hg_ros2_drive.{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("idle.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"idle\"\ndescription = \"nobody touches the arms\"\nworld = \"open\"\n\
+         start_pose = \"origin\"\nduration_s = 6.0\n\n[operator]\nkind = \"scripted\"\nsegments = []\n",
+    )
+    .unwrap();
+    let port = free_loopback_port().unwrap();
+    let child = sim_listening(
+        &[
+            "--realtime".as_ref(),
+            "--ros2".as_ref(),
+            "--scenario".as_ref(),
+            scenario.as_os_str(),
+        ],
+        port,
+    )
+    .await;
+    let ros = zenoh::open(loopback_config(None, &[port]).unwrap())
+        .await
+        .unwrap();
+    let (odom, _s) = watch(&ros, ODOM).await;
+    let cmd_pub = ros.declare_publisher(CMD_VEL).await.unwrap();
+    // 0.2 m/s forward at 20 Hz for 2.5 s, as a navigation controller would publish.
+    let mut twist = Twist::default();
+    twist.linear.x = 0.2;
+    let send_from = Instant::now();
+    let mut seq = 0;
+    while send_from.elapsed() < Duration::from_millis(2500) {
+        seq += 1;
+        let attachment = Attachment {
+            sequence_number: seq,
+            source_timestamp_ns: now_ns() as i64,
+            source_gid: [9; 16],
+        };
+        cmd_pub
+            .put(twist.to_cdr())
+            .attachment(attachment.encode().to_vec())
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let out = tokio::task::spawn_blocking(move || child.wait_with_output().unwrap())
+        .await
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let odoms: Vec<Odometry> = odom
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(p, _)| Odometry::from_cdr(p).unwrap())
+        .collect();
+    let last = odoms.last().expect("odometry heard");
+    let fastest = odoms
+        .iter()
+        .map(|o| o.twist.linear.x)
+        .fold(f64::MIN, f64::max);
+    println!(
+        "{} commands sent, {} odometry, fastest {fastest:.3} m/s, final x {:.3} m, final speed {:.3} m/s",
+        seq,
+        odoms.len(),
+        last.position.x,
+        last.twist.linear.x
+    );
+    assert!(
+        (0.15..=0.21).contains(&fastest),
+        "the base never ran at the commanded 0.2 m/s: {fastest}"
+    );
+    assert!(
+        last.position.x > 0.2,
+        "it did not go forward: {}",
+        last.position.x
+    );
+    assert!(
+        last.position.y.abs() < 0.05,
+        "it went sideways: {}",
+        last.position.y
+    );
+    assert!(
+        last.twist.linear.x.abs() < 0.01,
+        "still moving {} m/s after the commands stopped",
+        last.twist.linear.x
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -310,6 +310,9 @@ pub async fn run_embedded_with(
     let guide_config = GuideNodeConfig {
         namespace: opts.namespace.clone(),
         clock: ClockKind::Sim,
+        // With the ROS 2 bridge, the guide yields the base while nobody pulls, so a ROS 2
+        // `cmd_vel` can drive the simulated robot (docs/ROS2.md, "Driving").
+        hold_when_idle: extras.ros2.is_none(),
         ..GuideNodeConfig::default()
     };
     let base_config = BaseNodeConfig {

@@ -41,6 +41,11 @@ pub struct GuideNodeConfig {
     /// parameter `guidance.gain_set`. A name the description lacks stops the node at
     /// start-up with the names it has.
     pub gain_set: String,
+    /// Publish zero commands while an arm is fresh and nobody guides (true, the default:
+    /// the guide holds the base against `nav` and `scripted`), or nothing (false: a
+    /// navigator such as the ROS 2 bridge's `cmd_vel` may drive until a person pulls);
+    /// run-time parameter `guidance.hold_when_idle`.
+    pub hold_when_idle: bool,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
 }
@@ -58,6 +63,7 @@ impl Default for GuideNodeConfig {
             max_future_ms: 20,
             estimator_mode: "exact".into(),
             gain_set: DEFAULT_GAIN_SET.into(),
+            hold_when_idle: true,
             diag_period_ms: 1000,
         }
     }
@@ -91,6 +97,7 @@ impl GuideNodeConfig {
             period_ns: (1e9 / self.rate_hz).round() as u64,
             stale_ns: self.stale_ms * MS,
             estimator_mode: mode,
+            hold_when_idle: self.hold_when_idle,
         })
     }
 }

@@ -43,6 +43,12 @@ pub struct Ros2NodeConfig {
     /// driving the robot from ROS 2 is a decision, and the base's access control must allow
     /// this host's identity to put `<ns>/cmd_vel/nav` as well (docs/ROS2.md, "Driving").
     pub accept_cmd_vel: bool,
+    /// A `cmd_vel` twist sent (its attachment's source time) longer ago than this is
+    /// refused, ms (wall clock only; 1..=100, the base's own limit is its `max_age_ms`).
+    pub cmd_max_age_ms: u64,
+    /// A `cmd_vel` twist sent further ahead of this host's clock than this is refused, ms
+    /// (wall clock only; ≤ 100).
+    pub cmd_max_future_ms: u64,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
 }
@@ -62,6 +68,8 @@ impl Default for Ros2NodeConfig {
             base_frame: "base_link".into(),
             qos_depth: 10,
             accept_cmd_vel: false,
+            cmd_max_age_ms: 100,
+            cmd_max_future_ms: 20,
             diag_period_ms: 1000,
         }
     }
@@ -85,6 +93,18 @@ impl Ros2NodeConfig {
         handguide_protocol::NodeName::new(&self.node).map_err(|e| cfg("node", e))?;
         self.names()?;
         self.frames()?;
+        if !(1..=100).contains(&self.cmd_max_age_ms) {
+            return Err(cfg(
+                "cmd_max_age_ms",
+                format!("{} must be in 1..=100", self.cmd_max_age_ms),
+            ));
+        }
+        if self.cmd_max_future_ms > 100 {
+            return Err(cfg(
+                "cmd_max_future_ms",
+                format!("{} must be at most 100", self.cmd_max_future_ms),
+            ));
+        }
         if !(1..=10_000).contains(&self.qos_depth) {
             return Err(cfg(
                 "qos_depth",

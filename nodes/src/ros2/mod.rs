@@ -8,30 +8,35 @@
 //! The message forms, names, hashes and tokens are pure code in
 //! `handguide_protocol::ros2`; this shell subscribes, converts, puts.
 
+mod cmd;
 mod config;
 
+pub use cmd::{CmdForwarder, Refusal, Window};
 pub use config::Ros2NodeConfig;
 
 use std::sync::Arc;
 
+use handguide_protocol::NodeName;
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::{
     ArmSide, ArmWrench, BaseState, CmdSource, CmdVel, JointState, SimClock,
 };
 use handguide_protocol::ros2::convert;
-use handguide_protocol::ros2::msgs::{RosMessage, Twist};
+use handguide_protocol::ros2::msgs::RosMessage;
 use handguide_protocol::ros2::rmw::{
     self, Attachment, DomainId, Endpoint, EntityKind, Qos, RosName, RosNode,
 };
 use handguide_protocol::ros2::types::{self, TypeDef};
-use handguide_protocol::{NodeName, Sequencer};
 use zenoh::liveliness::LivelinessToken;
 
 use crate::clock::{Clock, ClockKind, SimClockFollower, WallClock};
 use crate::io::{Counters, decode_counted};
 use crate::runtime::{NodeError, Shutdown};
 use crate::shell::NodeShell;
+use handguide_cores::params::{ParamError, Params};
+use handguide_protocol::msg::ParamValue;
+use handguide_protocol::msg::diag::names::TX_DROPPED;
 
 /// Counter names of the bridge (`<ns>/diag/<node>`).
 pub mod counters {
@@ -39,8 +44,16 @@ pub mod counters {
     pub const ROS_PUT: &str = "ros2.put";
     /// `cmd_vel` messages turned into commands.
     pub const CMD_ACCEPTED: &str = "ros2.cmd_vel.accepted";
-    /// `cmd_vel` payloads that are not a `geometry_msgs/Twist` in plain CDR.
+    /// `cmd_vel` payloads that are not a `geometry_msgs/Twist` in plain CDR, or come
+    /// without rmw_zenoh's attachment.
     pub const CMD_MALFORMED: &str = "ros2.cmd_vel.malformed";
+    /// `cmd_vel` samples of another type (`TwistStamped`, …).
+    pub const CMD_WRONG_TYPE: &str = "ros2.cmd_vel.wrong_type";
+    /// `cmd_vel` twists sent longer ago (or further ahead) than the freshness window, by
+    /// their attachment's source time.
+    pub const CMD_STALE: &str = "ros2.cmd_vel.stale";
+    /// Arm messages whose side differs from their key's.
+    pub const SIDE_MISMATCH: &str = "ros2.side_mismatch";
     /// `cmd_vel` messages refused: a non-planar component, a non-finite value, a speed
     /// beyond the protocol's bounds.
     pub const CMD_REFUSED: &str = "ros2.cmd_vel.refused";
@@ -80,6 +93,67 @@ impl RosPublisher {
         } else {
             handguide_protocol::msg::diag::names::TX_DROPPED
         });
+    }
+}
+
+/// The subscriber of the `cmd_vel` topic.
+type CmdSubscriber =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// Counts `counter` and logs `why` as a warning on the 1st, 2nd, 4th, 8th, … time: what a
+/// peer sends cannot flood the log, and the counter has every one.
+fn warn_counted(counters: &mut Counters, counter: &'static str, why: &dyn std::fmt::Display) {
+    counters.incr(counter);
+    let n = counters.get(counter);
+    if n.is_power_of_two() {
+        tracing::warn!(counter, times = n, "{why}");
+    }
+}
+
+/// Whether an arm message's side is its key's (`<ns>/torso/arm/<side>/…`); a mismatch is
+/// counted and the message dropped.
+fn side_matches(key: &str, side: ArmSide, counters: &mut Counters) -> bool {
+    let ok = key.rsplit('/').nth(1) == Some(side.as_str());
+    if !ok {
+        warn_counted(
+            counters,
+            counters::SIDE_MISMATCH,
+            &format!("{key}: a {side} arm's message, dropped"),
+        );
+    }
+    ok
+}
+
+/// The bridge's parameters (`<ns>/param/ros2`): what it was started with, read-only.
+struct BridgeParams {
+    domain: u32,
+    namespace: String,
+    accept_cmd_vel: bool,
+}
+
+impl Params for BridgeParams {
+    fn param_names(&self) -> Vec<String> {
+        ["ros2.domain_id", "ros2.namespace", "ros2.accept_cmd_vel"]
+            .map(str::to_owned)
+            .to_vec()
+    }
+
+    fn get_param(&self, name: &str) -> Option<ParamValue> {
+        Some(match name {
+            "ros2.domain_id" => ParamValue::F64(f64::from(self.domain)),
+            "ros2.namespace" => ParamValue::Text(self.namespace.clone()),
+            "ros2.accept_cmd_vel" => ParamValue::Bool(self.accept_cmd_vel),
+            _ => return None,
+        })
+    }
+
+    fn set_param(&mut self, name: &str, _value: &ParamValue) -> Result<(), ParamError> {
+        match self.get_param(name) {
+            Some(_) => Err(ParamError::Refused(format!(
+                "`{name}` is read-only: set it in the bridge's config and restart it"
+            ))),
+            None => Err(ParamError::Unknown(name.to_owned())),
+        }
     }
 }
 
@@ -247,9 +321,20 @@ pub async fn run_ros2_node(
         .await?,
     ];
 
-    // cmd_vel in: only when the configuration says so (docs/ROS2.md, "Driving").
+    // cmd_vel in: only when the configuration says so (docs/ROS2.md, "Driving"). The
+    // subscriber takes every type on the topic (the wrong ones are counted, not lost
+    // silently); the token goes last, once the route exists (as rmw_zenoh orders it), so a
+    // ROS 2 publisher that waits for a match does not publish into nothing.
     let cmd_in = if config.accept_cmd_vel {
         let topic = names.topic(topics::CMD_VEL)?;
+        let sub = session
+            .declare_subscriber(rmw::topic_key_any_type(names.domain, &topic))
+            .await
+            .map_err(z)?;
+        let out = session
+            .declare_publisher(keys.cmd_vel(CMD_SOURCE))
+            .await
+            .map_err(z)?;
         let endpoint = Endpoint {
             kind: EntityKind::Subscription,
             entity_id: next_id,
@@ -262,20 +347,24 @@ pub async fn run_ros2_node(
             .declare_token(node.endpoint_token(&endpoint))
             .await
             .map_err(z)?;
-        let sub = session
-            .declare_subscriber(rmw::topic_key_any_hash(names.domain, &topic, &types::TWIST))
-            .await
-            .map_err(z)?;
-        let out = session
-            .declare_publisher(keys.cmd_vel(CMD_SOURCE))
-            .await
-            .map_err(z)?;
         Some((sub, out, token))
     } else {
         None
     };
     let node_name = NodeName::new(&config.node).map_err(|e| NodeError::Config(e.to_string()))?;
-    let mut sequencer = Sequencer::new(node_name);
+    let window = match config.clock {
+        ClockKind::Wall => Some(cmd::Window {
+            max_age_ns: config.cmd_max_age_ms * 1_000_000,
+            max_future_ns: config.cmd_max_future_ms * 1_000_000,
+        }),
+        ClockKind::Sim => None,
+    };
+    let mut forwarder = cmd::CmdForwarder::new(CMD_SOURCE, node_name, window);
+    let mut params = BridgeParams {
+        domain: names.domain.get(),
+        namespace: names.namespace.to_string(),
+        accept_cmd_vel: config.accept_cmd_vel,
+    };
 
     let base_sub = session
         .declare_subscriber(keys.base_state())
@@ -305,7 +394,7 @@ pub async fn run_ros2_node(
         config.diag_period_ms.max(10),
     ));
     let cmd_recv = async |c: &Option<(
-        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+        CmdSubscriber,
         zenoh::pubsub::Publisher<'static>,
         LivelinessToken,
     )>| {
@@ -314,20 +403,30 @@ pub async fn run_ros2_node(
             None => std::future::pending().await,
         }
     };
+    let ended = |what: &str| {
+        tracing::warn!(
+            subscription = what,
+            "subscription ended: the session closed"
+        )
+    };
     loop {
         tokio::select! {
             _ = shutdown.wait() => break,
             _ = diag_timer.tick() => {
                 shell.publish_diag(&counters, &[], clock.now_ns()).await;
             }
+            q = shell.params.recv() => {
+                let Some(q) = q else { ended("param"); break };
+                shell.params.serve(q, &mut params, clock.now_ns()).await;
+            }
             s = clock_sub.recv_async() => {
-                let Ok(s) = s else { break };
+                let Ok(s) = s else { ended("sim/clock"); break };
                 if let Some(m) = decode_counted::<SimClock>(&s.payload().to_bytes(), &mut counters) {
                     follower.observe(&m);
                 }
             }
             s = base_sub.recv_async() => {
-                let Ok(s) = s else { break };
+                let Ok(s) = s else { ended("base/state"); break };
                 if let Some(m) = decode_counted::<BaseState>(&s.payload().to_bytes(), &mut counters) {
                     odom.put(&convert::odometry(&m, &frames), &mut counters).await;
                     base_twist.put(&convert::twist_stamped(&m, &frames), &mut counters).await;
@@ -335,55 +434,45 @@ pub async fn run_ros2_node(
                 }
             }
             s = joint_sub.recv_async() => {
-                let Ok(s) = s else { break };
-                if let Some(m) = decode_counted::<JointState>(&s.payload().to_bytes(), &mut counters) {
+                let Ok(s) = s else { ended("joint_state"); break };
+                if let Some(m) = decode_counted::<JointState>(&s.payload().to_bytes(), &mut counters)
+                    && side_matches(s.key_expr().as_str(), m.side, &mut counters)
+                {
                     let i = m.side as usize;
                     match convert::joint_state(&m, &joint_names[i]) {
                         Ok(r) => joints[i].put(&r, &mut counters).await,
-                        Err(e) => {
-                            counters.incr(counters::CONVERT_FAILED);
-                            tracing::debug!(error = %e, "joint state not republished");
-                        }
+                        Err(e) => warn_counted(&mut counters, counters::CONVERT_FAILED, &e),
                     }
                 }
             }
             s = wrench_sub.recv_async() => {
-                let Ok(s) = s else { break };
-                if let Some(m) = decode_counted::<ArmWrench>(&s.payload().to_bytes(), &mut counters) {
+                let Ok(s) = s else { ended("wrench"); break };
+                if let Some(m) = decode_counted::<ArmWrench>(&s.payload().to_bytes(), &mut counters)
+                    && side_matches(s.key_expr().as_str(), m.side, &mut counters)
+                {
                     wrenches[m.side as usize].put(&convert::wrench(&m, &frames), &mut counters).await;
                 }
             }
             s = cmd_recv(&cmd_in) => {
-                let Some(s) = s else { break };
+                let Some(s) = s else { ended("cmd_vel"); break };
                 let Some((_, out, _)) = &cmd_in else { continue };
-                let twist = match Twist::from_cdr(&s.payload().to_bytes()) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        counters.incr(counters::CMD_MALFORMED);
-                        tracing::warn!(error = %e, key = %s.key_expr(), "cmd_vel refused: not a geometry_msgs/Twist");
-                        continue;
-                    }
-                };
-                // A sequence number is spent only on a command that is sent: the base's
-                // gap counter then counts lost commands, not refused ones.
-                let mut next = sequencer.clone();
-                let header = next.next_header(clock.now_ns());
-                match convert::cmd_vel(&twist, CMD_SOURCE, header) {
+                let key = s.key_expr().as_str();
+                let type_chunk = key.rsplit('/').nth(1).unwrap_or("");
+                let attachment = s.attachment().map(|a| a.to_bytes());
+                match forwarder.forward(
+                    type_chunk,
+                    &s.payload().to_bytes(),
+                    attachment.as_deref(),
+                    clock.now_ns(),
+                ) {
                     Ok(cmd) => match codec::encode::<CmdVel>(&cmd) {
                         Ok(bytes) => {
-                            sequencer = next;
                             let ok = out.put(bytes).await.is_ok();
-                            counters.incr(if ok { counters::CMD_ACCEPTED } else { handguide_protocol::msg::diag::names::TX_DROPPED });
+                            counters.incr(if ok { counters::CMD_ACCEPTED } else { TX_DROPPED });
                         }
-                        Err(e) => {
-                            counters.incr(counters::CMD_REFUSED);
-                            tracing::warn!(error = %e, "cmd_vel refused");
-                        }
+                        Err(e) => warn_counted(&mut counters, counters::CMD_REFUSED, &e),
                     },
-                    Err(e) => {
-                        counters.incr(counters::CMD_REFUSED);
-                        tracing::warn!(error = %e, "cmd_vel refused");
-                    }
+                    Err(refusal) => warn_counted(&mut counters, refusal.counter(), &refusal),
                 }
             }
         }

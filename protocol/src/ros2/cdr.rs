@@ -207,10 +207,8 @@ impl<'a> CdrReader<'a> {
     pub fn string(&mut self, field: &'static str) -> Result<String, CdrError> {
         let n = self.count(field, 1)?;
         if n == 0 {
-            return Err(CdrError::BadString {
-                field,
-                why: "length 0 (no room for its NUL)",
-            });
+            // No room for the NUL: Fast-CDR reads this as the empty string, and so do we.
+            return Ok(String::new());
         }
         let b = self.take(field, 1, n)?;
         let (nul, text) = b.split_last().ok_or(CdrError::BadString {

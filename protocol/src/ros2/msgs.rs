@@ -43,9 +43,15 @@ impl Time {
     /// A time from nanoseconds (Unix time on the robot, simulated time in simulation);
     /// seconds saturate at `i32::MAX` (ROS 2's own limit, in 2038).
     pub fn from_ns(ns: u64) -> Self {
-        Time {
-            sec: i32::try_from(ns / 1_000_000_000).unwrap_or(i32::MAX),
-            nanosec: (ns % 1_000_000_000) as u32,
+        match i32::try_from(ns / 1_000_000_000) {
+            Ok(sec) => Time {
+                sec,
+                nanosec: (ns % 1_000_000_000) as u32,
+            },
+            Err(_) => Time {
+                sec: i32::MAX,
+                nanosec: 999_999_999,
+            },
         }
     }
 }

@@ -153,6 +153,16 @@ pub fn topic_key_any_hash(domain: DomainId, topic: &RosName, ty: &TypeDef) -> St
     )
 }
 
+/// The key expression that matches every type and hash on a topic
+/// (`<domain>/<topic>/*/*`): for a subscriber that counts the types it cannot take.
+pub fn topic_key_any_type(domain: DomainId, topic: &RosName) -> String {
+    format!(
+        "{}/{}/*/*",
+        domain.0,
+        topic.as_str().trim_start_matches('/')
+    )
+}
+
 /// Reliability of an entity.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reliability {
@@ -360,6 +370,7 @@ mod tests {
             topic_key_any_hash(d0, &t, &types::TWIST),
             "0/robot1/cmd_vel/geometry_msgs::msg::dds_::Twist_/*"
         );
+        assert_eq!(topic_key_any_type(d0, &t), "0/robot1/cmd_vel/*/*");
         // The design document's listener node and its subscription (domain 2, zid as given).
         let node = RosNode {
             domain: DomainId::new(2).unwrap(),

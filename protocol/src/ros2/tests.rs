@@ -207,14 +207,27 @@ fn wrench_stamped_and_odometry_golden_bytes() {
 
 #[test]
 fn every_type_round_trips_through_its_own_description() {
-    // The walk reads by `types` alone, so a struct whose fields drift from its description
-    // fails here even where no golden bytes exist.
+    // The walk reads by `types` alone: a struct whose field count or field types drift from
+    // its description fails here even where no golden bytes exist (the field order and the
+    // values are pinned by the golden bytes above).
     assert_eq!(walk(&types::TIME, &Time { sec: 1, nanosec: 2 }.to_cdr()), 2);
     assert_eq!(walk(&types::HEADER, &Header::default().to_cdr()), 3);
     assert_eq!(walk(&types::QUATERNION, &Quaternion::default().to_cdr()), 4);
     assert_eq!(walk(&types::VECTOR3, &Vector3::default().to_cdr()), 3);
     let empty: &[u8] = &ENCAPSULATION_LE;
     assert!(Twist::from_cdr(empty).is_err());
+    // A string of length 0 (no NUL) is the empty string, as Fast-CDR reads it.
+    let mut p = ENCAPSULATION_LE.to_vec();
+    p.extend_from_slice(&[0; 12]);
+    assert_eq!(Header::from_cdr(&p).unwrap(), Header::default());
+    // Stamps past 2038 saturate whole.
+    assert_eq!(
+        Time::from_ns(u64::MAX),
+        Time {
+            sec: i32::MAX,
+            nanosec: 999_999_999
+        }
+    );
 }
 
 fn base_state(x: f64, y: f64, yaw: f64) -> hg::BaseState {

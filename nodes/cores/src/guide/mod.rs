@@ -41,7 +41,20 @@ pub struct GuideCoreConfig {
     pub stale_ns: u64,
     /// Initial estimator mode.
     pub estimator_mode: EstimatorMode,
+    /// While an arm is fresh and nobody guides, publish zero commands, holding the base
+    /// against the lower-priority sources (`nav`, `scripted`); when false, publish nothing
+    /// then (run-time parameter `guidance.hold_when_idle`), so that a navigator (the ROS 2
+    /// `cmd_vel`, docs/ROS2.md) can drive until a person takes hold again.
+    pub hold_when_idle: bool,
 }
+
+/// A step whose command is below these (and not a spin) is "idle" for
+/// [`GuideCoreConfig::hold_when_idle`]: 1 mm/s, 1 mrad/s, well below what a pull above the
+/// deadband commands at once (the linear law's step at the deadband edge, or the admittance's
+/// first step: tens of mm/s).
+pub const IDLE_LINEAR_MPS: f64 = 1e-3;
+/// See [`IDLE_LINEAR_MPS`].
+pub const IDLE_ANGULAR_RADPS: f64 = 1e-3;
 
 impl Default for GuideCoreConfig {
     /// 100 Hz, 50 ms staleness, the least-squares estimator (exact in statics on IRL-1's
@@ -51,6 +64,7 @@ impl Default for GuideCoreConfig {
             period_ns: 10_000_000,
             stale_ns: 50_000_000,
             estimator_mode: EstimatorMode::ExactLeastSquares,
+            hold_when_idle: true,
         }
     }
 }
@@ -264,6 +278,20 @@ impl GuideCore {
             };
         }
         let out = self.guidance.step(&inputs, dt_s);
+        let idle = !out.spin
+            && out.twist.x_mps.hypot(out.twist.y_mps) < IDLE_LINEAR_MPS
+            && out.twist.yaw_radps.abs() < IDLE_ANGULAR_RADPS;
+        if idle && !self.config.hold_when_idle {
+            // Nobody guides: yield the base (the admittance's remainder is below the idle
+            // bounds, so resetting it changes nothing a person could feel).
+            self.guidance.reset();
+            self.counters.incr("guide.steps_yielded");
+            return GuideStep {
+                cmd: None,
+                wrenches,
+                guidance: Some(out),
+            };
+        }
         GuideStep {
             cmd: Some(out.twist),
             wrenches,
@@ -399,6 +427,7 @@ impl Params for GuideCore {
             [
                 "guidance.spin",
                 "guidance.spin_tilt_threshold_rad",
+                "guidance.hold_when_idle",
                 "guidance.gain_set",
                 "guidance.mapping",
                 "guidance.admittance.mass_kg",
@@ -438,6 +467,7 @@ impl Params for GuideCore {
             "guidance.one_hand_ratio" => f(c.one_hand_ratio),
             "guidance.spin" => ParamValue::Bool(c.spin_tilt_threshold_rad.is_some()),
             "guidance.spin_tilt_threshold_rad" => f(self.spin_threshold_rad),
+            "guidance.hold_when_idle" => ParamValue::Bool(self.config.hold_when_idle),
             "guidance.gain_set" => ParamValue::Text(self.gain_set.clone()),
             "guidance.mapping" => ParamValue::Text(
                 if self.mapping.admittance {
@@ -508,6 +538,10 @@ impl Params for GuideCore {
                 }
                 self.rebuild(c, m)?;
                 self.spin_threshold_rad = t;
+                return Ok(());
+            }
+            "guidance.hold_when_idle" => {
+                self.config.hold_when_idle = as_bool(name, value)?;
                 return Ok(());
             }
             "guidance.gain_set" => {

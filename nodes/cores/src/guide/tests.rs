@@ -450,3 +450,61 @@ fn why_an_arm_gives_no_force_is_counted_and_a_spring_on_its_stop_is_read_past() 
     assert_ne!(out.cmd, Some(Twist2::ZERO), "the pull moves the robot");
     assert_eq!(c.counters().get(&name), 2);
 }
+
+/// `guidance.hold_when_idle`: by default a fresh arm nobody pulls gives zero commands (the
+/// guide holds the base); switched off, nothing until a pull, which commands at once, and
+/// nothing again once the robot the admittance carried on has come to rest.
+#[test]
+fn an_idle_guide_holds_the_base_by_default_and_yields_it_when_told() {
+    // The default mapping (the admittance), as deployed.
+    let mut c = GuideCore::new(&RobotDescription::irl1(), GuideCoreConfig::default()).unwrap();
+    assert_eq!(
+        c.get_param("guidance.hold_when_idle"),
+        Some(ParamValue::Bool(true))
+    );
+    let mut t = 1_000 * MS;
+    let feed = |c: &mut GuideCore, q: &dyn Fn(ArmSide) -> Vec<f64>, t: u64| {
+        for side in ArmSide::BOTH {
+            c.on_joint_state(&js(side, q(side), t), t);
+        }
+    };
+    feed(&mut c, &rest, t);
+    assert_eq!(c.step(t).cmd, Some(Twist2::ZERO));
+    c.set_param("guidance.hold_when_idle", &ParamValue::Bool(false))
+        .unwrap();
+    t += 10 * MS;
+    feed(&mut c, &rest, t);
+    let out = c.step(t);
+    assert_eq!(out.cmd, None, "idle and yielding: no command");
+    assert!(
+        out.wrenches.iter().all(Option::is_some),
+        "the wrenches still go out"
+    );
+    // A pull: a command at the first step.
+    t += 10 * MS;
+    feed(&mut c, &|s| pulled(s, LEVEL, fwd(15.0)), t);
+    let first = c.step(t).cmd.expect("a pull commands at once");
+    assert!(first.x_mps >= IDLE_LINEAR_MPS, "{first:?}");
+    for _ in 0..50 {
+        t += 10 * MS;
+        feed(&mut c, &|s| pulled(s, LEVEL, fwd(15.0)), t);
+        assert!(c.step(t).cmd.is_some());
+    }
+    // Released: the admittance carries on, slowing, then yields.
+    let mut yielded_after = None;
+    for k in 0..1000 {
+        t += 10 * MS;
+        feed(&mut c, &rest, t);
+        if c.step(t).cmd.is_none() {
+            yielded_after = Some(k);
+            break;
+        }
+    }
+    let k = yielded_after.expect("a released guide yields the base");
+    assert!(k > 0, "the robot in motion is not dropped at once");
+    assert!(c.counters().get("guide.steps_yielded") >= 2);
+    assert!(
+        c.set_param("guidance.hold_when_idle", &ParamValue::F64(1.0))
+            .is_err()
+    );
+}
