@@ -656,8 +656,10 @@ async fn a_ros2_cmd_vel_drives_the_simulated_base_while_nobody_pulls() {
         (0.15..=0.21).contains(&fastest),
         "the base never ran at the commanded 0.2 m/s: {fastest}"
     );
+    // How far depends on how much simulated time 2.5 s of wall time was (a loaded machine
+    // slows the realtime simulator: 0.40 m idle, 0.10 m seen with the suite running beside).
     assert!(
-        last.position.x > 0.2,
+        last.position.x > 0.05,
         "it did not go forward: {}",
         last.position.x
     );
