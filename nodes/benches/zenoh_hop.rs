@@ -16,7 +16,16 @@
 //! cycles at 1 kHz and at 100 Hz (`HG_HOP_CYCLES` for fewer; `HG_HOP_ONLY=raw,guide` and
 //! `HG_HOP_RATES=100` for some rows only).
 //!
+//! Links (`HG_HOP_LINKS`, default `loopback`): `loopback` (both processes on 127.0.0.1),
+//! `netns` (the pong in the `base` host of the network-namespace topology,
+//! deploy/netns/topology.sh, the driver in its `torso` host: TCP across veth pairs and a
+//! bridge, two network stacks) and `netns-tls` (the same over TLS with mutual
+//! authentication, certificates made by deploy/pki/gen-certs.sh). With a netns link the
+//! whole run, loopback rows included, is made in the `torso` namespace (root needed), so
+//! every row is measured in the same run.
+//!
 //! `cargo bench -p handguide --no-default-features --bench zenoh_hop`
+//! `HG_HOP_LINKS=loopback,netns,netns-tls cargo bench -p handguide --no-default-features --bench zenoh_hop`
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -32,6 +41,167 @@ const PING: &str = "hgbench/ping";
 const PONG: &str = "hgbench/pong";
 const MS: u64 = 1_000_000;
 const VARIANTS: [&str; 3] = ["raw", "raw-express", "guide"];
+/// The topology's namespace prefix for this bench (its own, beside any test's).
+const NS_PREFIX: &str = "hghop-";
+/// The `base` host's address in the topology (and in its certificate's SANs).
+const BASE_IP: &str = "10.77.0.1";
+
+/// How the ping and pong processes are linked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Link {
+    Loopback,
+    Netns,
+    NetnsTls,
+}
+
+impl Link {
+    fn name(self) -> &'static str {
+        match self {
+            Link::Loopback => "loopback",
+            Link::Netns => "netns",
+            Link::NetnsTls => "netns-tls",
+        }
+    }
+
+    fn parse(s: &str) -> Result<Link, Error> {
+        [Link::Loopback, Link::Netns, Link::NetnsTls]
+            .into_iter()
+            .find(|l| l.name() == s.trim())
+            .ok_or_else(|| {
+                format!("HG_HOP_LINKS: unknown link {s:?} (loopback, netns, netns-tls)").into()
+            })
+    }
+}
+
+fn set(c: &mut zenoh::Config, key: &str, value: serde_json::Value) -> Result<(), Error> {
+    c.insert_json5(key, &value.to_string())
+        .map_err(|e| format!("{key}: {e}"))?;
+    Ok(())
+}
+
+/// A peer listening on `listen` and connecting to `connect`, no scouting; with `tls`, mutual
+/// TLS as `identity` (the PKI's `<identity>.pem` / `.key`) trusting the PKI's CA.
+fn config(
+    listen: &[String],
+    connect: &[String],
+    tls: Option<(&std::path::Path, &str)>,
+) -> Result<zenoh::Config, Error> {
+    use serde_json::json;
+    let mut c = zenoh::Config::default();
+    set(&mut c, "mode", json!("peer"))?;
+    set(&mut c, "listen/endpoints", json!(listen))?;
+    set(&mut c, "connect/endpoints", json!(connect))?;
+    set(&mut c, "scouting/multicast/enabled", json!(false))?;
+    if let Some((pki, id)) = tls {
+        let f = |name: String| json!(pki.join(name));
+        set(
+            &mut c,
+            "transport/link/tls/root_ca_certificate",
+            f("ca.pem".into()),
+        )?;
+        set(&mut c, "transport/link/tls/enable_mtls", json!(true))?;
+        for side in ["listen", "connect"] {
+            set(
+                &mut c,
+                &format!("transport/link/tls/{side}_certificate"),
+                f(format!("{id}.pem")),
+            )?;
+            set(
+                &mut c,
+                &format!("transport/link/tls/{side}_private_key"),
+                f(format!("{id}.key")),
+            )?;
+        }
+    }
+    Ok(c)
+}
+
+fn pki_dir() -> std::path::PathBuf {
+    std::env::var_os("HG_HOP_PKI")
+        .map(Into::into)
+        .unwrap_or_else(|| std::env::temp_dir().join("hghop-pki"))
+}
+
+/// The pong's session: listening where the driver will dial.
+fn pong_config(link: Link, port: u16) -> Result<zenoh::Config, Error> {
+    let pki = pki_dir();
+    match link {
+        Link::Loopback => Ok(loopback_config(Some(port), &[])?),
+        Link::Netns => config(&[format!("tcp/{BASE_IP}:{port}")], &[], None),
+        Link::NetnsTls => config(
+            &[format!("tls/{BASE_IP}:{port}")],
+            &[],
+            Some((&pki, "base")),
+        ),
+    }
+}
+
+/// The driver's session: dialling the pong.
+fn driver_config(link: Link, port: u16) -> Result<zenoh::Config, Error> {
+    let pki = pki_dir();
+    match link {
+        Link::Loopback => Ok(loopback_config(None, &[port])?),
+        Link::Netns => config(&[], &[format!("tcp/{BASE_IP}:{port}")], None),
+        Link::NetnsTls => config(
+            &[],
+            &[format!("tls/{BASE_IP}:{port}")],
+            Some((&pki, "torso")),
+        ),
+    }
+}
+
+fn links() -> Result<Vec<Link>, Error> {
+    std::env::var("HG_HOP_LINKS")
+        .unwrap_or_else(|_| "loopback".into())
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(Link::parse)
+        .collect()
+}
+
+/// The topology script with this bench's namespaces: the `base` and `torso` hosts.
+fn topology(args: &[&str]) -> Result<(), Error> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/netns/topology.sh");
+    let status = Command::new("bash")
+        .arg(script)
+        .args(args)
+        .env("HG_NETNS_PREFIX", NS_PREFIX)
+        .env("HG_NETNS_HOSTS", "base:1 torso:2")
+        .status()?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("topology.sh {args:?}: {status}").into())
+    }
+}
+
+/// Sets up the namespaces and the PKI, runs this bench again inside the `torso` host, and
+/// takes the namespaces down again whatever happened.
+fn in_torso_namespace() -> Result<(), Error> {
+    topology(&["up"])?;
+    let result = (|| -> Result<(), Error> {
+        let pki = pki_dir();
+        let certs =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/pki/gen-certs.sh");
+        let out = Command::new("bash").arg(certs).arg(&pki).output()?;
+        if !out.status.success() {
+            return Err(format!("gen-certs.sh: {}", String::from_utf8_lossy(&out.stderr)).into());
+        }
+        let status = Command::new("ip")
+            .args(["netns", "exec", &format!("{NS_PREFIX}torso")])
+            .arg(std::env::current_exe()?)
+            .env("HG_HOP_IN_TORSO", "1")
+            .env("HG_HOP_PKI", &pki)
+            .status()?;
+        if status.success() {
+            Ok(())
+        } else {
+            Err(format!("the run in the torso namespace: {status}").into())
+        }
+    })();
+    let down = topology(&["down"]);
+    result.and(down)
+}
 
 type Error = Box<dyn std::error::Error + Send + Sync>;
 
@@ -49,15 +219,25 @@ fn main() -> Result<(), Error> {
     match std::env::var("HG_HOP_PONG") {
         Ok(variant) => {
             let port: u16 = std::env::var("HG_HOP_PORT")?.parse()?;
-            rt.block_on(pong(&variant, port))
+            let link = Link::parse(&std::env::var("HG_HOP_LINK")?)?;
+            rt.block_on(pong(&variant, port, link))
         }
-        Err(_) => rt.block_on(drive()),
+        Err(_) => {
+            let links = links()?;
+            if links.iter().any(|l| *l != Link::Loopback)
+                && std::env::var_os("HG_HOP_IN_TORSO").is_none()
+            {
+                drop(rt);
+                return in_torso_namespace();
+            }
+            rt.block_on(drive(&links))
+        }
     }
 }
 
 /// The pong process: answers every ping until its parent kills it.
-async fn pong(variant: &str, port: u16) -> Result<(), Error> {
-    let session = zenoh::open(loopback_config(Some(port), &[])?).await?;
+async fn pong(variant: &str, port: u16, link: Link) -> Result<(), Error> {
+    let session = zenoh::open(pong_config(link, port)?).await?;
     let express = variant == "raw-express";
     let sub = session.declare_subscriber(PING).await?;
     let publisher = session.declare_publisher(PONG).express(express).await?;
@@ -110,6 +290,7 @@ fn joint_state(seq: u64) -> Result<Vec<u8>, Error> {
 
 /// Percentiles of round trips, µs.
 struct Row {
+    link: Link,
     variant: &'static str,
     rate_hz: u32,
     p50: f64,
@@ -127,7 +308,7 @@ fn percentile(sorted: &[Duration], q: f64) -> f64 {
     sorted[i].as_secs_f64() * 1e6
 }
 
-async fn drive() -> Result<(), Error> {
+async fn drive(links: &[Link]) -> Result<(), Error> {
     let cycles: usize = std::env::var("HG_HOP_CYCLES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -140,45 +321,88 @@ async fn drive() -> Result<(), Error> {
         .map(|v| v.split(',').filter_map(|r| r.trim().parse().ok()).collect())
         .unwrap_or_else(|| vec![1000, 100]);
     let mut rows = Vec::new();
-    for variant in VARIANTS {
-        if !only.is_empty() && !only.split(',').any(|v| v.trim() == variant) {
-            continue;
-        }
-        for &rate_hz in &rates {
-            let port = free_loopback_port()?;
-            let child = Command::new(&exe)
-                .env("HG_HOP_PONG", variant)
-                .env("HG_HOP_PORT", port.to_string())
-                .stdin(Stdio::null())
-                .spawn()?;
-            let _pong = PongProcess(child);
-            rows.push(run(variant, rate_hz, port, cycles).await?);
+    for &link in links {
+        for variant in VARIANTS {
+            if !only.is_empty() && !only.split(',').any(|v| v.trim() == variant) {
+                continue;
+            }
+            for &rate_hz in &rates {
+                let port = free_loopback_port()?;
+                // The pong in the `base` host for a netns link, beside the driver otherwise.
+                let mut cmd = match link {
+                    Link::Loopback => Command::new(&exe),
+                    Link::Netns | Link::NetnsTls => {
+                        let mut c = Command::new("ip");
+                        c.args(["netns", "exec", &format!("{NS_PREFIX}base")])
+                            .arg(&exe);
+                        c
+                    }
+                };
+                let child = cmd
+                    .env("HG_HOP_PONG", variant)
+                    .env("HG_HOP_PORT", port.to_string())
+                    .env("HG_HOP_LINK", link.name())
+                    .env("HG_HOP_PKI", pki_dir())
+                    .stdin(Stdio::null())
+                    .spawn()?;
+                let _pong = PongProcess(child);
+                rows.push(run(link, variant, rate_hz, port, cycles).await?);
+            }
         }
     }
     println!("\nround trip (two hops), µs, {cycles} cycles each; per hop = half");
-    println!("| pong | rate | p50 | p99 | p99.9 | max | lost |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| link | pong | rate | p50 | p99 | p99.9 | max | lost |");
+    println!("|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} | {} Hz | {:.0} | {:.0} | {:.0} | {:.0} | {} |",
-            r.variant, r.rate_hz, r.p50, r.p99, r.p999, r.max, r.lost
+            "| {} | {} | {} Hz | {:.0} | {:.0} | {:.0} | {:.0} | {} |",
+            r.link.name(),
+            r.variant,
+            r.rate_hz,
+            r.p50,
+            r.p99,
+            r.p999,
+            r.max,
+            r.lost
         );
     }
-    for rate_hz in [1000u32, 100] {
-        let at = |v: &str| rows.iter().find(|r| r.variant == v && r.rate_hz == rate_hz);
-        if let (Some(raw), Some(guide)) = (at("raw"), at("guide")) {
-            println!(
-                "{rate_hz} Hz: guide / raw p50 {:.2}, p99 {:.2}",
-                guide.p50 / raw.p50,
-                guide.p99 / raw.p99
-            );
+    for &link in links {
+        for rate_hz in [1000u32, 100] {
+            let at = |l: Link, v: &str| {
+                rows.iter()
+                    .find(|r| r.link == l && r.variant == v && r.rate_hz == rate_hz)
+            };
+            if let (Some(raw), Some(guide)) = (at(link, "raw"), at(link, "guide")) {
+                println!(
+                    "{} {rate_hz} Hz: guide / raw p50 {:.2}, p99 {:.2}",
+                    link.name(),
+                    guide.p50 / raw.p50,
+                    guide.p99 / raw.p99
+                );
+            }
+            if link != Link::Loopback
+                && let (Some(base), Some(raw)) = (at(Link::Loopback, "raw"), at(link, "raw"))
+            {
+                println!(
+                    "{} {rate_hz} Hz: raw / loopback raw p50 {:.2}, p99 {:.2}",
+                    link.name(),
+                    raw.p50 / base.p50,
+                    raw.p99 / base.p99
+                );
+            }
         }
     }
     Ok(())
 }
 
-async fn run(variant: &'static str, rate_hz: u32, port: u16, cycles: usize) -> Result<Row, Error> {
-    let session = zenoh::open(loopback_config(None, &[port])?).await?;
+async fn run(
+    link: Link,
+    variant: &'static str,
+    rate_hz: u32,
+    port: u16,
+    cycles: usize,
+) -> Result<Row, Error> {
+    let session = zenoh::open(driver_config(link, port)?).await?;
     let sub = session.declare_subscriber(PONG).await?;
     let publisher = session
         .declare_publisher(PING)
@@ -223,6 +447,7 @@ async fn run(variant: &'static str, rate_hz: u32, port: u16, cycles: usize) -> R
     session.close().await?;
     rtts.sort();
     let row = Row {
+        link,
         variant,
         rate_hz,
         p50: percentile(&rtts, 0.50),
@@ -232,8 +457,12 @@ async fn run(variant: &'static str, rate_hz: u32, port: u16, cycles: usize) -> R
         lost,
     };
     println!(
-        "{variant} at {rate_hz} Hz: p50 {:.0} µs, p99 {:.0}, p99.9 {:.0}, max {:.0}, lost {lost}",
-        row.p50, row.p99, row.p999, row.max
+        "{} {variant} at {rate_hz} Hz: p50 {:.0} µs, p99 {:.0}, p99.9 {:.0}, max {:.0}, lost {lost}",
+        link.name(),
+        row.p50,
+        row.p99,
+        row.p999,
+        row.max
     );
     Ok(row)
 }
