@@ -675,3 +675,129 @@ async fn a_ros2_cmd_vel_drives_the_simulated_base_while_nobody_pulls() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An independent reader: rerun's own ROS 2 decoder (`re_ros_msg`, what its MCAP importer
+/// uses) parses each `ros2msg` schema the recordings carry and decodes the bridge's CDR
+/// payloads with it alone — the schema text and the bytes agree with a third-party reading
+/// of the ROS 2 definitions.
+#[test]
+fn rerun_s_ros2_decoder_reads_our_schemas_and_payloads() {
+    use handguide_protocol::ros2::convert::{self, Frames};
+    use handguide_protocol::ros2::msgs::RosMessage;
+    use re_ros_msg::MessageSchema;
+    use re_ros_msg::deserialize::primitive_array::PrimitiveArray;
+    use re_ros_msg::deserialize::{MapResolver, Value, decode_message};
+
+    fn decode<M: RosMessage>(m: &M) -> Value {
+        let ty = M::TYPE;
+        let name = format!("{}/{}", ty.package, ty.name);
+        let schema = MessageSchema::parse(&name, &ty.ros2msg_schema())
+            .unwrap_or_else(|e| panic!("{name}: rerun refuses the schema: {e:#}"));
+        let resolver = MapResolver::new(
+            std::iter::once((name.clone(), &schema.spec))
+                .chain(schema.dependencies.iter().map(|d| (d.name.clone(), d))),
+        );
+        let payload = m.to_cdr();
+        let mut reader = re_cdr::CdrReader::<re_cdr::LittleEndian>::new(&payload[4..]);
+        decode_message(&mut reader, &schema.spec, &resolver)
+            .unwrap_or_else(|e| panic!("{name}: rerun cannot decode the payload: {e}"))
+    }
+    fn field<'a>(v: &'a Value, path: &str) -> &'a Value {
+        path.split('.').fold(v, |v, k| match v {
+            Value::Message(m) => m.get(k).unwrap_or_else(|| panic!("no field {k} in {v:?}")),
+            other => panic!("{k}: not a message: {other:?}"),
+        })
+    }
+    let f64_of = |v: &Value| match v {
+        Value::F64(x) => *x,
+        other => panic!("not a float64: {other:?}"),
+    };
+    let text = |v: &Value| match v {
+        Value::String(s) => s.clone(),
+        other => panic!("not a string: {other:?}"),
+    };
+
+    let frames = Frames::default();
+    let state = BaseState {
+        header: header("base", 3),
+        pose: Pose2 {
+            x_m: 1.5,
+            y_m: -0.25,
+            yaw_rad: 0.6,
+        },
+        twist: Twist2 {
+            x_mps: 0.3,
+            y_mps: 0.05,
+            yaw_radps: -0.2,
+        },
+        wheels: Default::default(),
+        mode: SteeringMode::Driving,
+        reorientation_count: 0,
+        active_source: None,
+        estop_latched: false,
+        odometry: None,
+        wheel_fault: None,
+    };
+    let odom = decode(&convert::odometry(&state, &frames));
+    assert_eq!(text(field(&odom, "header.frame_id")), "odom");
+    assert_eq!(text(field(&odom, "child_frame_id")), "base_link");
+    assert_eq!(f64_of(field(&odom, "pose.pose.position.x")), 1.5);
+    assert_eq!(f64_of(field(&odom, "pose.pose.position.y")), -0.25);
+    assert!((f64_of(field(&odom, "pose.pose.orientation.z")) - (0.3f64).sin()).abs() < 1e-12);
+    assert_eq!(f64_of(field(&odom, "twist.twist.linear.y")), 0.05);
+    assert_eq!(f64_of(field(&odom, "twist.twist.angular.z")), -0.2);
+    match field(&odom, "pose.covariance") {
+        Value::PrimitiveArray(PrimitiveArray::F64(c)) => assert_eq!(c.len(), 36),
+        other => panic!("covariance: {other:?}"),
+    }
+    let tf = decode(&convert::tf(&state, &frames));
+    match field(&tf, "transforms") {
+        Value::Sequence(t) => {
+            assert_eq!(t.len(), 1);
+            assert_eq!(text(field(&t[0], "child_frame_id")), "base_link");
+            assert_eq!(f64_of(field(&t[0], "transform.translation.x")), 1.5);
+        }
+        other => panic!("transforms: {other:?}"),
+    }
+    let ts = decode(&convert::twist_stamped(&state, &frames));
+    assert_eq!(f64_of(field(&ts, "twist.linear.x")), 0.3);
+
+    let js = JointState {
+        header: header("arm", 1),
+        side: ArmSide::Right,
+        position_rad: joint_values(&[0.1, -0.2, 0.3, 1.2]).unwrap(),
+        velocity_radps: joint_values(&[0.0, 0.0, 0.0, 0.5]).unwrap(),
+        torque_nm: joint_values(&[1.0, 2.0, 0.5, -0.25]).unwrap(),
+    };
+    let names: Vec<String> = ["a", "b", "c", "d"].map(String::from).to_vec();
+    let j = decode(&convert::joint_state(&js, &names).unwrap());
+    match (field(&j, "name"), field(&j, "position")) {
+        (
+            Value::PrimitiveSeq(PrimitiveArray::String(n)),
+            Value::PrimitiveSeq(PrimitiveArray::F64(p)),
+        ) => {
+            assert_eq!(n, &names);
+            assert_eq!(p, &vec![0.1, -0.2, 0.3, 1.2]);
+        }
+        other => panic!("joint state: {other:?}"),
+    }
+    let w = ArmWrench {
+        header: header("guide", 1),
+        side: ArmSide::Left,
+        force_base_n: [12.0, 3.0, 0.0],
+        torque_base_z_nm: -3.0,
+        f_a_base_n: [12.0, 3.0, 0.0],
+        f_s_base_n: [0.0; 3],
+        hand_in_base_m: [0.6, 0.4, 0.9],
+        shoulder_tilt_rad: 0.0,
+        pan_torque_nm: 0.0,
+        mode: EstimatorMode::Exact,
+        valid: true,
+    };
+    let wr = decode(&convert::wrench(&w, &frames));
+    assert_eq!(f64_of(field(&wr, "wrench.force.x")), 12.0);
+    assert!((f64_of(field(&wr, "wrench.torque.z")) + 3.0).abs() < 1e-12);
+    let mut t = Twist::default();
+    t.angular.z = 0.4;
+    assert_eq!(f64_of(field(&decode(&t), "angular.z")), 0.4);
+}
