@@ -107,20 +107,15 @@ struct Ros2View {
 
 impl Ros2View {
     fn new() -> Self {
+        use handguide_protocol::ros2::convert::joint_names;
         let robot = handguide_protocol::robot::RobotDescription::irl1();
-        let names = |side: ArmSide| -> Vec<String> {
-            robot
-                .arms
-                .get(side)
-                .joints
-                .iter()
-                .map(|j| format!("{}_{}", side.as_str(), j.name))
-                .collect()
-        };
         Ros2View {
             schemas: HashMap::new(),
             channels: HashMap::new(),
-            joint_names: [names(ArmSide::Left), names(ArmSide::Right)],
+            joint_names: [
+                joint_names(&robot, ArmSide::Left),
+                joint_names(&robot, ArmSide::Right),
+            ],
             frames: Default::default(),
             messages: 0,
         }

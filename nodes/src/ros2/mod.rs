@@ -225,16 +225,10 @@ pub async fn run_ros2_node(
     let names = config.names()?;
     let frames = config.frames()?;
     let robot = crate::params::load_robot(config.robot.as_deref())?;
-    let joint_names = |side: ArmSide| -> Vec<String> {
-        robot
-            .arms
-            .get(side)
-            .joints
-            .iter()
-            .map(|j| format!("{}_{}", side.as_str(), j.name))
-            .collect()
-    };
-    let joint_names = [joint_names(ArmSide::Left), joint_names(ArmSide::Right)];
+    let joint_names = [
+        convert::joint_names(&robot, ArmSide::Left),
+        convert::joint_names(&robot, ArmSide::Right),
+    ];
     let keys = KeySpace::new(&config.namespace).map_err(|e| NodeError::Config(e.to_string()))?;
     let mut shell = NodeShell::open(
         &session,

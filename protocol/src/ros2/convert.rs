@@ -112,6 +112,18 @@ pub fn tf(s: &BaseState, frames: &Frames) -> TfMessage {
     }
 }
 
+/// The ROS joint names of one arm, in joint order: the robot description's, with the arm's
+/// side in front (`left_shoulder_pan`).
+pub fn joint_names(robot: &crate::robot::RobotDescription, side: msg::ArmSide) -> Vec<String> {
+    robot
+        .arms
+        .get(side)
+        .joints
+        .iter()
+        .map(|j| format!("{}_{}", side.as_str(), j.name))
+        .collect()
+}
+
 /// One arm's joints: `names` are the joint names in joint order (the robot description's,
 /// with the arm's side in front: `left_shoulder_pan`); position in rad, velocity in rad/s,
 /// effort the measured joint torque in N·m. A joint state with another number of joints
