@@ -109,6 +109,21 @@ pub fn open_sink(sink: &Sink, recording_name: &str) -> Result<RecordingStream, V
     open_sink_on(sink, recording_name, paths::SIM_TIME)
 }
 
+/// Makes ring the process's rustls crypto provider, if none is set. The rerun SDK's HTTP
+/// client (ehttp → ureq, used by its cloud log-in and analytics, never by handguide) is
+/// built without a provider of its own: that one was aws-lc-sys, 4 % of a clean release
+/// build (third_party/ehttp/PATCH.md); ring is the one our TLS links already use. Without a
+/// process default, ureq would panic on its first HTTPS request.
+// rustls 0.23.48 deprecates ring's provider for want of post-quantum key exchange (that needs
+// aws-lc-rs, the library this removes); zenoh-link-tls uses the same one.
+#[allow(deprecated)]
+pub fn install_tls_provider() {
+    if rustls::crypto::CryptoProvider::get_default().is_none() {
+        // Err only when another thread installed one first: either way one is set.
+        let _ = rustls::crypto::ring::default_provider().install_default();
+    }
+}
+
 /// [`open_sink`] with the viewer's time panel on `timeline` ([`paths::SIM_TIME`] or
 /// [`paths::LOG_TIME`]).
 pub fn open_sink_on(
@@ -116,6 +131,7 @@ pub fn open_sink_on(
     recording_name: &str,
     timeline: &str,
 ) -> Result<RecordingStream, VizError> {
+    install_tls_provider();
     let builder = rerun::RecordingStreamBuilder::new(APP_ID)
         .recording_name(recording_name)
         .with_blueprint(layout::default_blueprint_on(timeline));
@@ -132,4 +148,27 @@ pub fn open_sink_on(
         Sink::Connect(url) => builder.connect_grpc_opts(url.clone())?,
     };
     Ok(rec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// rerun's HTTP client has no crypto provider of its own (third_party/ehttp/PATCH.md):
+    /// opening a sink must leave one for the process, or its first HTTPS request panics.
+    #[test]
+    fn opening_a_sink_leaves_a_tls_provider_for_reruns_http_client() {
+        let dir = std::env::temp_dir().join(format!("hg-viz-tls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("tls.rrd");
+        let rec = open_sink(&Sink::Save(path.clone()), "tls").unwrap();
+        let provider = rustls::crypto::CryptoProvider::get_default().expect("a provider is set");
+        assert!(!provider.cipher_suites.is_empty());
+        // What ureq does with it: a client configuration from the process default.
+        let config = rustls::ClientConfig::builder_with_provider(provider.clone())
+            .with_safe_default_protocol_versions();
+        assert!(config.is_ok());
+        drop(rec);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
