@@ -116,6 +116,9 @@ pub async fn run_arm_node<B: CanBackend>(
                     _ => None,
                 }));
                 arm.step_into(events, now, &mut out);
+                // In lockstep: the simulator may step the bus to the next frame's time without
+                // waiting for this node (its joint states go to the guide, not the simulator).
+                tick.promise_quiet_until(out.quiet_until_ns);
                 if !out.frames.is_empty() {
                     match can.send(&out.frames).await {
                         Ok(()) => bus.add(&out.frames),

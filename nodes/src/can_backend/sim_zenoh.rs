@@ -1,6 +1,13 @@
 //! The simulated CAN bus, tunnelled over Zenoh: frames to the devices go out as
 //! [`CanFrames`] batches on `<ns>/sim/can/<bus>/to_devices`; what the devices send arrives on
 //! `<ns>/sim/can/<bus>/from_devices`. One `send` call is one batch.
+//!
+//! A batch is handed to the node once the node's clock has reached the batch's stamp (the
+//! simulated time at which the simulator put it): in lockstep the simulator may run ahead
+//! of a node that promised it would not send before its next exchange
+//! (`SimTickDone::sim_quiet_through_ns`), and the node must still read at each step what the
+//! bus delivered by then, no more (docs/NODES.md, "Lockstep simulation"). On wall time
+//! every stamp is long past, and batches are handed over as they come.
 
 use std::sync::Arc;
 
@@ -31,6 +38,9 @@ pub struct SimZenohCanBackend {
     /// the devices stopped sending (their stamps jump too) or the tunnel held their batches
     /// back (consecutive stamps arriving late, in a burst).
     last_sent_ns: Option<u64>,
+    /// Frames received but stamped after the node's clock, with their batch's stamp, oldest
+    /// first.
+    early: std::collections::VecDeque<(u64, CanFrame)>,
 }
 
 /// A gap between two batches from the simulated devices longer than this is logged: the
@@ -72,12 +82,14 @@ impl SimZenohCanBackend {
             counters: Counters::default(),
             last_rx: None,
             last_sent_ns: None,
+            early: std::collections::VecDeque::new(),
         })
     }
 
-    /// Unpacks one batch; returns the silence before it when that was longer than the
-    /// warning threshold, with how far the sender's stamps moved over it.
-    fn unpack(&mut self, sample: &Sample, out: &mut Vec<CanEvent>) -> Option<Silence> {
+    /// Unpacks one batch into the frames waiting for the node's clock; returns the silence
+    /// before it when that was longer than the warning threshold, with how far the
+    /// sender's stamps moved over it.
+    fn unpack(&mut self, sample: &Sample) -> Option<Silence> {
         let now = std::time::Instant::now();
         let gap = self
             .last_rx
@@ -91,7 +103,8 @@ impl SimZenohCanBackend {
             sent_gap_ns = self.last_sent_ns.map(|last| sent.saturating_sub(last));
             self.last_sent_ns = Some(sent);
             if batch.bus == self.bus {
-                out.extend(batch.frames.into_iter().map(|f| CanEvent::Frame(f.frame)));
+                self.early
+                    .extend(batch.frames.into_iter().map(|f| (sent, f.frame)));
             } else {
                 self.counters.incr("can.rx_wrong_bus");
             }
@@ -152,7 +165,7 @@ impl CanBackend for SimZenohCanBackend {
                 .await
                 .map_err(|_| CanIoError::Closed)?;
             let mut out = Vec::new();
-            let silence = self.unpack(&sample, &mut out);
+            let silence = self.unpack(&sample);
             let more = self.drain(&mut out)?;
             if let Some(silence) = silence {
                 self.warn_silence(silence, 1 + more);
@@ -175,19 +188,28 @@ impl CanBackend for SimZenohCanBackend {
 }
 
 impl SimZenohCanBackend {
-    /// Unpacks every batch already queued; returns how many there were. A silence ending in
+    /// Unpacks every batch already queued, then hands over in `out` the frames stamped at
+    /// or before the node's clock; returns how many batches there were. A silence ending in
     /// them is logged with the number of batches that came after it in the same drain.
     fn drain(&mut self, out: &mut Vec<CanEvent>) -> Result<usize, CanIoError> {
         let mut n = 0;
         let mut silence = None;
         while let Some(sample) = self.subscriber.try_recv().map_err(|_| CanIoError::Closed)? {
             n += 1;
-            if let Some(s) = self.unpack(&sample, out) {
+            if let Some(s) = self.unpack(&sample) {
                 silence = Some((s, n));
             }
         }
         if let Some((s, at)) = silence {
             self.warn_silence(s, 1 + n - at);
+        }
+        let now = self.clock.now_ns();
+        while let Some((stamp, frame)) = self.early.front().copied() {
+            if stamp > now {
+                break;
+            }
+            self.early.pop_front();
+            out.push(CanEvent::Frame(frame));
         }
         Ok(n)
     }
@@ -195,5 +217,98 @@ impl SimZenohCanBackend {
     fn publisher_source(&self) -> NodeName {
         // The publisher overwrites the header; any valid name will do here.
         NodeName::new("x").unwrap_or_else(|_| unreachable!("\"x\" is a valid node name"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use crate::clock::ManualClock;
+    use handguide_protocol::can::{DeviceFrame, JointFeedback, NodeId};
+
+    const MS: u64 = 1_000_000;
+
+    fn frame(n: u8) -> CanFrame {
+        JointFeedback {
+            position_rad: 0.0,
+            velocity_radps: 0.0,
+            torque_nm: 0.0,
+            status: Default::default(),
+        }
+        .encode(NodeId::new(n).unwrap())
+        .unwrap()
+    }
+
+    /// The simulator ran ahead (lockstep, on the arm's promise): batches stamped 1, 2 and
+    /// 3 ms are all in the tunnel while the node is still at its 1 ms step. Each step gets
+    /// what was stamped by its time, in order, and nothing is lost.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_batch_waits_until_the_nodes_clock_reaches_its_stamp() {
+        let session = zenoh::open(crate::zenoh_config::loopback_config(None, &[]).unwrap())
+            .await
+            .unwrap();
+        let keys = KeySpace::new("hg-tunnel-test").unwrap();
+        let bus = BusName::new("torso").unwrap();
+        let clock = ManualClock::at(MS);
+        let mut can = SimZenohCanBackend::open(
+            &session,
+            &keys,
+            bus.clone(),
+            NodeName::new("arm").unwrap(),
+            Arc::new(clock.clone()),
+        )
+        .await
+        .unwrap();
+        let sim = NodeName::new("sim").unwrap();
+        let mut devices = Publisher::<CanFrames>::declare(
+            &session,
+            keys.can_bus(&bus, CanDirection::FromDevices),
+            sim.clone(),
+        )
+        .await
+        .unwrap();
+        for (k, n) in [(1u64, 1u8), (2, 2), (3, 3)] {
+            let batch = CanFrames {
+                header: Header::new(sim.clone(), 0, k * MS),
+                bus: bus.clone(),
+                frames: vec![StampedCanFrame {
+                    stamp_ns: k * MS,
+                    frame: frame(n),
+                }],
+            };
+            devices.put(batch, k * MS).await.unwrap();
+        }
+        // Everything has arrived once the 3 ms batch is in (one publisher, in order).
+        let mut got = Vec::new();
+        for _ in 0..200 {
+            got.extend(can.try_recv().unwrap());
+            if can.early.iter().any(|(s, _)| *s == 3 * MS) {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        }
+        let frames = |events: &[CanEvent]| -> Vec<CanFrame> {
+            events
+                .iter()
+                .map(|e| match e {
+                    CanEvent::Frame(f) => *f,
+                    _ => panic!("not a frame"),
+                })
+                .collect()
+        };
+        assert_eq!(
+            frames(&got),
+            [frame(1)],
+            "the 1 ms step reads the 1 ms batch only"
+        );
+        clock.advance(MS);
+        assert_eq!(frames(&can.try_recv().unwrap()), [frame(2)]);
+        assert!(can.try_recv().unwrap().is_empty(), "nothing twice");
+        clock.advance(5 * MS);
+        assert_eq!(frames(&can.try_recv().unwrap()), [frame(3)]);
+        assert!(can.early.is_empty());
+        session.close().await.unwrap();
     }
 }

@@ -57,7 +57,16 @@ pub const DEFAULT_ORDER: [&str; 4] = handguide_sim::runner::LOCKSTEP_ORDER;
 
 enum Ctl {
     Register(u64),
-    Done(u64),
+    /// The step at `.0` is over; `.1`: the loop's promise (nothing the simulator reads
+    /// before this time, [`Ticker::promise_quiet_until`]).
+    Done(u64, Option<u64>),
+}
+
+/// One acknowledgement to publish: `SimTickDone { tick_ns, sim_quiet_through_ns }`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Ack {
+    tick_ns: u64,
+    quiet_through_ns: Option<u64>,
 }
 
 /// What a node's [`Ticker`] gets from its [`LockstepClock`]: released steps, and the way
@@ -74,7 +83,7 @@ impl std::fmt::Debug for Ctl {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Ctl::Register(p) => write!(f, "Register({p})"),
-            Ctl::Done(t) => write!(f, "Done({t})"),
+            Ctl::Done(t, q) => write!(f, "Done({t}, {q:?})"),
         }
     }
 }
@@ -106,12 +115,14 @@ struct Participant {
     acks: BTreeMap<String, u64>,
     latest: Option<u64>,
     acked: Option<u64>,
+    /// The promise sent with the latest acknowledgement, if any.
+    acked_quiet: Option<u64>,
     period_ns: Option<u64>,
     in_step: Option<u64>,
     follower: SimClockFollower,
     release: mpsc::UnboundedSender<u64>,
     /// Acknowledgements to publish, in order.
-    outbox: Vec<u64>,
+    outbox: Vec<Ack>,
 }
 
 impl Participant {
@@ -128,6 +139,7 @@ impl Participant {
             acks: BTreeMap::new(),
             latest: None,
             acked: None,
+            acked_quiet: None,
             period_ns: None,
             in_step: None,
             follower,
@@ -150,8 +162,19 @@ impl Participant {
     }
 
     fn ack(&mut self, t: u64) {
+        self.ack_promising(t, None);
+    }
+
+    /// Acknowledges `t` and promises nothing the simulator reads through `quiet` (kept only
+    /// if it goes beyond `t`).
+    fn ack_promising(&mut self, t: u64, quiet: Option<u64>) {
+        let quiet = quiet.filter(|q| *q > t);
         self.acked = Some(t);
-        self.outbox.push(t);
+        self.acked_quiet = quiet;
+        self.outbox.push(Ack {
+            tick_ns: t,
+            quiet_through_ns: quiet,
+        });
     }
 
     /// The node loop created its ticker: it steps every `period_ns`.
@@ -159,12 +182,13 @@ impl Participant {
         self.period_ns = Some(period_ns.max(1));
     }
 
-    /// The node loop asked for its next tick: the step at `t` is over.
-    fn on_done(&mut self, t: u64) {
+    /// The node loop asked for its next tick: the step at `t` is over; it sends nothing
+    /// the simulator reads before `quiet_until` (if given).
+    fn on_done(&mut self, t: u64, quiet_until: Option<u64>) {
         if self.in_step == Some(t) {
             self.in_step = None;
             let through = self.done_through(t);
-            self.ack(through);
+            self.ack_promising(through, quiet_until.map(|q| q.saturating_sub(1)));
         }
     }
 
@@ -178,7 +202,10 @@ impl Participant {
             // it: Zenoh routes a publication only to the subscribers known when it is
             // put). Say it again, whatever it is: a successor's acknowledgement of the
             // previous tick is what a joining predecessor needs to step this one.
-            self.outbox.push(a);
+            self.outbox.push(Ack {
+                tick_ns: a,
+                quiet_through_ns: self.acked_quiet,
+            });
         }
         if self.latest.is_none_or(|l| t > l) {
             self.latest = Some(t);
@@ -265,7 +292,18 @@ impl Participant {
             let Some(covered) = self.predecessors_covered() else {
                 return;
             };
-            let s = due.min(covered / p * p);
+            let mut s = due.min(covered / p * p);
+            // The simulator runs ahead of this node only as far as the node lets it (its
+            // acknowledgement, or its promise beyond it): then the steps are taken one by
+            // one, none skipped, whatever arrived meanwhile (a node's own schedule counts
+            // its steps: the arm's exchange ticks). A clock beyond that means the simulator
+            // paces to wall time, and the latest step is taken (above).
+            if let Some(a) = self.acked {
+                let lets_pass = self.acked_quiet.map_or(a, |q| q.max(a));
+                if t <= lets_pass.saturating_add(1) {
+                    s = s.min((a / p + 1).saturating_mul(p));
+                }
+            }
             if self.acked.is_some_and(|a| a >= s) || !self.ready(s) {
                 return;
             }
@@ -306,7 +344,7 @@ impl LockstepClock {
                 tokio::select! {
                     c = ctl_rx.recv() => match c {
                         Some(Ctl::Register(period)) => p.on_register(period),
-                        Some(Ctl::Done(t)) => p.on_done(t),
+                        Some(Ctl::Done(t, q)) => p.on_done(t, q),
                         None => break,
                     },
                     s = clock_sub.recv_async() => {
@@ -329,10 +367,12 @@ impl LockstepClock {
                     }
                 }
                 p.progress();
-                for t in std::mem::take(&mut p.outbox) {
+                for a in std::mem::take(&mut p.outbox) {
+                    let t = a.tick_ns;
                     let msg = SimTickDone {
                         header: Header::new(me_name.clone(), 0, t),
                         tick_ns: t,
+                        sim_quiet_through_ns: a.quiet_through_ns,
                     };
                     if let Err(e) = ack_pub.put(msg, t).await {
                         tracing::warn!(error = %e, "lockstep acknowledgement not sent");
@@ -367,6 +407,9 @@ pub enum Ticker {
         source: TickSource,
         /// The step in progress (acknowledged when the next tick is asked for).
         in_step: Option<u64>,
+        /// The step's promise ([`Ticker::promise_quiet_until`]), sent with its
+        /// acknowledgement.
+        quiet_until: Option<u64>,
     },
 }
 
@@ -381,6 +424,7 @@ impl Ticker {
                 Ticker::Sim {
                     source,
                     in_step: None,
+                    quiet_until: None,
                 }
             }
             None => match DeadlineTicker::start("hg-tick", period) {
@@ -398,6 +442,23 @@ impl Ticker {
         }
     }
 
+    /// Promises, for the step in progress, that the node will put nothing the simulator
+    /// reads (CAN frames to the simulated devices) stamped before `t_ns`, whatever it hears
+    /// meanwhile; sent with the step's acknowledgement (`SimTickDone::sim_quiet_through_ns`),
+    /// so the simulator steps the bus up to it without waiting for this node. Only a node
+    /// whose every other publication the simulator ignores may promise (the arm: its joint
+    /// states go to the guide). No-op on wall time.
+    pub fn promise_quiet_until(&mut self, t_ns: u64) {
+        if let Ticker::Sim {
+            in_step: Some(_),
+            quiet_until,
+            ..
+        } = self
+        {
+            *quiet_until = Some(t_ns);
+        }
+    }
+
     /// Waits for the next step. In lockstep, asking for it ends the previous step.
     pub async fn tick(&mut self) {
         match self {
@@ -407,9 +468,13 @@ impl Ticker {
             Ticker::Wall(i) => {
                 i.tick().await;
             }
-            Ticker::Sim { source, in_step } => {
+            Ticker::Sim {
+                source,
+                in_step,
+                quiet_until,
+            } => {
                 if let Some(t) = in_step.take() {
-                    let _ = source.ctl.send(Ctl::Done(t));
+                    let _ = source.ctl.send(Ctl::Done(t, quiet_until.take()));
                 }
                 match source.release.recv().await {
                     Some(t) => {
@@ -500,12 +565,16 @@ mod tests {
                     n.p.progress();
                     let Ok(t) = n.released.try_recv() else { break };
                     self.steps.entry(n.name.clone()).or_default().push(t);
-                    n.p.on_done(t);
+                    // The arm's frames go out every 5 ms (its exchange ticks): it promises
+                    // nothing the simulator reads before the next one.
+                    let promise = (n.name == "arm").then(|| (t / (5 * MS) + 1) * 5 * MS);
+                    n.p.on_done(t, promise);
                 }
                 let from = n.name.clone();
-                for t in std::mem::take(&mut n.p.outbox) {
+                for ack in std::mem::take(&mut n.p.outbox) {
+                    let t = ack.tick_ns;
                     let a = self.sim_acks.entry(from.clone()).or_insert(0);
-                    *a = (*a).max(t);
+                    *a = (*a).max(t).max(ack.quiet_through_ns.unwrap_or(0));
                     for (j, m) in self.nodes.iter().enumerate() {
                         if j != i && !self.unreachable.contains(&m.name) {
                             queue.push_back((j, Ev::Ack(from.clone(), t)));
@@ -557,6 +626,82 @@ mod tests {
             .step_by(period_ms as usize)
             .map(|k| k * MS)
             .collect()
+    }
+
+    fn ticks(outbox: &[Ack]) -> Vec<u64> {
+        outbox.iter().map(|a| a.tick_ns).collect()
+    }
+
+    /// The arm's promise reaches the simulator with its acknowledgement: after the arm's
+    /// step at 0 the simulator may pass every tick up to the next exchange at 5 ms without
+    /// hearing from the arm again, and no further.
+    #[test]
+    fn the_arms_promise_lets_the_simulator_pass_the_ticks_up_to_its_next_exchange() {
+        let mut net = Net::default();
+        net.start("arm");
+        assert!(net.tick(0));
+        assert_eq!(net.steps["arm"], [0]);
+        assert!(net.done(4 * MS) && net.done(5 * MS - 1));
+        assert!(!net.done(5 * MS));
+        // The promise goes with the acknowledgement it was made with, and again when the
+        // clock repeats.
+        let (tx, _rx) = mpsc::unbounded_channel();
+        let mut p = Participant::new("arm", &ORDER, SimClockFollower::new(), tx);
+        p.on_register(MS);
+        p.on_alive("arm", true);
+        p.on_clock(0);
+        p.progress();
+        p.on_done(0, Some(5 * MS));
+        assert_eq!(
+            p.outbox,
+            [Ack {
+                tick_ns: MS - 1,
+                quiet_through_ns: Some(5 * MS - 1)
+            }]
+        );
+        p.outbox.clear();
+        p.on_clock(0);
+        assert_eq!(p.outbox[0].quiet_through_ns, Some(5 * MS - 1));
+        // A promise no later than the acknowledgement itself is not sent.
+        p.outbox.clear();
+        p.on_clock(MS);
+        p.progress();
+        p.on_done(MS, Some(2 * MS));
+        assert_eq!(p.outbox[0].quiet_through_ns, None);
+    }
+
+    /// The simulator ran ahead on the arm's promise: the clocks of 1 to 4 ms arrive in a
+    /// burst before the arm's loop has taken its 1 ms step. The arm takes 1, 2, 3 and 4 ms
+    /// in order (skipping to 4 ms moved its exchange ticks and changed the run: found by
+    /// `tests/one_stack.rs`); without a promise a clock that far ahead means pacing to
+    /// wall time, and the latest step is taken.
+    #[test]
+    fn a_node_that_promised_takes_every_step_when_the_clock_runs_ahead() {
+        for promise in [true, false] {
+            let (tx, mut rx) = mpsc::unbounded_channel();
+            let mut p = Participant::new("arm", &ORDER, SimClockFollower::new(), tx);
+            p.on_register(MS);
+            p.on_alive("arm", true);
+            p.on_clock(0);
+            p.progress();
+            assert_eq!(rx.try_recv().unwrap(), 0);
+            p.on_done(0, promise.then_some(5 * MS));
+            for k in 1..=4 {
+                p.on_clock(k * MS);
+            }
+            let mut steps = Vec::new();
+            loop {
+                p.progress();
+                let Ok(t) = rx.try_recv() else { break };
+                steps.push(t);
+                p.on_done(t, promise.then_some(5 * MS));
+            }
+            if promise {
+                assert_eq!(steps, [MS, 2 * MS, 3 * MS, 4 * MS]);
+            } else {
+                assert_eq!(steps, [4 * MS]);
+            }
+        }
     }
 
     #[test]
@@ -632,16 +777,16 @@ mod tests {
         p.on_ack("arm", 690 * MS);
         p.on_ack("guide", 690 * MS);
         p.progress();
-        p.on_done(690 * MS);
+        p.on_done(690 * MS, None);
         // Joining at 690 ms (nothing before it), then done with 690 ms.
-        assert_eq!(p.outbox, [690 * MS - 1, 700 * MS - 1]);
+        assert_eq!(ticks(&p.outbox), [690 * MS - 1, 700 * MS - 1]);
         p.outbox.clear();
         p.on_clock(700 * MS);
         p.progress();
         assert!(p.outbox.is_empty(), "{:?}", p.outbox);
         p.on_clock(700 * MS); // the simulator waits and says it again
         p.progress();
-        assert_eq!(p.outbox, [700 * MS - 1]);
+        assert_eq!(ticks(&p.outbox), [700 * MS - 1]);
     }
 
     /// Pacing to wall time, the simulator does not wait: tick 701 ms may come before the
@@ -656,7 +801,7 @@ mod tests {
         p.on_ack("guide", 700 * MS - 1);
         p.progress();
         assert_eq!(rx.try_recv().unwrap(), 690 * MS);
-        p.on_done(690 * MS);
+        p.on_done(690 * MS, None);
         p.outbox.clear();
         p.on_clock(700 * MS);
         p.on_ack("arm", 700 * MS);
@@ -676,8 +821,8 @@ mod tests {
             700 * MS,
             "the late step, at its own time"
         );
-        p.on_done(700 * MS);
-        assert_eq!(p.outbox, [710 * MS - 1]);
+        p.on_done(700 * MS, None);
+        assert_eq!(ticks(&p.outbox), [710 * MS - 1]);
     }
 
     /// The four nodes of the stack with the simulator pacing to wall time: a clock tick every
@@ -719,11 +864,11 @@ mod tests {
                 p.progress();
                 while let Ok(t) = rx.try_recv() {
                     steps[i] += 1;
-                    p.on_done(t);
+                    p.on_done(t, None);
                     p.progress();
                 }
                 for a in std::mem::take(&mut p.outbox) {
-                    in_flight.push((k + delay_ms, i, a));
+                    in_flight.push((k + delay_ms, i, a.tick_ns));
                 }
             }
         }

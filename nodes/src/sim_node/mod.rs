@@ -663,8 +663,10 @@ fn log_device_changes(seen: &mut DeviceWatch, hw: &SimHardware, wall: &crate::cl
 
 fn on_ack(s: &zenoh::sample::Sample, acks: &mut BTreeMap<String, u64>, counters: &mut Counters) {
     if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), counters) {
+        // How far this participant lets the simulator go: its acknowledgement, or its
+        // promise beyond it (the arm, up to its next exchange).
         let e = acks.entry(m.header.source.as_str().to_owned()).or_insert(0);
-        *e = (*e).max(m.tick_ns);
+        *e = (*e).max(m.sim_may_pass_ns());
     }
 }
 

@@ -36,13 +36,30 @@ impl Message for SimClock {
 /// A node's acknowledgement of a simulator tick (lockstep simulation,
 /// `<ns>/sim/tick_done/<node>`): every message the node publishes stamped at or before
 /// `tick_ns` has been put before this one. The simulator advances only when every
-/// participating node has acknowledged the current tick.
+/// participating node has acknowledged the current tick, or promised it
+/// (`sim_quiet_through_ns`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimTickDone {
     /// Envelope (`source` is the acknowledging node).
     pub header: Header,
     /// The `SimClock::sim_time_ns` acknowledged, ns.
     pub tick_ns: u64,
+    /// A promise beyond `tick_ns`, ns: the node will put nothing the simulator reads (its
+    /// CAN frames to the simulated devices) stamped at or before this, whatever it hears
+    /// meanwhile. At least `tick_ns`; absent (null): no promise beyond `tick_ns`. The arm
+    /// node, whose frames go out on its 200 Hz exchange ticks, promises up to its next one,
+    /// so the simulator steps the ticks between without waiting for it (docs/NODES.md,
+    /// "Lockstep simulation").
+    #[serde(default)]
+    pub sim_quiet_through_ns: Option<u64>,
+}
+
+impl SimTickDone {
+    /// How far the simulator may go without this node: `tick_ns`, or the promise beyond it.
+    pub fn sim_may_pass_ns(&self) -> u64 {
+        self.sim_quiet_through_ns
+            .map_or(self.tick_ns, |q| q.max(self.tick_ns))
+    }
 }
 
 impl Message for SimTickDone {
@@ -57,7 +74,14 @@ impl Message for SimTickDone {
     }
 
     fn validate(&self) -> Result<(), ValidationError> {
-        self.header.validate()
+        self.header.validate()?;
+        match self.sim_quiet_through_ns {
+            Some(q) if q < self.tick_ns => Err(ValidationError::Invalid {
+                field: "sim_quiet_through_ns".into(),
+                reason: format!("{q} is before tick_ns {}", self.tick_ns),
+            }),
+            _ => Ok(()),
+        }
     }
 }
 
@@ -72,10 +96,51 @@ mod tick_done_tests {
         let m = SimTickDone {
             header: Header::new(NodeName::new("guide").unwrap(), 7, 5_000_000),
             tick_ns: 5_000_000,
+            sim_quiet_through_ns: None,
         };
         let bytes = codec::encode(&m).unwrap();
         assert_eq!(codec::decode::<SimTickDone>(&bytes).unwrap(), m);
         assert!(codec::decode::<SimTickDone>(&bytes[..bytes.len() - 1]).is_err());
+        assert_eq!(m.sim_may_pass_ns(), 5_000_000);
+        let promised = SimTickDone {
+            sim_quiet_through_ns: Some(9_999_999),
+            ..m.clone()
+        };
+        let bytes = codec::encode(&promised).unwrap();
+        assert_eq!(codec::decode::<SimTickDone>(&bytes).unwrap(), promised);
+        assert_eq!(promised.sim_may_pass_ns(), 9_999_999);
+    }
+
+    /// A promise that ends before the acknowledged tick means nothing: refused.
+    #[test]
+    fn a_promise_before_the_tick_is_refused() {
+        let m = SimTickDone {
+            header: Header::new(NodeName::new("arm").unwrap(), 1, 5_000_000),
+            tick_ns: 5_000_000,
+            sim_quiet_through_ns: Some(4_999_999),
+        };
+        assert!(matches!(
+            m.validate(),
+            Err(ValidationError::Invalid { field, .. }) if field == "sim_quiet_through_ns"
+        ));
+    }
+
+    /// A sender that predates the promise (no field at all) still decodes: no promise.
+    #[test]
+    fn an_acknowledgement_without_the_promise_decodes() {
+        #[derive(serde::Serialize)]
+        struct Old {
+            header: Header,
+            tick_ns: u64,
+        }
+        let old = Old {
+            header: Header::new(NodeName::new("base").unwrap(), 2, 7),
+            tick_ns: 7,
+        };
+        let bytes = cbor4ii::serde::to_vec(Vec::new(), &old).unwrap();
+        let m = codec::decode::<SimTickDone>(&bytes).unwrap();
+        assert_eq!(m.sim_quiet_through_ns, None);
+        assert_eq!(m.sim_may_pass_ns(), 7);
     }
 }
 

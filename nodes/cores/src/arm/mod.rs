@@ -10,7 +10,10 @@
 //! of feedback (every joint of the arm heard since the last one): at the exchange rate, with
 //! the least latency, and never twice from the same measurements. Host heartbeat and the
 //! joints' [`JointGains`] (all zero: the host closes the impedance loop, the modules are
-//! torque actuators) go out at 10 Hz, as the schedule counts them.
+//! torque actuators) go out at 10 Hz, as the schedule counts them. Every other frame (the
+//! e-stop's stop and start, the automatic resets below) goes out on an exchange tick too, so
+//! each tick can say when the next frame may go out at the earliest
+//! ([`ArmTick::quiet_until_ns`]), whatever comes in meanwhile.
 //!
 //! # When an arm is not controlled
 //!
@@ -134,6 +137,11 @@ pub struct ArmTick {
     pub joint_states: Vec<JointState>,
     /// This tick was a CAN exchange.
     pub exchanged: bool,
+    /// No later tick before this time sends a frame, whatever the core hears meanwhile
+    /// (frames, e-stops, parameters), as long as ticks are at least `period_ns` apart: the
+    /// next exchange tick, or the next heartbeat if that comes first. Lockstep simulation
+    /// steps the bus up to it without waiting for the node (docs/NODES.md).
+    pub quiet_until_ns: u64,
 }
 
 /// Feedback → torque logic of the arm node (both arms, one CAN host id).
@@ -350,13 +358,29 @@ impl ArmCore {
                 }
             }
         }
-        self.node_commands(now_ns, &mut out.frames);
+        if exchanged {
+            // On the exchange ticks only, like the commands: what the host sends is a fixed
+            // schedule (the e-stop's stop frames go out with the disabled commands they
+            // accompany, at most `exchange_every - 1` ticks later).
+            self.node_commands(now_ns, &mut out.frames);
+        }
         if now_ns >= self.next_slow_ns {
             self.next_slow_ns = now_ns + (1e9 / HEARTBEAT_RATE_HZ) as u64;
             self.slow_frames(&mut out.frames);
         }
+        out.quiet_until_ns = self.next_exchange_ns(now_ns).min(self.next_slow_ns);
         self.counters
             .add(names::CAN_TX_FRAMES, out.frames.len() as u64);
+    }
+
+    /// When the next exchange tick comes if ticks keep coming every period, after the tick
+    /// at `now_ns` (`self.ticks` of them taken). Ticks further apart only make it later.
+    fn next_exchange_ns(&self, now_ns: u64) -> u64 {
+        let every = u64::from(self.config.exchange_every);
+        // Tick `i` exchanges when `i % every == 0`; this one was `self.ticks - 1`.
+        let next = self.ticks.div_ceil(every) * every;
+        let ahead = (next + 1).saturating_sub(self.ticks);
+        now_ns.saturating_add(ahead.saturating_mul(self.config.period_ns))
     }
 
     /// Decides the arm's verdict and computes its torques.

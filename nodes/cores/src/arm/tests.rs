@@ -50,6 +50,31 @@ fn commands(t: &ArmTick) -> Vec<(u8, JointCommand)> {
         .collect()
 }
 
+fn estop(action: EStopAction) -> EStop {
+    EStop {
+        header: Header::new(NodeName::new("op").unwrap(), 0, 0),
+        action,
+        reason: String::new(),
+    }
+}
+
+/// Ticks every millisecond from `from` up to the next exchange tick; no tick before it may
+/// send a node command. That tick and its time.
+fn next_exchange(c: &mut ArmCore, from: u64) -> (ArmTick, u64) {
+    let mut now = from;
+    loop {
+        let t = c.tick(now);
+        if t.exchanged {
+            return (t, now);
+        }
+        assert!(
+            node_commands(&t).is_empty(),
+            "a node command off the exchange"
+        );
+        now += MS;
+    }
+}
+
 fn node_commands(t: &ArmTick) -> Vec<NodeCommand> {
     t.frames
         .iter()
@@ -182,18 +207,20 @@ fn silent_or_faulted_devices_and_the_estop() {
     assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::DeviceSilent));
     assert_eq!(c.counters().get(names::CAN_DEVICE_SILENT), 8);
 
-    // A module faulted by host silence is reset and started, once per second.
+    // A module faulted by host silence is reset and started, once per second, on the next
+    // exchange tick.
     let now = 400 * MS;
     heartbeat(&mut c, NodeState::Fault, FaultCode::CommandTimeout, 1, now);
     feed(&mut c, HOME, false, now);
-    let t = c.tick(now);
+    let (t, at) = next_exchange(&mut c, now);
+    assert!(at < now + 5 * MS);
     assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::DeviceFault));
     let nc = node_commands(&t);
     assert_eq!(nc.len(), 16);
     assert_eq!(nc[0].action, NodeAction::ResetFault);
     assert_eq!(nc[1].action, NodeAction::Start);
-    feed(&mut c, HOME, false, now + MS);
-    assert!(node_commands(&c.tick(now + MS)).is_empty());
+    feed(&mut c, HOME, false, at + MS);
+    assert!(node_commands(&next_exchange(&mut c, at + MS).0).is_empty());
     // Another fault is only reported.
     let mut c2 = core();
     heartbeat(&mut c2, NodeState::Fault, FaultCode::OverCurrent, 0, 0);
@@ -204,11 +231,6 @@ fn silent_or_faulted_devices_and_the_estop() {
     // E-stop: safe state, stop frames, no joint state; reset starts the modules again.
     let mut c = core();
     feed(&mut c, HOME, true, 0);
-    let estop = |action| EStop {
-        header: Header::new(NodeName::new("op").unwrap(), 0, 0),
-        action,
-        reason: String::new(),
-    };
     c.on_estop(&estop(EStopAction::Engage));
     let t = c.tick(0);
     assert!(t.joint_states.is_empty());
@@ -221,7 +243,7 @@ fn silent_or_faulted_devices_and_the_estop() {
     assert!(node_commands(&t).len() >= 8);
     c.on_estop(&estop(EStopAction::Reset));
     feed(&mut c, HOME, true, MS);
-    let t = c.tick(MS);
+    let (t, _) = next_exchange(&mut c, MS);
     assert_eq!(node_commands(&t).len(), 8);
     assert!(
         node_commands(&t)
@@ -269,4 +291,52 @@ fn an_arm_whose_clock_steps_back_does_not_follow_undatable_feedback() {
     feed(&mut c, HOME, true, now);
     c.tick(now);
     assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 64, ..Default::default() })]
+
+    /// `quiet_until_ns` is a promise: whatever the core hears after a tick (feedback in
+    /// either state, faults that call for a reset, heartbeats, e-stops and their resets, bus
+    /// errors), no tick before it sends a frame; with ticks further apart than the period
+    /// too. Checked against the frames the core then sends, not against its formula. With
+    /// ticks every period it covers every tick but the exchanges and the heartbeats' (the
+    /// lockstep simulation's saving is real).
+    #[test]
+    fn no_frame_goes_out_before_the_promised_time(
+        script in proptest::collection::vec((0u8..8, proptest::prelude::any::<bool>()), 400),
+        irregular in proptest::prelude::any::<bool>(),
+    ) {
+        let mut c = core();
+        let mut promised = 0u64;
+        let mut now = 0u64;
+        let mut quiet = 0u32;
+        let mut sent = 0u32;
+        for (i, (event, flag)) in script.iter().enumerate() {
+            match event {
+                0 => feed(&mut c, HOME, *flag, now),
+                1 => heartbeat(&mut c, NodeState::Fault, FaultCode::CommandTimeout, i as u8, now),
+                2 => heartbeat(&mut c, NodeState::Operational, FaultCode::None, i as u8, now),
+                3 => c.on_estop(&estop(if *flag { EStopAction::Engage } else { EStopAction::Reset })),
+                4 => c.on_can_error(*flag),
+                _ => {}
+            }
+            let t = c.tick(now);
+            if now < promised {
+                proptest::prop_assert!(t.frames.is_empty(), "frames at {now} ns, promised quiet until {promised} ns");
+                quiet += 1;
+            }
+            if !t.frames.is_empty() {
+                sent += 1;
+            }
+            proptest::prop_assert!(t.quiet_until_ns > now);
+            promised = promised.max(t.quiet_until_ns);
+            now += MS * if irregular { 1 + u64::from(*event % 3) } else { 1 };
+        }
+        proptest::prop_assert!(sent >= 20);
+        if !irregular {
+            // 400 ticks: 80 exchanges (the heartbeats fall on exchange ticks here).
+            proptest::prop_assert_eq!(quiet, 320);
+        }
+    }
 }
