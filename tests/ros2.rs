@@ -44,6 +44,35 @@ fn header(node: &str, seq: u64) -> Header {
     Header::new(NodeName::new(node).unwrap(), seq, now_ns())
 }
 
+/// The joint state both bridge tests send and decode (one arm, every field distinct).
+fn sample_joint_state(side: ArmSide) -> JointState {
+    JointState {
+        header: header("arm", 1),
+        side,
+        position_rad: joint_values(&[0.1, -0.2, 0.3, 1.2]).unwrap(),
+        velocity_radps: joint_values(&[0.0, 0.0, 0.0, 0.5]).unwrap(),
+        torque_nm: joint_values(&[1.0, 2.0, 0.5, -0.25]).unwrap(),
+    }
+}
+
+/// The left-gripper wrench both bridge tests send and decode.
+fn sample_wrench() -> ArmWrench {
+    ArmWrench {
+        header: header("guide", 1),
+        side: ArmSide::Left,
+        force_base_n: [12.0, 3.0, 0.0],
+        // (r_BH × f_H)_z for the hand below: 0.6·3 − 0.4·12.
+        torque_base_z_nm: -3.0,
+        f_a_base_n: [12.0, 3.0, 0.0],
+        f_s_base_n: [0.0; 3],
+        hand_in_base_m: [0.6, 0.4, 0.9],
+        shoulder_tilt_rad: 0.0,
+        pan_torque_nm: 0.0,
+        mode: EstimatorMode::Exact,
+        valid: true,
+    }
+}
+
 async fn wait_for(mut cond: impl FnMut() -> bool) -> bool {
     let t0 = Instant::now();
     while !cond() {
@@ -212,27 +241,8 @@ async fn a_ros2_system_sees_the_robot_as_rmw_zenoh_nodes_publish_and_drives_it_a
         odometry: None,
         wheel_fault: None,
     };
-    let js = JointState {
-        header: header("arm", 1),
-        side: ArmSide::Left,
-        position_rad: joint_values(&[0.1, -0.2, 0.3, 1.2]).unwrap(),
-        velocity_radps: joint_values(&[0.0, 0.0, 0.0, 0.5]).unwrap(),
-        torque_nm: joint_values(&[1.0, 2.0, 0.5, -0.25]).unwrap(),
-    };
-    let w = ArmWrench {
-        header: header("guide", 1),
-        side: ArmSide::Left,
-        force_base_n: [12.0, 3.0, 0.0],
-        // (r_BH × f_H)_z for the hand below: 0.6·3 − 0.4·12.
-        torque_base_z_nm: -3.0,
-        f_a_base_n: [12.0, 3.0, 0.0],
-        f_s_base_n: [0.0; 3],
-        hand_in_base_m: [0.6, 0.4, 0.9],
-        shoulder_tilt_rad: 0.0,
-        pan_torque_nm: 0.0,
-        mode: EstimatorMode::Exact,
-        valid: true,
-    };
+    let js = sample_joint_state(ArmSide::Left);
+    let w = sample_wrench();
     let sent = wait_for(|| {
         // Repeat until the bridge's subscribers are up (a put before that is lost).
         let n = odom.lock().unwrap().len() as u64;
@@ -764,13 +774,7 @@ fn rerun_s_ros2_decoder_reads_our_schemas_and_payloads() {
     let ts = decode(&convert::twist_stamped(&state, &frames));
     assert_eq!(f64_of(field(&ts, "twist.linear.x")), 0.3);
 
-    let js = JointState {
-        header: header("arm", 1),
-        side: ArmSide::Right,
-        position_rad: joint_values(&[0.1, -0.2, 0.3, 1.2]).unwrap(),
-        velocity_radps: joint_values(&[0.0, 0.0, 0.0, 0.5]).unwrap(),
-        torque_nm: joint_values(&[1.0, 2.0, 0.5, -0.25]).unwrap(),
-    };
+    let js = sample_joint_state(ArmSide::Right);
     let names: Vec<String> = ["a", "b", "c", "d"].map(String::from).to_vec();
     let j = decode(&convert::joint_state(&js, &names).unwrap());
     match (field(&j, "name"), field(&j, "position")) {
@@ -783,19 +787,7 @@ fn rerun_s_ros2_decoder_reads_our_schemas_and_payloads() {
         }
         other => panic!("joint state: {other:?}"),
     }
-    let w = ArmWrench {
-        header: header("guide", 1),
-        side: ArmSide::Left,
-        force_base_n: [12.0, 3.0, 0.0],
-        torque_base_z_nm: -3.0,
-        f_a_base_n: [12.0, 3.0, 0.0],
-        f_s_base_n: [0.0; 3],
-        hand_in_base_m: [0.6, 0.4, 0.9],
-        shoulder_tilt_rad: 0.0,
-        pan_torque_nm: 0.0,
-        mode: EstimatorMode::Exact,
-        valid: true,
-    };
+    let w = sample_wrench();
     let wr = decode(&convert::wrench(&w, &frames));
     assert_eq!(f64_of(field(&wr, "wrench.force.x")), 12.0);
     assert!((f64_of(field(&wr, "wrench.torque.z")) + 3.0).abs() < 1e-12);
