@@ -20,9 +20,11 @@
 //! to run the named processes under `chrt -f 50`, real-time scheduled; needs root or
 //! `CAP_SYS_NICE`).
 
+#[path = "support.rs"]
+mod support;
+
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -32,8 +34,7 @@ use handguide::gauges::LoopMeter;
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
 use handguide_protocol::codec;
 use handguide_protocol::msg::Diagnostics;
-
-type Error = Box<dyn std::error::Error + Send + Sync>;
+use support::{Error, edited_config as config};
 
 /// What one node's diagnostics said over the run.
 #[derive(Debug, Default, Clone)]
@@ -111,10 +112,6 @@ impl Drop for Killed {
     }
 }
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn main() -> Result<(), Error> {
     let seconds: u64 = std::env::var("HG_SUSTAIN_S")
         .ok()
@@ -133,25 +130,6 @@ fn main() -> Result<(), Error> {
         rt.block_on(run(layout, seconds))?;
     }
     Ok(())
-}
-
-/// Writes `deploy/<from>` to `dir/<name>` with `edits` applied (each must apply).
-fn config(
-    dir: &std::path::Path,
-    from: &str,
-    name: &str,
-    edits: &[(&str, &str)],
-) -> Result<PathBuf, Error> {
-    let mut text = std::fs::read_to_string(root().join(from))?;
-    for (a, b) in edits {
-        if !text.contains(a) {
-            return Err(format!("{from} has no `{a}`: update this bench").into());
-        }
-        text = text.replace(a, b);
-    }
-    let path = dir.join(name);
-    std::fs::write(&path, text)?;
-    Ok(path)
 }
 
 async fn run(layout: &str, seconds: u64) -> Result<(), Error> {
@@ -186,14 +164,7 @@ async fn run(layout: &str, seconds: u64) -> Result<(), Error> {
         } else {
             Command::new(bin)
         };
-        let child = cmd
-            .args(&args)
-            .current_dir(root())
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(dir.join(log))?)
-            .spawn()?;
+        let child = support::spawn_node(&mut cmd, &args, &dir.join(log))?;
         Ok(Killed(child))
     };
     let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
@@ -257,20 +228,12 @@ async fn run(layout: &str, seconds: u64) -> Result<(), Error> {
             }
             procs.push((name, spawn(args, &format!("{name}.log"))?));
         }
-        let mut args = vec![
-            "node".into(),
-            "sim".into(),
-            "--config".into(),
-            sim.display().to_string(),
-            "--realtime".into(),
-            "--scenario".into(),
-            scenario.display().to_string(),
-            "--listen".into(),
+        let args = support::node_sim_realtime_args(
+            &sim,
+            &scenario,
             ep(ports[0]),
-        ];
-        for p in &ports[1..] {
-            args.extend(["--connect".into(), ep(*p)]);
-        }
+            ports[1..].iter().map(|p| ep(*p)),
+        );
         procs.push(("sim", spawn(args, "sim.log")?));
     }
     let session = loop {

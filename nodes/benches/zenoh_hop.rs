@@ -16,6 +16,12 @@
 //! cycles at 1 kHz and at 100 Hz (`HG_HOP_CYCLES` for fewer; `HG_HOP_ONLY=raw,guide` and
 //! `HG_HOP_RATES=100` for some rows only).
 //!
+//! Then, per link, `pipeline` (module `hop_pipeline.rs`): a feedback frame on the simulated
+//! bus to the wheel command frame through the arm, guide and base nodes as separate
+//! processes, 10,000 cycles of the 100 Hz chain (and twice as many exchanges of the arm's
+//! 1 kHz loop in the same run), with each figure's ratio to the raw hop of the same link and
+//! run.
+//!
 //! Links (`HG_HOP_LINKS`, default `loopback`): `loopback` (both processes on 127.0.0.1),
 //! `netns` (the pong in the `base` host of the network-namespace topology,
 //! deploy/netns/topology.sh, the driver in its `torso` host: TCP across veth pairs and a
@@ -25,7 +31,14 @@
 //! every row is measured in the same run.
 //!
 //! `cargo bench -p handguide --no-default-features --bench zenoh_hop`
+//! `HG_HOP_ONLY=raw,pipeline cargo bench -p handguide --no-default-features --bench zenoh_hop`
+//! (`HG_HOP_BIN=path/to/handguide` runs the pipeline on another build of the nodes)
 //! `HG_HOP_LINKS=loopback,netns,netns-tls cargo bench -p handguide --no-default-features --bench zenoh_hop`
+
+#[path = "hop_pipeline.rs"]
+mod pipeline;
+#[path = "support.rs"]
+mod support;
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -166,7 +179,7 @@ fn topology(args: &[&str]) -> Result<(), Error> {
         .arg(script)
         .args(args)
         .env("HG_NETNS_PREFIX", NS_PREFIX)
-        .env("HG_NETNS_HOSTS", "base:1 torso:2")
+        .env("HG_NETNS_HOSTS", pipeline::HOSTS)
         .status()?;
     if status.success() {
         Ok(())
@@ -203,7 +216,7 @@ fn in_torso_namespace() -> Result<(), Error> {
     result.and(down)
 }
 
-type Error = Box<dyn std::error::Error + Send + Sync>;
+use support::Error;
 
 fn wall_ns() -> u64 {
     SystemTime::now()
@@ -350,6 +363,12 @@ async fn drive(links: &[Link]) -> Result<(), Error> {
             }
         }
     }
+    let mut pipes = Vec::new();
+    if only.is_empty() || only.split(',').any(|v| v.trim() == "pipeline") {
+        for &link in links {
+            pipes.extend(pipeline::run(link, cycles).await?);
+        }
+    }
     println!("\nround trip (two hops), µs, {cycles} cycles each; per hop = half");
     println!("| link | pong | rate | p50 | p99 | p99.9 | max | lost |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -365,6 +384,35 @@ async fn drive(links: &[Link]) -> Result<(), Error> {
             r.max,
             r.lost
         );
+    }
+    if !pipes.is_empty() {
+        println!(
+            "\npipeline through the nodes, µs (bound: 1.5 × hops × the raw one-hop p99 of the link, at 1 kHz)"
+        );
+        println!(
+            "| link | path | hops | rate | cycles | p50 | p99 | p99.9 | max | lost | p99 / (hops × raw hop p99) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|---|");
+        for p in &pipes {
+            let raw = rows
+                .iter()
+                .find(|r| r.link == p.link && r.variant == "raw" && r.rate_hz == 1000);
+            let ratio = raw.map_or(f64::NAN, |r| p.p99 / (f64::from(p.hops) * r.p99 / 2.0));
+            println!(
+                "| {} | {} | {} | {} Hz | {} | {:.0} | {:.0} | {:.0} | {:.0} | {} | {:.2} |",
+                p.link.name(),
+                p.path,
+                p.hops,
+                p.rate_hz,
+                p.cycles,
+                p.p50,
+                p.p99,
+                p.p999,
+                p.max,
+                p.lost,
+                ratio
+            );
+        }
     }
     for &link in links {
         for rate_hz in [1000u32, 100] {
