@@ -55,6 +55,15 @@ use crate::io::{Counters, Publisher, decode_counted};
 /// commands): the in-process runner's order.
 pub const DEFAULT_ORDER: [&str; 4] = handguide_sim::runner::LOCKSTEP_ORDER;
 
+/// How far past what its successors have covered a node may step when the simulator
+/// paces to wall time (in lockstep a node never gets that far ahead). With the successor
+/// periods of the deployed stack (10 ms: guide and base; 20 ms: teleop) this keeps every
+/// message at most 20 ms ahead of its receiver's clock, the deployed `max_future_ms`
+/// (docs/NODES.md, "Running the simulation"). When acknowledgements take longer than the
+/// lead allows (about 3 ms each here), the nodes fall behind the clock rather than refuse
+/// each other's messages.
+pub const REALTIME_LEAD_NS: u64 = 10_000_000;
+
 enum Ctl {
     Register(u64),
     /// The step at `.0` is over; `.1`: the loop's promise (nothing the simulator reads
@@ -238,6 +247,17 @@ impl Participant {
             .try_fold(u64::MAX, |m, p| self.acks.get(p).map(|a| m.min(*a)))
     }
 
+    /// The latest instant every live successor that has acknowledged anything has
+    /// acknowledged (`None` with none: [`Participant::ready`] decides then).
+    fn successors_covered(&self) -> Option<u64> {
+        let mine = self.position(&self.me)?;
+        self.order[mine + 1..]
+            .iter()
+            .filter(|n| self.alive.contains(*n))
+            .filter_map(|n| self.acks.get(n).copied())
+            .min()
+    }
+
     fn ready(&self, t: u64) -> bool {
         let mine = self.position(&self.me);
         self.order.iter().enumerate().all(|(i, p)| {
@@ -303,6 +323,17 @@ impl Participant {
                 if t <= lets_pass.saturating_add(1) {
                     s = s.min((a / p + 1).saturating_mul(p));
                 }
+            }
+            // Nor further than [`REALTIME_LEAD_NS`] past what every live successor has
+            // covered: a successor that acknowledged `x` has taken its step before
+            // `x + 1`, one of its periods before at most, so what this node publishes at
+            // `s` is then at most a successor period plus the lead ahead of that
+            // successor's clock (the freshness bound, docs/NODES.md). In lockstep `s` is
+            // always the step after this node's acknowledgement and this changes nothing;
+            // pacing to wall time, a node whose successor lags used to step at the
+            // clock's latest time, as far ahead of the successor as the clock had run.
+            if let Some(x) = self.successors_covered() {
+                s = s.min(x.saturating_add(1).saturating_add(REALTIME_LEAD_NS) / p * p);
             }
             if self.acked.is_some_and(|a| a >= s) || !self.ready(s) {
                 return;
@@ -846,6 +877,7 @@ mod tests {
             })
             .collect();
         let mut steps = [0; 4];
+        let mut last: [Option<u64>; 4] = [None; 4];
         let mut in_flight: Vec<(u64, usize, u64)> = Vec::new();
         let end_ms = 2000;
         for k in 0..end_ms {
@@ -864,6 +896,24 @@ mod tests {
                 p.progress();
                 while let Ok(t) = rx.try_recv() {
                     steps[i] += 1;
+                    // The freshness bound (docs/NODES.md, "Running the simulation"): a
+                    // step is at most one period of every later node ahead of that node's
+                    // clock (its latest step), so what it publishes is never refused as
+                    // future-stamped (the guide's and base's `max_future_ms` is 20 ms).
+                    for j in i + 1..order.len() {
+                        if let Some(l) = last[j] {
+                            assert!(
+                                t <= l + periods[j] + REALTIME_LEAD_NS
+                                    && (j == 1 || t <= l + 20 * MS),
+                                "{} stepped at {} ms, {} ms ahead of {}'s clock (ack delay {delay_ms} ms)",
+                                order[i],
+                                t / MS,
+                                (t - l) / MS,
+                                order[j]
+                            );
+                        }
+                    }
+                    last[i] = Some(t);
                     p.on_done(t, None);
                     p.progress();
                 }
@@ -878,27 +928,32 @@ mod tests {
         (steps, lag)
     }
 
-    /// Realtime pacing with slow links (3 ms per acknowledgement): every 10 and 20 ms node
-    /// keeps (almost) every step, and nobody is left behind. The earlier rule skipped the
-    /// steps the clock overtook, and a late step at the clock's latest time deadlocked
-    /// (the base waited for the guide to reach it, the arm for the base's previous step).
+    /// Realtime pacing with slow links (up to 3 ms per acknowledgement): every 10 and 20 ms
+    /// node keeps (almost) every step, and nobody is left behind; with 5 ms the
+    /// acknowledgements cannot cross the chain within the freshness window, and the nodes
+    /// fall behind the clock, still stepping, rather than run ahead of their successors.
+    /// At every delay no step is further ahead of a later node's clock than that node's
+    /// period plus [`REALTIME_LEAD_NS`], 20 ms for the guide and base (checked in
+    /// [`realtime`] at every step). The earlier rules skipped the steps the clock
+    /// overtook; took a late step at the clock's latest time, which deadlocked (the base
+    /// waited for the guide to reach it, the arm for the base's previous step); and let a
+    /// node step at the clock's latest time once its successors had covered its previous
+    /// step, which put the arm 35 ms and the guide 30 ms ahead of the base at 5 ms (the
+    /// guide's `rx.future` refusals of a loaded realtime run).
     #[test]
     fn realtime_pacing_keeps_the_slower_nodes_steps_and_never_deadlocks() {
         for delay_ms in [0, 1, 3, 5] {
             let (steps, lag) = realtime(delay_ms);
             println!("ack delay {delay_ms} ms: steps {steps:?}, lag {lag:?} ns");
-            assert!(steps[1] >= 70, "teleop {steps:?} at {delay_ms} ms");
-            assert!(
-                steps[2] >= 120 && steps[3] >= 120,
-                "{steps:?} at {delay_ms} ms"
-            );
+            assert!(steps.iter().all(|n| *n >= 60), "{steps:?} at {delay_ms} ms");
             if delay_ms <= 3 {
+                assert!(steps[1] >= 95, "teleop {steps:?} at {delay_ms} ms");
                 assert!(
                     steps[2] >= 195 && steps[3] >= 195,
                     "{steps:?} at {delay_ms} ms"
                 );
+                assert!(lag.iter().all(|l| *l < 60 * MS), "left behind: {lag:?}");
             }
-            assert!(lag.iter().all(|l| *l < 60 * MS), "left behind: {lag:?}");
         }
     }
 }
