@@ -673,20 +673,15 @@ fn the_doorway_loads_the_bus_as_the_schedule_of_the_deployed_rates_says() {
     assert!(analytic <= MAX_LOAD_FRACTION);
 }
 
-/// A guide holding only the left gripper turns the robot left round the L corridor's corner:
-/// they pull that gripper back and inward, which rolls the upper arm onto its −0.8 rad stop
-/// for seconds. The estimator reads the force past the stop (docs/ESTIMATOR.md, "Reading
-/// past a stiff joint on its stop"); when it refused such a pose the wrench was zero while
-/// the person pulled at their force limit, and the robot stood at the corner until the
-/// time ran out (120 s; 10,916 estimates refused, about every guide step from the corner on).
-#[test]
-fn a_one_handed_guide_who_rolls_the_held_arm_onto_its_stop_still_walks_the_robot_round_the_corner()
-{
-    let text = r#"
-name = "l-corridor-left-hand"
-description = "L corridor, left gripper only"
+/// The default guide walking `world`'s guide path to its goal holding only the `hold`
+/// gripper (120 s at most).
+fn corner_walk(world: &str, hold: &str) -> String {
+    format!(
+        r#"
+name = "corner-{hold}-hand"
+description = "{world}, {hold} gripper only"
 seed = 1
-world = "l-corridor"
+world = "{world}"
 robot = "irl1"
 start_pose = "start"
 duration_s = 120.0
@@ -697,10 +692,23 @@ in_region = "goal"
 
 [operator]
 kind = "guide"
-hold = "left"
+hold = "{hold}"
 path = "guide"
-"#;
-    let scenario = Scenario::from_toml_str(text, None).unwrap();
+"#
+    )
+}
+
+/// A guide holding only the left gripper turns the robot left round the L corridor's corner:
+/// they pull that gripper back and inward, which rolls the upper arm onto its −0.8 rad stop
+/// for seconds. The estimator reads the force past the stop (docs/ESTIMATOR.md, "Reading
+/// past a stiff joint on its stop"); when it refused such a pose the wrench was zero while
+/// the person pulled at their force limit, and the robot stood at the corner until the
+/// time ran out (120 s; 10,916 estimates refused, about every guide step from the corner on).
+#[test]
+fn a_one_handed_guide_who_rolls_the_held_arm_onto_its_stop_still_walks_the_robot_round_the_corner()
+{
+    let text = corner_walk("l-corridor", "left");
+    let scenario = Scenario::from_toml_str(&text, None).unwrap();
     let mut runner = Runner::new(&scenario).unwrap();
     let (mut on_stop_s, dt_s) = (0.0, runner.dt_s());
     let s = runner.run_with(&mut |snap| {
@@ -713,4 +721,85 @@ path = "guide"
     assert!(s.duration_s < 40.0, "{}", s.to_text());
     // The estimate was refused for a few steps at most (the roll's passage onto the stop).
     assert!(s.estimator_invalid_count < 200, "{}", s.to_text());
+    // Without touching the corner: the backward pull on the inside gripper keeps its moment
+    // and turns the robot towards it (docs/DESIGN.md §4.7). When one-handed guiding took
+    // that share out as it does a forward pull's, the robot backed off the corner barely
+    // turning and then swung forward into it (1 contact, 1.2 s, clearance 0).
+    assert_eq!(s.collisions, 0, "{}", s.to_text());
+    assert!(s.min_clearance_with_arms_m > 0.02, "{}", s.to_text());
+}
+
+/// The L corridor mirrored into a right turn, the guide holding only the right gripper: the
+/// same inside turn on the other side (a world that is not shipped, as a new user would
+/// write it). Before the backward pull kept its moment, 8 sampled right-handed
+/// participants touched its inner corner 7 times in 8 trials (and 15 left-handed ones the
+/// shipped corner 16 times in 15).
+#[test]
+fn a_one_handed_guide_turns_the_robot_towards_the_held_side_round_a_mirrored_corner() {
+    let dir = std::env::temp_dir().join(format!("handguide-l-right-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("l-right.toml"),
+        r#"
+name = "l-right"
+description = "1.2 m corridor, 90 degree right turn (the L corridor mirrored)."
+
+[[walls]]
+name = "north"
+from_m = [-0.5, 0.0]
+to_m = [4.8, 0.0]
+
+[[walls]]
+name = "east"
+from_m = [4.8, 0.0]
+to_m = [4.8, -5.0]
+
+[[walls]]
+name = "inner_south"
+from_m = [-0.5, -1.2]
+to_m = [3.6, -1.2]
+
+[[walls]]
+name = "inner_west"
+from_m = [3.6, -1.2]
+to_m = [3.6, -5.0]
+
+[[walls]]
+name = "west_cap"
+from_m = [-0.5, 0.0]
+to_m = [-0.5, -1.2]
+
+[[walls]]
+name = "south_cap"
+from_m = [3.6, -5.0]
+to_m = [4.8, -5.0]
+
+[poses.start]
+x_m = 0.3
+y_m = -0.6
+yaw_rad = 0.0
+
+[regions.goal]
+kind = "box"
+min_m = [3.7, -4.6]
+max_m = [4.7, -3.6]
+
+[paths.guide]
+waypoints_m = [[0.3, -0.6], [4.2, -0.6], [4.2, -4.3]]
+"#,
+    )
+    .unwrap();
+    let text = corner_walk("l-right.toml", "right");
+    let scenario = Scenario::from_toml_str(&text, Some(&dir)).unwrap();
+    let s = Runner::new(&scenario).unwrap().run();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(s.completed, "{}", s.to_text());
+    assert!(s.duration_s < 40.0, "{}", s.to_text());
+    assert_eq!(s.collisions, 0, "{}", s.to_text());
+    // Round the corner: facing down the second leg.
+    assert!(
+        (s.final_pose.yaw_rad + std::f64::consts::FRAC_PI_2).abs() < 0.4,
+        "{}",
+        s.to_text()
+    );
 }

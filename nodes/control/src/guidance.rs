@@ -517,11 +517,12 @@ pub struct GuidanceConfig {
     pub spin_gain_radps_per_n: f64,
     /// One-handed guiding (0 disables): while the weaker guiding arm's planar force is below
     /// this fraction of the stronger's, the stronger arm's torque loses the share its forward
-    /// pull has through the hand's lateral offset (`+y_H f_x`), fully with the other hand at
-    /// 0 N and not at all from the fraction up, linearly between. A pull on one gripper then
-    /// turns the robot by its lateral component as a leash at the hand would, instead of
-    /// yawing it away from the held side. A ratio, not a force: two hands letting go together
-    /// stay two hands.
+    /// pull has through the hand's lateral offset (`+y_H f_x` for `f_x > 0`), fully with the
+    /// other hand at 0 N and not at all from the fraction up, linearly between. A forward
+    /// pull on one gripper then turns the robot by its lateral component as a leash at the
+    /// hand would, instead of yawing it away from the held side; a backward one keeps the
+    /// full moment, which turns it towards the held side. A ratio, not a force: two hands
+    /// letting go together stay two hands.
     pub one_hand_ratio: f64,
     /// An arm whose force magnitude exceeds this is rejected as faulty.
     pub max_plausible_force_n: f64,
@@ -808,9 +809,9 @@ impl Guidance {
 pub const MAX_HAND_OFFSET_M: f64 = 2.0;
 
 /// One-handed guiding ([`GuidanceConfig::one_hand_ratio`]): the arm pulling harder and the
-/// torque to add to its wrench, `(1 − α) y_H f_x` with `α = |f_weak| / (ratio |f_strong|)`
-/// clamped to `[0, 1]` (an arm not guiding counts as 0 N). `None` when disabled or nobody
-/// pulls.
+/// torque to add to its wrench, `(1 − α) y_H max(f_x, 0)` with `α = |f_weak| / (ratio
+/// |f_strong|)` clamped to `[0, 1]` (an arm not guiding counts as 0 N). `None` when
+/// disabled or nobody pulls.
 fn one_hand_correction(
     arms: &[ArmGuidanceInput; 2],
     status: &[ArmStatus; 2],
@@ -837,7 +838,10 @@ fn one_hand_correction(
         return None;
     }
     let alpha = (weak_n / (one_hand_ratio * strong_n)).clamp(0.0, 1.0);
-    let tau_nm = (1.0 - alpha) * arm.hand_y_m * arm.wrench.fx_n;
+    // Only a forward pull loses its share: pulled back, the hand keeps the cart's moment,
+    // which turns the robot towards the held side (how a person turns it towards the hand
+    // they hold, the inside of the turn; docs/DESIGN.md §4.7).
+    let tau_nm = (1.0 - alpha) * arm.hand_y_m * arm.wrench.fx_n.max(0.0);
     tau_nm.is_finite().then_some((strong, tau_nm))
 }
 
@@ -1050,6 +1054,21 @@ mod tests {
         // The right hand alone, mirrored; the other arm rejected counts as not pulling.
         let out = g.step(&[ArmGuidanceInput::INVALID, right_hand(10.0, -2.0)], 0.01);
         assert!(close(out.twist.yaw_radps, -kt * 0.4 * 2.0), "{out:?}");
+        // Pulled back and inward, as a person turning the robot towards the held side does
+        // (the inside of a turn): the full moment, which turns it that way, 0.4 m × 6 N +
+        // 0.22 m × 8 N to the left (the leash's lateral part alone would be 0.4 m × 6 N). A
+        // forward pull's share is what yaws the robot away from the held side; a backward
+        // pull's turns it towards it, as the person means.
+        let out = g.step(&[left_hand(-8.0, 6.0), ArmGuidanceInput::INVALID], 0.01);
+        assert!(
+            close(out.twist.yaw_radps, kt * (0.4 * 6.0 + 0.22 * 8.0)),
+            "{out:?}"
+        );
+        let out = g.step(&[ArmGuidanceInput::INVALID, right_hand(-8.0, -6.0)], 0.01);
+        assert!(
+            close(out.twist.yaw_radps, -kt * (0.4 * 6.0 + 0.22 * 8.0)),
+            "{out:?}"
+        );
         // The other hand joining in at 1.5 N (half of 30 % of 10 N): half the correction.
         let out = g.step(&[left_hand(10.0, 0.0), right_hand(1.5, 0.0)], 0.01);
         let full = -0.22 * 10.0 + 0.22 * 1.5;
