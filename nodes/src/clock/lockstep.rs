@@ -897,9 +897,10 @@ mod tests {
                 while let Ok(t) = rx.try_recv() {
                     steps[i] += 1;
                     // The freshness bound (docs/NODES.md, "Running the simulation"): a
-                    // step is at most one period of every later node ahead of that node's
-                    // clock (its latest step), so what it publishes is never refused as
-                    // future-stamped (the guide's and base's `max_future_ms` is 20 ms).
+                    // step is at most a later node's period plus `REALTIME_LEAD_NS` ahead
+                    // of that node's clock (its latest step), and at most 20 ms ahead of
+                    // the guide's and base's, their `max_future_ms`, so what it publishes
+                    // is never refused as future-stamped.
                     for j in i + 1..order.len() {
                         if let Some(l) = last[j] {
                             assert!(
