@@ -456,6 +456,55 @@ fn both_grippers_pushed_back_back_the_robot_up_straight_at_the_gain() {
     assert!(bare.final_pose.x_m > -0.5, "{}", bare.to_text());
 }
 
+/// A hard one-handed push back (40 N on the left gripper, held at its height) buckles that
+/// arm onto its pan and roll stops: one spring is left to read. The guide still moves the
+/// robot back, on the springs' saturated reading, instead of refusing every estimate while
+/// the person pushes (docs/ESTIMATOR.md, "The saturated reading"); before it, the base
+/// hardly moved.
+#[test]
+fn a_hard_push_that_puts_an_arm_on_two_stops_still_backs_the_robot_up() {
+    let text = r#"
+name = "push-left-hard"
+world = "open"
+start_pose = "origin"
+duration_s = 3.5
+
+[operator]
+kind = "scripted"
+grip = { stiffness_n_per_m = 300.0, damping_ns_per_m = 30.0 }
+
+[[operator.segments]]
+arm = "left"
+start_s = 0.5
+end_s = 3.5
+force_n = [-40.0, 0.0, 0.0]
+frame = "base"
+"#;
+    let scenario = Scenario::from_toml_str(text, None).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let mut on_both_stops_s = 0.0;
+    let summary = runner.run_with(&mut |s: &Snapshot| {
+        let q = &s.q_rad[0];
+        if q[0] >= 1.19 && q[2] <= -0.79 {
+            on_both_stops_s += 1e-3;
+        }
+    });
+    println!(
+        "hard push: {:.2} s on pan and roll stops; {}",
+        on_both_stops_s,
+        summary.to_text()
+    );
+    assert!(
+        on_both_stops_s > 1.0,
+        "the push does not buckle the arm: {on_both_stops_s}"
+    );
+    // Measured: 0.42 m, ending 0.28 m back (turning towards the held side, as a one-handed
+    // push back does); refusing the pose, 0.07 m and 0.06 m.
+    assert!(summary.path_length_m > 0.3, "{}", summary.to_text());
+    assert!(summary.final_pose.x_m < -0.2, "{}", summary.to_text());
+    assert_eq!(summary.collisions, 0);
+}
+
 fn trace_hash(name: &str, seed: u64, steps: u64) -> u64 {
     let scenario = Scenario::builtin(name).unwrap().with_seed(seed).unwrap();
     let mut runner = Runner::new(&scenario).unwrap();

@@ -75,7 +75,10 @@
 //! their stops, the closed form its pan and elbow), and they accept the result only if the
 //! stop it implies pushes the way a stop can (into the joint's range, within the torque of
 //! the margin): a joint that the estimated force would pull off its stop is not resting on
-//! it under that force, so the estimate is refused. Then come the singular poses (a straight
+//! it under that force, so the estimate is refused. With two stiff joints on stops least
+//! squares has one spring left and gives the springs' saturated reading instead (every
+//! equation, the stops' shares taken as zero: [`Conditioning::saturated_stops`]), a force the
+//! pull's way and smaller than it. Then come the singular poses (a straight
 //! elbow, an arm pointing straight up or down). An invalid estimate carries zero forces,
 //! never NaN.
 //!
@@ -243,6 +246,11 @@ pub struct Conditioning {
     /// The stiff joints resting on a stop whose equation an exact mode left out (joint
     /// indices; paper mode refuses such a pose instead and lists none).
     pub read_past_stops: JointSet,
+    /// The stiff joints on a stop that least squares could not read past (fewer than two
+    /// springs left off their stops, or too ill-conditioned without them): the estimate is
+    /// then the springs' saturated reading, their equations kept as if the stops carried
+    /// nothing ([`Estimator::estimate`]). Empty otherwise.
+    pub saturated_stops: JointSet,
 }
 
 /// A set of joint indices below [`MAX_DOF`] (a bit each).
@@ -1070,6 +1078,15 @@ impl Estimator {
     /// the closed form needs its pan and elbow (a roll on its stop does not enter it). The
     /// result stands only if each such stop's implied reaction pushes into the joint's range
     /// ([`Conditioning::read_past_stops`] lists the joints read past).
+    ///
+    /// With too few springs left (two stiff joints on stops, as a hard pull back buckles an
+    /// arm onto its pan and roll stops), least squares gives the springs' **saturated
+    /// reading** instead of refusing: every equation kept, each stop's share taken as zero,
+    /// so the force the springs carry, the pull's way and less than it
+    /// ([`Conditioning::saturated_stops`]; measured on the working grid against its ground
+    /// truth: never more than the true planar force, at most 58° from it, 18° for planar
+    /// pulls at home; docs/ESTIMATOR.md). A person pulling that hard then still moves the
+    /// robot, more slowly than the pull asks, and the arm comes off its stops as it follows.
     pub fn estimate(&self, q_rad: &[f64]) -> Result<ForceEstimate, EstimatorError> {
         let poses = self.model.forward(q_rad)?;
         let mut tau_nm = [0.0; MAX_DOF];
@@ -1089,6 +1106,7 @@ impl Estimator {
         };
         let mut least_squares = None;
         let mut read_past_stops = JointSet::EMPTY;
+        let mut saturated_stops = JointSet::EMPTY;
         let solved = match self.mode {
             EstimatorMode::Paper => match first_stop(stops) {
                 Some(reason) => Err(reason),
@@ -1118,9 +1136,18 @@ impl Estimator {
                 least_squares = report;
                 match result {
                     // Too few springs left off their stops, or too ill-conditioned without
-                    // the ones on them: the stops are the reason.
+                    // the ones on them: the springs' saturated reading, if it is well posed.
                     Err(reason @ InvalidReason::IllConditioned { .. }) if !stops.is_empty() => {
-                        Err(first_stop(stops).unwrap_or(reason))
+                        let (all, report) =
+                            self.solve_least_squares(&poses, &geometry, &tau_nm, JointSet::EMPTY);
+                        match all {
+                            Ok(f) => {
+                                least_squares = report;
+                                saturated_stops = stops;
+                                Ok(f)
+                            }
+                            _ => Err(first_stop(stops).unwrap_or(reason)),
+                        }
                     }
                     Err(reason) => Err(reason),
                     Ok(f) => {
@@ -1142,6 +1169,7 @@ impl Estimator {
         };
         if solved.is_err() {
             read_past_stops = JointSet::EMPTY;
+            saturated_stops = JointSet::EMPTY;
         }
         let (validity, axial_force_n, side_force_n) = match solved {
             Ok((f_a, f_s)) if f_a.iter().chain(f_s.iter()).all(|v| v.is_finite()) => {
@@ -1181,6 +1209,7 @@ impl Estimator {
                 elbow_side_moment_arm_m: geometry.elbow_side_moment_arm_m(),
                 least_squares,
                 read_past_stops,
+                saturated_stops,
             },
         })
     }

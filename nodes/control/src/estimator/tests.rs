@@ -1149,6 +1149,9 @@ enum Outcome {
     Read(f64),
     /// Valid but damped (least squares near a singularity): the relative error.
     Damped(f64),
+    /// Valid as the springs' saturated reading (least squares with too many stiff joints on
+    /// their stops to read past): the relative error.
+    Saturated(f64),
     /// Invalid because a joint is at (or within its margin of) a limit.
     AtLimit,
     /// Invalid for a singular pose.
@@ -1164,6 +1167,7 @@ fn outcome(case: &Case, mode: EstimatorMode) -> (Outcome, ForceEstimate) {
         .least_squares
         .is_some_and(|r| r.damping_m > 0.0);
     let o = match e.invalid_reason() {
+        None if !e.conditioning.saturated_stops.is_empty() => Outcome::Saturated(error),
         None if damped => Outcome::Damped(error),
         None => Outcome::Read(error),
         Some(InvalidReason::JointAtLimit { .. }) => Outcome::AtLimit,
@@ -1175,6 +1179,11 @@ fn outcome(case: &Case, mode: EstimatorMode) -> (Outcome, ForceEstimate) {
 /// A joint of the truth pose lies within the estimator's default margin of one of the
 /// description's limits (tilt and stiff joints have their own margins).
 fn within_limit_margin(left: bool, q: &[f64]) -> bool {
+    (0..q.len()).any(|j| joint_within_limit_margin(left, q, j))
+}
+
+/// Joint `j` of the truth pose lies within the estimator's default margin of a limit.
+fn joint_within_limit_margin(left: bool, q: &[f64], joint: usize) -> bool {
     static ROBOT: std::sync::OnceLock<RobotDescription> = std::sync::OnceLock::new();
     let robot = ROBOT.get_or_init(RobotDescription::irl1);
     let arm = if left {
@@ -1183,14 +1192,13 @@ fn within_limit_margin(left: bool, q: &[f64]) -> bool {
         &robot.arms.right
     };
     let t = EstimatorThresholds::default();
-    arm.joints.iter().zip(q).any(|(j, &q)| {
-        let margin = if j.role == JointRole::Tilt {
-            t.tilt_limit_margin_rad
-        } else {
-            t.joint_limit_margin_rad
-        };
-        q <= j.limits.min_rad + margin || q >= j.limits.max_rad - margin
-    })
+    let (j, q) = (&arm.joints[joint], q[joint]);
+    let margin = if j.role == JointRole::Tilt {
+        t.tilt_limit_margin_rad
+    } else {
+        t.joint_limit_margin_rad
+    };
+    q <= j.limits.min_rad + margin || q >= j.limits.max_rad - margin
 }
 
 /// One mode over the whole grid.
@@ -1231,14 +1239,22 @@ struct ModeStats {
     /// those read past the stop, per number of stiff joints on stops (index 1 and 2).
     stop_cases: [usize; 3],
     read_past_stops: [usize; 3],
+    /// Same split: those given as a saturated reading.
+    saturated: [usize; 3],
+    /// Over the saturated readings: the largest angle (degrees) between the estimated and
+    /// the true planar force, and the range of `|f̂_xy| / |f_xy|`.
+    saturated_worst_planar_angle_deg: f64,
+    saturated_planar_ratio: (f64, f64),
 }
 
 /// Runs `mode` over the grid, asserting what holds in every mode: a truth with a joint on a
 /// stop is flagged [`InvalidReason::JointAtLimit`] in paper mode, and in the exact modes
 /// either flagged or read past the stop (then exactly, by the bounds of the callers, and
-/// naming every joint the truth has on a stop); that flag is raised only when a joint is
-/// within its margin of a limit; no grid pose is singular; damped estimates never overstate
-/// the force and point its way.
+/// naming every joint the truth has on a stop) or, least squares with two stiff joints on
+/// their stops, given as the springs' saturated reading (naming only joints the truth has
+/// on a stop, never more than the true planar force and within 90° of it); that flag is
+/// raised only when a joint is within its margin of a limit; no grid pose is singular;
+/// damped estimates never overstate the force and point its way.
 fn mode_stats(mode: EstimatorMode) -> ModeStats {
     let g = grid();
     // The grid is representative: hardly any loading without an equilibrium.
@@ -1260,7 +1276,19 @@ fn mode_stats(mode: EstimatorMode) -> ModeStats {
         if c.truth.any_on_stop() {
             let stiff_on_stops = (0..4).filter(|&j| j != 1 && c.truth.on_stop[j]).count();
             let read = matches!(o, Outcome::Read(_) | Outcome::Damped(_));
-            if mode == EstimatorMode::Paper || c.truth.on_stop[1] || !read {
+            if let Outcome::Saturated(_) = o {
+                assert!(
+                    mode == EstimatorMode::ExactLeastSquares && !c.truth.on_stop[1],
+                    "{mode:?}: a saturated reading of {c:?}"
+                );
+                for j in e.conditioning.saturated_stops.iter() {
+                    assert!(
+                        joint_within_limit_margin(c.left, &c.truth.q, j),
+                        "{mode:?}: joint {j} is off its stop: {c:?}"
+                    );
+                }
+                s.saturated[stiff_on_stops.min(2)] += 1;
+            } else if mode == EstimatorMode::Paper || c.truth.on_stop[1] || !read {
                 assert_eq!(
                     o,
                     Outcome::AtLimit,
@@ -1278,6 +1306,29 @@ fn mode_stats(mode: EstimatorMode) -> ModeStats {
             s.stop_cases[stiff_on_stops.min(2)] += 1;
         }
         match o {
+            Outcome::Saturated(_) => {
+                assert!(
+                    within_limit_margin(c.left, &c.truth.q),
+                    "{mode:?}: saturated off the stops: {c:?}"
+                );
+                let (estimate, truth) = (e.hand_force_n.xy(), c.truth.f.xy());
+                let ratio = estimate.norm() / truth.norm();
+                let cos = estimate.dot(&truth) / (estimate.norm() * truth.norm());
+                let angle = cos.clamp(-1.0, 1.0).acos().to_degrees();
+                assert!(
+                    ratio <= 1.0 + 1e-9 && angle < 90.0,
+                    "{mode:?}: saturated reading {:?} for {:?}",
+                    e.hand_force_n,
+                    c.truth.f
+                );
+                s.saturated_worst_planar_angle_deg = s.saturated_worst_planar_angle_deg.max(angle);
+                let (lo, hi) = s.saturated_planar_ratio;
+                s.saturated_planar_ratio = if lo == 0.0 && hi == 0.0 {
+                    (ratio, ratio)
+                } else {
+                    (lo.min(ratio), hi.max(ratio))
+                };
+            }
             Outcome::Read(error) | Outcome::Damped(error) => {
                 s.read[d] += 1;
                 s.read_by_magnitude[m] += 1;
@@ -1385,6 +1436,25 @@ fn exact_modes_recover_every_force_of_the_working_grid() {
             s.stop_cases
         );
         assert_eq!(s.read_past_stops[2], 0);
+        eprintln!(
+            "{mode:?}: saturated readings {:?} of {:?} (by stiff joints on stops), planar angle to the truth up to {:.1} deg, |f_xy| read at {:.3?} of the truth",
+            s.saturated, s.stop_cases, s.saturated_worst_planar_angle_deg, s.saturated_planar_ratio
+        );
+        // The saturated reading (least squares only): measured for every case with two stiff
+        // joints on stops (1,761) and 96 with one it could not read past, its planar force
+        // at most 58.2° from the truth's and 0.28–1.0 of its size (never more, checked in
+        // `mode_stats` per case).
+        if mode == EstimatorMode::ExactLeastSquares {
+            assert_eq!(s.saturated[2], s.stop_cases[2], "{:?}", s.saturated);
+            assert!(s.saturated_worst_planar_angle_deg < 60.0);
+            assert!(
+                s.saturated_planar_ratio.0 > 0.25,
+                "{:?}",
+                s.saturated_planar_ratio
+            );
+        } else {
+            assert_eq!(s.saturated, [0; 3]);
+        }
         // Coverage: most of the grid is read, and half of the 60 N pulls (the others put a
         // spring on its stop), with big deflections.
         assert!(read * 100 > cases * 80, "{mode:?}: {read} of {cases}");
@@ -1592,7 +1662,9 @@ fn strong_pulls_put_springs_on_their_stops_paper_mode_refuses_and_the_exact_mode
     // longer measures its share of the load: paper mode refuses the pose, naming a joint on
     // its stop; the exact modes leave that joint's equation out and read the others, exactly,
     // while enough are left (least squares: two springs off their stops; the closed form: its
-    // pan and elbow), and refuse it otherwise.
+    // pan and elbow). Otherwise the closed form refuses it, and least squares gives the
+    // springs' saturated reading: the pull's way (the planar force within 20° of it) and
+    // less than it, so the robot still follows a person pulling it hard back.
     let cases = [
         (true, HOME, Vector3::new(-40.0, 0.0, 0.0)),
         (false, HOME, Vector3::new(-40.0, 0.0, 0.0)),
@@ -1601,7 +1673,7 @@ fn strong_pulls_put_springs_on_their_stops_paper_mode_refuses_and_the_exact_mode
         (true, HOME, Vector3::new(-25.0, 40.0, 0.0)),
         (false, HOME, Vector3::new(-25.0, -40.0, 0.0)),
     ];
-    let (mut read, mut refused) = ([0; 3], [0; 3]);
+    let (mut read, mut refused, mut saturated) = ([0; 3], [0; 3], 0);
     for (left, pose, v) in cases {
         let arm = TruthArm::irl1(left).with_reference(&pose);
         let t = arm.equilibrium(TiltHold::Held(pose[1]), v);
@@ -1623,6 +1695,28 @@ fn strong_pulls_put_springs_on_their_stops_paper_mode_refuses_and_the_exact_mode
                     assert!(e.conditioning.read_past_stops.contains(j));
                 }
                 read[m] += 1;
+            } else if mode == EstimatorMode::ExactLeastSquares {
+                assert!(e.is_valid(), "{mode:?}: {:?} for {t:?}", e.validity);
+                assert_eq!(
+                    e.conditioning.saturated_stops.iter().collect::<Vec<_>>(),
+                    stiff_on_stops
+                );
+                assert!(e.conditioning.read_past_stops.is_empty());
+                let (estimate, truth) = (e.hand_force_n.xy(), t.f.xy());
+                let angle = (estimate.dot(&truth) / (estimate.norm() * truth.norm()))
+                    .clamp(-1.0, 1.0)
+                    .acos()
+                    .to_degrees();
+                let ratio = estimate.norm() / truth.norm();
+                eprintln!(
+                    "  saturated: {:.1?}, {angle:.1}°, {ratio:.2} of the pull",
+                    e.hand_force_n
+                );
+                assert!(
+                    angle < 20.0 && ratio < 1.0 && ratio > 0.5,
+                    "{angle} {ratio}"
+                );
+                saturated += 1;
             } else {
                 let Some(InvalidReason::JointAtLimit {
                     joint, limit_rad, ..
@@ -1642,9 +1736,12 @@ fn strong_pulls_put_springs_on_their_stops_paper_mode_refuses_and_the_exact_mode
         eprintln!("{v:?} at {pose:?}: on stops {:?}, q {:.3?}", t.on_stop, t.q);
     }
     // Every branch is exercised: each exact mode reads past a stop and refuses a pose.
-    eprintln!("read {read:?}, refused {refused:?} (paper, exact axial, least squares)");
+    eprintln!(
+        "read {read:?}, refused {refused:?} (paper, exact axial, least squares), saturated {saturated}"
+    );
     assert_eq!(read[0], 0);
-    assert!(read[1] > 0 && read[2] > read[1] && refused[1] > 0 && refused[2] > 0);
+    assert!(read[1] > 0 && read[2] > read[1] && refused[1] > 0 && refused[2] == 0);
+    assert!(saturated > 0);
 }
 
 #[test]

@@ -332,8 +332,9 @@ impl GuideCore {
 
 /// Counts why an estimate carries no force (`guide.estimate_invalid.<reason>`, the
 /// estimator's [`InvalidReason::word`]), or that it was read past a spring on its stop
-/// (`guide.estimate_read_past_stop`), so a monitor can tell a held arm the robot cannot read
-/// from one it does not follow.
+/// (`guide.estimate_read_past_stop`) or is the springs' saturated reading with too many on
+/// their stops (`guide.estimate_saturated`), so a monitor can tell a held arm the robot
+/// cannot read from one it does not follow.
 ///
 /// [`InvalidReason::word`]: handguide_control::estimator::InvalidReason::word
 fn count_estimate(counters: &mut Counters, e: &ForceEstimate) {
@@ -347,6 +348,7 @@ fn count_estimate(counters: &mut Counters, e: &ForceEstimate) {
         Some(R::IllConditioned { .. }) => "guide.estimate_invalid.ill_conditioned",
         Some(R::DegenerateGeometry) => "guide.estimate_invalid.degenerate_geometry",
         None if !e.conditioning.read_past_stops.is_empty() => "guide.estimate_read_past_stop",
+        None if !e.conditioning.saturated_stops.is_empty() => "guide.estimate_saturated",
         None => return,
     };
     counters.incr(name);

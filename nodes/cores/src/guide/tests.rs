@@ -449,6 +449,20 @@ fn why_an_arm_gives_no_force_is_counted_and_a_spring_on_its_stop_is_read_past() 
     assert_eq!(c.counters().get("guide.estimate_read_past_stop"), 1);
     assert_ne!(out.cmd, Some(Twist2::ZERO), "the pull moves the robot");
     assert_eq!(c.counters().get(&name), 2);
+    // A 40 N push straight back along the arm buckles it onto its pan and roll stops (the
+    // pose the estimator's ground truth finds for it, elbow at 1.534 rad): one spring left,
+    // nothing to read past, so the springs' saturated reading, which points back.
+    c.on_joint_state(
+        &js(ArmSide::Left, vec![1.2, LEVEL, -0.8, 1.534], t + 3 * MS),
+        t + 3 * MS,
+    );
+    let out = c.step(t + 3 * MS);
+    let w = out.wrenches[0].as_ref().unwrap();
+    let read = Vector3::from(w.force_base_n);
+    assert!(w.valid && read.x < -20.0 && read.norm() < 40.0, "{read:?}");
+    assert_eq!(c.counters().get("guide.estimate_saturated"), 1);
+    assert!(out.cmd.is_some_and(|v| v.x_mps < 0.0), "{:?}", out.cmd);
+    assert_eq!(c.counters().get(&name), 2);
 }
 
 /// `guidance.hold_when_idle`: by default a fresh arm nobody pulls gives zero commands (the
