@@ -636,7 +636,9 @@ fn a_failed_arm_encoder_takes_that_arm_out_and_the_other_arm_still_guides() {
 /// the pan axis until it faces back, lower the arm and walk out. Measured against the plant
 /// (not the person's own account): the robot turned round on the spot (the yaw turned while
 /// its centre moved slower than 3 cm/s: 2.31 rad), touched nothing, completed both goals. The
-/// same person walking the turn instead turns on the spot by nothing and brushes a wall.
+/// same person walking the turn instead turns on the spot by nothing and sweeps the walls
+/// closer (chassis 3.3 cm against 8.5 cm; it brushed one while a one-handed forward pull
+/// still crabbed the robot with its full lateral force, `ONE_HAND_CRAB_SHARE`).
 #[test]
 fn a_guide_who_turns_on_the_spot_takes_the_u_turn_without_touching_a_wall() {
     let text = |params: &str| {
@@ -675,7 +677,12 @@ params = {{ {params} }}
     let walked = run_text(&text(""));
     assert!(walked.completed, "{}", walked.to_text());
     assert!(walked.on_spot_turn_rad < 0.3, "{}", walked.to_text());
-    assert!(walked.collisions > 0, "{}", walked.to_text());
+    assert!(
+        walked.min_clearance_m < spun.min_clearance_m,
+        "{}\n{}",
+        walked.to_text(),
+        spun.to_text()
+    );
 }
 
 /// The simulated bus during the doorway walk carries what the protocol's schedule says the

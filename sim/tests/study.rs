@@ -183,3 +183,16 @@ fn one_handed_guiding_keeps_a_left_handed_guide_off_the_door() {
     assert_eq!((with.completed, with.collisions), (3, 0), "{with:?}");
     assert!(without.collisions >= 2, "{without:?}");
 }
+
+/// One-handed guiding through the 75 cm door: a forward pull's lateral part mostly turns the
+/// robot, as a leash at the hand would (`ONE_HAND_CRAB_SHARE`); with the full lateral force
+/// it crabbed after the loop's turn and the unheld arm brushed the jamb on the way out
+/// (release, 3 people holding the left gripper: 2 contacts before, 0 now; 15 people: 13
+/// before, 0 now).
+#[test]
+fn left_handed_guides_take_the_75_cm_door_without_brushing_the_jamb() {
+    let r = run(&spec(&["door-75"], &["improved"], 3, Hands::Left), 2);
+    let a = r.aggregate("door-75", "improved");
+    assert!(r.results.iter().all(|t| t.hands == "left"));
+    assert_eq!((a.completed, a.collisions), (3, 0), "{a:?}");
+}

@@ -754,10 +754,10 @@ impl Guidance {
                 ArmStatus::Guiding if spin => *st = ArmStatus::Overridden,
                 ArmStatus::Guiding => {
                     sum = sum.add(arm.wrench);
-                    if let Some((strong, tau_nm)) = one_hand
+                    if let Some((strong, correction)) = one_hand
                         && strong == i
                     {
-                        sum = sum.add(PlanarWrench::new(0.0, 0.0, tau_nm));
+                        sum = sum.add(correction);
                     }
                 }
                 _ => {}
@@ -808,15 +808,23 @@ impl Guidance {
 /// for one-handed guiding.
 pub const MAX_HAND_OFFSET_M: f64 = 2.0;
 
+/// The share of a one-handed forward pull's lateral force that moves the robot sideways
+/// ([`GuidanceConfig::one_hand_ratio`]): the rest of it only turns the robot, through its
+/// moment, as a leash at the hand would. Half: measured over the study's worlds with every
+/// participant holding one hand (docs/DESIGN.md §4.7); the full lateral force made the
+/// robot crab and wobble through a narrow door, none of it made it swing wide.
+pub const ONE_HAND_CRAB_SHARE: f64 = 0.5;
+
 /// One-handed guiding ([`GuidanceConfig::one_hand_ratio`]): the arm pulling harder and the
-/// torque to add to its wrench, `(1 − α) y_H max(f_x, 0)` with `α = |f_weak| / (ratio
-/// |f_strong|)` clamped to `[0, 1]` (an arm not guiding counts as 0 N). `None` when
-/// disabled or nobody pulls.
+/// wrench to add to its own, with `α = |f_weak| / (ratio |f_strong|)` clamped to `[0, 1]`
+/// (an arm not guiding counts as 0 N) and `w = max(f_x, 0) / |f|` the pull's forward share:
+/// the torque `(1 − α) y_H max(f_x, 0)` and the lateral force
+/// `−(1 − α) (1 − ONE_HAND_CRAB_SHARE) w f_y`. `None` when disabled or nobody pulls.
 fn one_hand_correction(
     arms: &[ArmGuidanceInput; 2],
     status: &[ArmStatus; 2],
     one_hand_ratio: f64,
-) -> Option<(usize, f64)> {
+) -> Option<(usize, PlanarWrench)> {
     if one_hand_ratio <= 0.0 {
         return None;
     }
@@ -841,8 +849,14 @@ fn one_hand_correction(
     // Only a forward pull loses its share: pulled back, the hand keeps the cart's moment,
     // which turns the robot towards the held side (how a person turns it towards the hand
     // they hold, the inside of the turn; docs/DESIGN.md §4.7).
-    let tau_nm = (1.0 - alpha) * arm.hand_y_m * arm.wrench.fx_n.max(0.0);
-    tau_nm.is_finite().then_some((strong, tau_nm))
+    let forward_n = arm.wrench.fx_n.max(0.0);
+    let tau_nm = (1.0 - alpha) * arm.hand_y_m * forward_n;
+    // A forward pull's lateral part mostly turns the robot (above); backward, it keeps its
+    // full sideways share, as the moment does.
+    let fy_n =
+        -(1.0 - alpha) * (1.0 - ONE_HAND_CRAB_SHARE) * (forward_n / strong_n) * arm.wrench.fy_n;
+    let correction = PlanarWrench::new(0.0, fy_n, tau_nm);
+    correction.is_finite().then_some((strong, correction))
 }
 
 /// The smallest lever arm a raised arm's pan torque is divided by: a hand closer to the pan
@@ -1048,9 +1062,15 @@ mod tests {
             out.twist.x_mps > 0.0 && close(out.twist.yaw_radps, 0.0),
             "{out:?}"
         );
-        // Ahead and to the left: it turns left by the lateral pull's lever, 0.4 m × 2 N.
+        // Ahead and to the left: it turns left by the lateral pull's lever, 0.4 m × 2 N, and
+        // moves sideways by the lateral pull less the forward share (10 N of 10.2 N) of the
+        // part that only turns it, half.
+        let kf = g.config().k_f_m_per_ns;
         let out = g.step(&[left_hand(10.0, 2.0), ArmGuidanceInput::INVALID], 0.01);
         assert!(close(out.twist.yaw_radps, kt * 0.4 * 2.0), "{out:?}");
+        let share = 1.0 - (1.0 - ONE_HAND_CRAB_SHARE) * 10.0 / 10.0f64.hypot(2.0);
+        assert!(close(out.twist.y_mps, kf * 2.0 * share), "{out:?}");
+        assert!(close(out.twist.x_mps, kf * 10.0), "{out:?}");
         // The right hand alone, mirrored; the other arm rejected counts as not pulling.
         let out = g.step(&[ArmGuidanceInput::INVALID, right_hand(10.0, -2.0)], 0.01);
         assert!(close(out.twist.yaw_radps, -kt * 0.4 * 2.0), "{out:?}");
@@ -1064,6 +1084,8 @@ mod tests {
             close(out.twist.yaw_radps, kt * (0.4 * 6.0 + 0.22 * 8.0)),
             "{out:?}"
         );
+        // Its lateral part moves the robot sideways in full.
+        assert!(close(out.twist.y_mps, kf * 6.0), "{out:?}");
         let out = g.step(&[ArmGuidanceInput::INVALID, right_hand(-8.0, -6.0)], 0.01);
         assert!(
             close(out.twist.yaw_radps, -kt * (0.4 * 6.0 + 0.22 * 8.0)),
@@ -1163,8 +1185,9 @@ mod tests {
 
     #[test]
     fn speed_limit_keeps_direction_and_yaw_is_clamped() {
+        // Two hands (one would steer as a leash, `one_hand_correction`).
         let mut g = irl1();
-        let out = g.step(&[arm(40.0, 10.0, 0.0), ArmGuidanceInput::INVALID], 0.01);
+        let out = g.step(&[arm(20.0, 5.0, 0.0), arm(20.0, 5.0, 0.0)], 0.01);
         let t = out.twist;
         assert!(close(t.linear_speed_mps(), 0.45));
         assert!(close(t.y_mps / t.x_mps, 0.25));
@@ -1211,7 +1234,8 @@ mod tests {
         let out = g.step(&[arm(0.0, 8.0, 0.0), ArmGuidanceInput::INVALID], 0.01);
         assert_eq!(out.twist, Twist2::ZERO);
         assert!(out.limited.icr_zone);
-        let out = g.step(&[arm(5.0, 5.0, 0.0), ArmGuidanceInput::INVALID], 0.01);
+        // Two hands (one would steer as a leash, `one_hand_correction`).
+        let out = g.step(&[arm(2.5, 2.5, 0.0), arm(2.5, 2.5, 0.0)], 0.01);
         assert!(close(out.twist.x_mps, 0.15));
         assert!(close(out.twist.y_mps, 0.9 * 0.15));
         assert!(out.twist.y_mps.abs() < out.twist.x_mps.abs());
