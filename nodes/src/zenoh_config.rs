@@ -276,6 +276,14 @@ const LOW_PORT: u32 = 10_000;
 /// with "Address already in use". Each call in a process takes the next port of a sequence
 /// that starts at a place of the process's own (spread by its pid), skipping ports in use;
 /// where the ephemeral range leaves no room below it, port 0 as before.
+///
+/// Processes do not hand out each other's ports: on Linux each port handed out is first
+/// **reserved** for the process's lifetime by binding the abstract Unix socket
+/// `handguide-port-<port>` (one name per network namespace, gone when the process exits),
+/// and a port another process reserved is skipped. Without it two processes whose
+/// sequences met could both find a port free a moment before either bound it — seen in CI:
+/// a test's session and an embedded `handguide sim` it ran beside picked the same port,
+/// and the test's bind failed with "Address already in use".
 pub fn free_loopback_port() -> Result<u16, ZenohConfigError> {
     use std::sync::atomic::{AtomicU32, Ordering};
     static NEXT: AtomicU32 = AtomicU32::new(0);
@@ -290,6 +298,9 @@ pub fn free_loopback_port() -> Result<u16, ZenohConfigError> {
     for _ in 0..span.min(4_096) {
         let k = NEXT.fetch_add(1, Ordering::Relaxed);
         let port = (LOW_PORT + (start + k) % span) as u16;
+        if !reserve_port(port) {
+            continue;
+        }
         match TcpListener::bind(("127.0.0.1", port)) {
             Ok(_) => return Ok(port),
             Err(e) => last_err = Some(e),
@@ -298,6 +309,33 @@ pub fn free_loopback_port() -> Result<u16, ZenohConfigError> {
     Err(ZenohConfigError::NoPort(last_err.unwrap_or_else(|| {
         std::io::Error::new(std::io::ErrorKind::AddrInUse, "no free port")
     })))
+}
+
+/// Reserves `port` for this process among the processes that reserve theirs
+/// ([`free_loopback_port`]): false if another process (or this one) already has.
+#[cfg(target_os = "linux")]
+fn reserve_port(port: u16) -> bool {
+    use std::os::linux::net::SocketAddrExt;
+    use std::os::unix::net::{SocketAddr, UnixListener};
+    static HELD: std::sync::Mutex<Vec<UnixListener>> = std::sync::Mutex::new(Vec::new());
+    let Ok(name) = SocketAddr::from_abstract_name(format!("handguide-port-{port}")) else {
+        return true;
+    };
+    match UnixListener::bind_addr(&name) {
+        Ok(l) => {
+            if let Ok(mut held) = HELD.lock() {
+                held.push(l);
+            }
+            true
+        }
+        Err(_) => false,
+    }
+}
+
+/// No cross-process reservation off Linux: the TCP probe alone.
+#[cfg(not(target_os = "linux"))]
+fn reserve_port(_port: u16) -> bool {
+    true
 }
 
 /// The first port of the kernel's ephemeral range, if it can be read.
@@ -309,6 +347,40 @@ fn ephemeral_range_start() -> Option<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A port handed out is reserved: another process (a child: this test binary run again
+    /// with only the probe below) cannot reserve it, nor can this one a second time.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_port_handed_out_is_reserved_against_other_processes() {
+        let p = free_loopback_port().unwrap();
+        assert!(!reserve_port(p), "{p} is not reserved");
+        let exe = std::env::current_exe().unwrap();
+        let out = std::process::Command::new(exe)
+            .args([
+                "--exact",
+                "zenoh_config::tests::reserve_probe",
+                "--nocapture",
+            ])
+            .env("HG_RESERVE_PROBE_PORT", p.to_string())
+            .output()
+            .unwrap();
+        let log = String::from_utf8_lossy(&out.stdout);
+        assert!(log.contains(&format!("port {p} taken")), "{log}");
+    }
+
+    /// Run by the test above in a child process: tries to reserve the port it is given.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn reserve_probe() {
+        if let Some(p) = std::env::var("HG_RESERVE_PROBE_PORT")
+            .ok()
+            .and_then(|v| v.parse::<u16>().ok())
+        {
+            let state = if reserve_port(p) { "free" } else { "taken" };
+            println!("port {p} {state}");
+        }
+    }
 
     #[test]
     fn free_ports_are_distinct_bindable_and_below_the_ephemeral_range() {

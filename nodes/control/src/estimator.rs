@@ -75,10 +75,11 @@
 //! their stops, the closed form its pan and elbow), and they accept the result only if the
 //! stop it implies pushes the way a stop can (into the joint's range, within the torque of
 //! the margin): a joint that the estimated force would pull off its stop is not resting on
-//! it under that force, so the estimate is refused. With two stiff joints on stops least
-//! squares has one spring left and gives the springs' saturated reading instead (every
-//! equation, the stops' shares taken as zero: [`Conditioning::saturated_stops`]), a force the
-//! pull's way and smaller than it. Then come the singular poses (a straight
+//! it under that force, so the estimate is refused. With too few springs left off their
+//! stops (two stiff joints on stops, or one whose reduced system is too ill-conditioned)
+//! least squares gives the springs' saturated reading instead (every equation, the stops'
+//! shares taken as zero: [`Conditioning::saturated_stops`]), a force the pull's way and
+//! smaller than it, provided it presses each of those joints into its stop. Then come the singular poses (a straight
 //! elbow, an arm pointing straight up or down). An invalid estimate carries zero forces,
 //! never NaN.
 //!
@@ -241,7 +242,8 @@ pub struct Conditioning {
     /// `e_S = (r_3H × û_S) · Z3`: the elbow moment arm of the side force (0 with the roll at
     /// rest; what couples a side pull into the paper's virtual spring).
     pub elbow_side_moment_arm_m: f64,
-    /// Present in [`EstimatorMode::ExactLeastSquares`].
+    /// Present in [`EstimatorMode::ExactLeastSquares`]: the report of the last system it
+    /// solved (the full one for a saturated reading, else the one without the stops' rows).
     pub least_squares: Option<LeastSquaresReport>,
     /// The stiff joints resting on a stop whose equation an exact mode left out (joint
     /// indices; paper mode refuses such a pose instead and lists none).
@@ -1065,6 +1067,40 @@ impl Estimator {
         Ok(())
     }
 
+    /// Whether the saturated reading `f_n` presses every joint of `stops` into its stop, and
+    /// its spring is deflected that way: `J_v,iᵀ f` and `τ_spring,i` both point out of the
+    /// range (up at the upper limit, down at the lower). A stop can only be pressed; a
+    /// reading that would pull a joint off it, or a spring that does not lean on it, is not
+    /// a hand pulling the arm onto its stops. The first joint for which it fails, as the
+    /// reason to refuse the estimate.
+    fn stops_pressed(
+        &self,
+        poses: &ArmPoses,
+        f_n: &Vector3<f64>,
+        tau_nm: &[f64; MAX_DOF],
+        stops: JointSet,
+        q_rad: &[f64],
+    ) -> Result<(), InvalidReason> {
+        let hand = poses.hand_position_m();
+        for i in stops.iter() {
+            let Some(reason @ InvalidReason::JointAtLimit { limit_rad, .. }) =
+                self.limit_of(i, q_rad)
+            else {
+                continue;
+            };
+            let out = if limit_rad <= self.min_rad[i] {
+                -1.0
+            } else {
+                1.0
+            };
+            let external_nm = ArmModel::linear_column(poses, i, &hand).dot(f_n);
+            if !(out * external_nm > 0.0 && out * tau_nm[i] > 0.0) {
+                return Err(reason);
+            }
+        }
+        Ok(())
+    }
+
     /// Estimates the hand force at measured joint positions `q_rad`, assuming static
     /// equilibrium and perfect gravity compensation. Input errors are `Err`; a joint on a stop
     /// that the mode cannot read past, or a singular pose, is an `Ok` estimate flagged
@@ -1080,7 +1116,8 @@ impl Estimator {
     /// ([`Conditioning::read_past_stops`] lists the joints read past).
     ///
     /// With too few springs left (two stiff joints on stops, as a hard pull back buckles an
-    /// arm onto its pan and roll stops), least squares gives the springs' **saturated
+    /// arm onto its pan and roll stops, or one whose reduced system is too ill-conditioned),
+    /// least squares gives the springs' **saturated
     /// reading** instead of refusing: every equation kept, each stop's share taken as zero,
     /// so the force the springs carry, the pull's way and less than it
     /// ([`Conditioning::saturated_stops`]; measured on the working grid against its ground
@@ -1140,13 +1177,16 @@ impl Estimator {
                     Err(reason @ InvalidReason::IllConditioned { .. }) if !stops.is_empty() => {
                         let (all, report) =
                             self.solve_least_squares(&poses, &geometry, &tau_nm, JointSet::EMPTY);
-                        match all {
+                        match all.and_then(|f| {
+                            self.stops_pressed(&poses, &(f.0 + f.1), &tau_nm, stops, q_rad)
+                                .map(|()| f)
+                        }) {
                             Ok(f) => {
                                 least_squares = report;
                                 saturated_stops = stops;
                                 Ok(f)
                             }
-                            _ => Err(first_stop(stops).unwrap_or(reason)),
+                            Err(_) => Err(first_stop(stops).unwrap_or(reason)),
                         }
                     }
                     Err(reason) => Err(reason),

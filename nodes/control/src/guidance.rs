@@ -521,8 +521,10 @@ pub struct GuidanceConfig {
     /// other hand at 0 N and not at all from the fraction up, linearly between. A forward
     /// pull on one gripper then turns the robot by its lateral component as a leash at the
     /// hand would, instead of yawing it away from the held side; a backward one keeps the
-    /// full moment, which turns it towards the held side. A ratio, not a force: two hands
-    /// letting go together stay two hands.
+    /// full moment, which turns it towards the held side. A forward pull's lateral force, too,
+    /// moves the robot sideways only by [`ONE_HAND_CRAB_SHARE`] (weighted by the pull's
+    /// forward share, blended as the torque); the rest only turns it. A ratio, not a force:
+    /// two hands letting go together stay two hands.
     pub one_hand_ratio: f64,
     /// An arm whose force magnitude exceeds this is rejected as faulty.
     pub max_plausible_force_n: f64,

@@ -1250,7 +1250,7 @@ struct ModeStats {
 /// Runs `mode` over the grid, asserting what holds in every mode: a truth with a joint on a
 /// stop is flagged [`InvalidReason::JointAtLimit`] in paper mode, and in the exact modes
 /// either flagged or read past the stop (then exactly, by the bounds of the callers, and
-/// naming every joint the truth has on a stop) or, least squares with two stiff joints on
+/// naming every joint the truth has on a stop) or, least squares with too few springs off
 /// their stops, given as the springs' saturated reading (naming only joints the truth has
 /// on a stop, never more than the true planar force and within 90° of it); that flag is
 /// raised only when a joint is within its margin of a limit; no grid pose is singular;
@@ -1941,4 +1941,37 @@ fn joints_within_their_margin_of_a_limit_are_at_the_limit() {
         assert_eq!(est.joint_limits_rad(1), Some((-1.4, 1.6)));
         assert_eq!(est.joint_limits_rad(4), None);
     }
+}
+
+#[test]
+fn a_saturated_reading_needs_every_spring_on_its_stop_to_lean_on_it() {
+    // Pan and roll both on their stops, the elbow at rest: one spring left, the saturated
+    // reading. With the rest angles inside the range both springs lean on their stops (the
+    // pan's 12 N·m outward, the roll's 4 N·m down) and the reading presses both joints
+    // into them: valid. With the pan's rest angle on its stop (an arm resting there, the
+    // spring carrying nothing) the pan does not lean on it and nothing says a hand holds
+    // it there: refused, naming the pan.
+    let q = [1.2, -0.45, -0.8, 0.9];
+    let est = estimator_for(true, &HOME, EstimatorMode::ExactLeastSquares);
+    let e = est.estimate(&q).unwrap();
+    assert!(e.is_valid(), "{:?}", e.validity);
+    assert_eq!(
+        e.conditioning.saturated_stops.iter().collect::<Vec<_>>(),
+        [0, 2]
+    );
+    let mut rest_on_stop = est.clone();
+    rest_on_stop
+        .set_reference_rad(&[1.2, -0.45, 0.0, 0.9])
+        .unwrap();
+    let e = rest_on_stop.estimate(&q).unwrap();
+    assert!(
+        matches!(
+            e.invalid_reason(),
+            Some(InvalidReason::JointAtLimit { joint: 0, .. })
+        ),
+        "{:?}",
+        e.validity
+    );
+    assert_eq!(e.hand_force_n, Vector3::zeros());
+    assert!(e.conditioning.saturated_stops.is_empty());
 }

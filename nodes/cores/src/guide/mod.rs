@@ -318,15 +318,19 @@ impl GuideCore {
         Ok(())
     }
 
-    fn stiff_joint(&self, name: &str) -> Option<(usize, usize)> {
-        // estimator.<side>.<joint>.stiffness_nm_per_rad
+    /// `estimator.<side>.<joint>.<field>` of a stiff joint: its arm, its index and the field
+    /// (`stiffness_nm_per_rad` or `reference_rad`).
+    fn stiff_joint<'n>(&self, name: &'n str) -> Option<(usize, usize, &'n str)> {
         let rest = name.strip_prefix("estimator.")?;
-        let rest = rest.strip_suffix(".stiffness_nm_per_rad")?;
+        let (rest, field) = rest.rsplit_once('.')?;
+        if !matches!(field, "stiffness_nm_per_rad" | "reference_rad") {
+            return None;
+        }
         let (side, joint) = rest.split_once('.')?;
         let s = ArmSide::BOTH.iter().position(|x| x.as_str() == side)?;
         let model = self.estimators[s].model();
         let j = model.joints().iter().position(|d| d.name == joint)?;
-        (model.joints()[j].role != JointRole::Tilt).then_some((s, j))
+        (model.joints()[j].role != JointRole::Tilt).then_some((s, j, field))
     }
 }
 
@@ -442,11 +446,9 @@ impl Params for GuideCore {
         for (s, side) in ArmSide::BOTH.into_iter().enumerate() {
             for j in self.estimators[s].model().joints() {
                 if j.role != JointRole::Tilt {
-                    v.push(format!(
-                        "estimator.{}.{}.stiffness_nm_per_rad",
-                        side.as_str(),
-                        j.name
-                    ));
+                    for field in ["stiffness_nm_per_rad", "reference_rad"] {
+                        v.push(format!("estimator.{}.{}.{field}", side.as_str(), j.name));
+                    }
                 }
             }
         }
@@ -484,8 +486,12 @@ impl Params for GuideCore {
             "estimator.mode" => ParamValue::Text(mode_name(self.estimators[0].mode()).into()),
             "estimator.k_a_n_per_m" => f(self.estimators[0].k_a()),
             _ => {
-                let (s, j) = self.stiff_joint(name)?;
-                f(self.estimators[s].stiffness_nm_per_rad()[j])
+                let (s, j, field) = self.stiff_joint(name)?;
+                let e = &self.estimators[s];
+                f(match field {
+                    "reference_rad" => e.reference_rad()[j],
+                    _ => e.stiffness_nm_per_rad()[j],
+                })
             }
         })
     }
@@ -603,11 +609,23 @@ impl Params for GuideCore {
                 return Ok(());
             }
             _ => {
-                let Some((s, j)) = self.stiff_joint(name) else {
+                let Some((s, j, field)) = self.stiff_joint(name) else {
                     return Err(ParamError::Unknown(name.to_owned()));
                 };
+                let e = &mut self.estimators[s];
+                if field == "reference_rad" {
+                    // The arm's rest angle (`impedance.<side>.<joint>.reference_rad` on the
+                    // arm node): the deflection is measured from it.
+                    let (lo, hi) = e
+                        .joint_limits_rad(j)
+                        .ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
+                    let q = check_range(name, as_f64(name, value)?, lo, hi)?;
+                    let mut reference = e.reference_rad().to_vec();
+                    reference[j] = q;
+                    return e.set_reference_rad(&reference).map_err(refused);
+                }
                 let k = check_range(name, as_f64(name, value)?, 0.1, 1000.0)?;
-                return self.estimators[s].set_stiffness(j, k).map_err(refused);
+                return e.set_stiffness(j, k).map_err(refused);
             }
         }
         self.rebuild(c, m)

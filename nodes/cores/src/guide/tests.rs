@@ -522,3 +522,38 @@ fn an_idle_guide_holds_the_base_by_default_and_yields_it_when_told() {
             .is_err()
     );
 }
+
+/// The arm's rest angle moved (`impedance.left.shoulder_pan.reference_rad` on the arm node):
+/// the arm then rests at 0.5 rad with nobody pulling. Read from the description's rest angle
+/// that is a 5 N·m deflection, a phantom pull that drives the base; the guide's own
+/// `estimator.<side>.<joint>.reference_rad`, set to the same value, reads nothing. Values
+/// outside the joint's limits are refused and change nothing.
+#[test]
+fn the_estimators_rest_angle_follows_the_arm_or_a_resting_arm_reads_as_a_pull() {
+    let mut c = core();
+    let t = 1_000 * MS;
+    let name = "estimator.left.shoulder_pan.reference_rad";
+    assert!(c.param_names().contains(&name.to_owned()));
+    assert_eq!(c.get_param(name), Some(ParamValue::F64(0.0)));
+    let rest = vec![0.5, LEVEL, 0.0, 0.9];
+    c.on_joint_state(&js(ArmSide::Left, rest.clone(), t), t);
+    let phantom = Vector3::from(c.step(t).wrenches[0].as_ref().unwrap().force_base_n);
+    assert!(phantom.norm() > 5.0, "{phantom:?}");
+    c.set_param(name, &ParamValue::F64(0.5)).unwrap();
+    assert_eq!(c.get_param(name), Some(ParamValue::F64(0.5)));
+    c.on_joint_state(&js(ArmSide::Left, rest, t + MS), t + MS);
+    let read = Vector3::from(c.step(t + MS).wrenches[0].as_ref().unwrap().force_base_n);
+    assert!(read.norm() < 1e-9, "{read:?}");
+    for bad in [1.3, f64::NAN] {
+        assert!(c.set_param(name, &ParamValue::F64(bad)).is_err());
+    }
+    assert_eq!(c.get_param(name), Some(ParamValue::F64(0.5)));
+    assert!(
+        c.set_param(
+            "estimator.left.shoulder_tilt.reference_rad",
+            &ParamValue::F64(0.1)
+        )
+        .is_err(),
+        "the free tilt has no rest angle to read from"
+    );
+}
