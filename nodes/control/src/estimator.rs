@@ -1044,42 +1044,24 @@ impl Estimator {
         stops: JointSet,
         q_rad: &[f64],
     ) -> Result<(), InvalidReason> {
-        let hand = poses.hand_position_m();
-        for i in stops.iter() {
-            let Some(reason @ InvalidReason::JointAtLimit { limit_rad, .. }) =
-                self.limit_of(i, q_rad)
-            else {
-                continue;
-            };
-            let external_nm = ArmModel::linear_column(poses, i, &hand).dot(f_n);
-            let reaction_nm = tau_nm[i] - external_nm;
+        self.each_stop(poses, f_n, stops, q_rad, |i, out, external_nm| {
+            let into_range = -out * (tau_nm[i] - external_nm);
             let tolerance_nm =
                 self.stiffness_nm_per_rad[i] * self.thresholds.joint_limit_margin_rad;
-            let into_range = if limit_rad <= self.min_rad[i] {
-                reaction_nm
-            } else {
-                -reaction_nm
-            };
-            if !into_range.is_finite() || into_range < -tolerance_nm {
-                return Err(reason);
-            }
-        }
-        Ok(())
+            into_range.is_finite() && into_range >= -tolerance_nm
+        })
     }
 
-    /// Whether the saturated reading `f_n` presses every joint of `stops` into its stop, and
-    /// its spring is deflected that way: `J_v,iᵀ f` and `τ_spring,i` both point out of the
-    /// range (up at the upper limit, down at the lower). A stop can only be pressed; a
-    /// reading that would pull a joint off it, or a spring that does not lean on it, is not
-    /// a hand pulling the arm onto its stops. The first joint for which it fails, as the
-    /// reason to refuse the estimate.
-    fn stops_pressed(
+    /// `ok(i, out, J_v,iᵀ f)` for each joint `i` of `stops` on a stop, `out` being +1 at its
+    /// upper limit and −1 at its lower: the first joint for which it is false, as its
+    /// [`InvalidReason::JointAtLimit`].
+    fn each_stop(
         &self,
         poses: &ArmPoses,
         f_n: &Vector3<f64>,
-        tau_nm: &[f64; MAX_DOF],
         stops: JointSet,
         q_rad: &[f64],
+        ok: impl Fn(usize, f64, f64) -> bool,
     ) -> Result<(), InvalidReason> {
         let hand = poses.hand_position_m();
         for i in stops.iter() {
@@ -1094,7 +1076,7 @@ impl Estimator {
                 1.0
             };
             let external_nm = ArmModel::linear_column(poses, i, &hand).dot(f_n);
-            if !(out * external_nm > 0.0 && out * tau_nm[i] > 0.0) {
+            if !ok(i, out, external_nm) {
                 return Err(reason);
             }
         }
@@ -1177,10 +1159,16 @@ impl Estimator {
                     Err(reason @ InvalidReason::IllConditioned { .. }) if !stops.is_empty() => {
                         let (all, report) =
                             self.solve_least_squares(&poses, &geometry, &tau_nm, JointSet::EMPTY);
-                        match all.and_then(|f| {
-                            self.stops_pressed(&poses, &(f.0 + f.1), &tau_nm, stops, q_rad)
-                                .map(|()| f)
-                        }) {
+                        // It stands only if it is a hand pressing the arm onto those stops:
+                        // for each, `J_v,iᵀ f` and `τ_spring,i` both point out of the range (a
+                        // stop can only be pressed; a reading that would pull a joint off it,
+                        // or a spring that does not lean on it, is not that).
+                        let pressed = |f: &(Vector3<f64>, Vector3<f64>)| {
+                            self.each_stop(&poses, &(f.0 + f.1), stops, q_rad, |i, out, ext| {
+                                out * ext > 0.0 && out * tau_nm[i] > 0.0
+                            })
+                        };
+                        match all.and_then(|f| pressed(&f).map(|()| f)) {
                             Ok(f) => {
                                 least_squares = report;
                                 saturated_stops = stops;
