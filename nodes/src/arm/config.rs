@@ -11,6 +11,7 @@ use serde::Deserialize;
 
 use crate::can_backend::CanBackendSpec;
 use crate::clock::ClockKind;
+use crate::clock::lockstep::sim_window_too_narrow;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
 use handguide_cores::arm::ArmCoreConfig;
@@ -126,6 +127,11 @@ impl ArmNodeConfig {
             ));
         }
         let period_ns = (1e9 / c).round() as u64;
+        if self.clock == ClockKind::Sim
+            && let Some(reason) = sim_window_too_narrow(period_ns, self.max_future_ms)
+        {
+            return bad(format!("`max_future_ms`: {reason}"));
+        }
         let exchange_ns = period_ns * ratio.round() as u64;
         let timeout_ns = self.feedback_timeout_ms.saturating_mul(MS);
         if timeout_ns < 2 * exchange_ns || timeout_ns > 100 * MS {
@@ -151,6 +157,22 @@ impl ArmNodeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The arm steps every 1 ms: on the simulator's clock its window must reach 11 ms.
+    #[test]
+    fn a_freshness_window_too_narrow_for_the_simulators_clock_is_refused() {
+        let sim = |max_future_ms| ArmNodeConfig {
+            clock: ClockKind::Sim,
+            max_future_ms,
+            ..ArmNodeConfig::default()
+        };
+        let e = sim(10).core_config().unwrap_err().to_string();
+        assert!(
+            e.contains("`max_future_ms`") && e.contains("narrower than 11 ms"),
+            "{e}"
+        );
+        assert!(sim(11).core_config().is_ok());
+    }
 
     #[test]
     fn an_exchange_rate_the_bus_cannot_carry_is_refused_with_the_rate_that_fits() {

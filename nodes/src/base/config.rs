@@ -16,6 +16,7 @@ use handguide_cores::base::{BaseConfigError, BaseCoreConfig};
 const MS: u64 = 1_000_000;
 
 use crate::clock::ClockKind;
+use crate::clock::lockstep::sim_window_too_narrow;
 
 /// Everything in a base node config file. Relative paths are relative to the working
 /// directory (the repository root in every documented command).
@@ -179,6 +180,14 @@ impl BaseNodeConfig {
     pub fn core_config(&self, robot: &RobotDescription) -> Result<BaseCoreConfig, BaseConfigError> {
         let mut c = BaseCoreConfig::for_robot(robot)?;
         c.period_ns = self.period_ns()?;
+        if self.clock == ClockKind::Sim
+            && let Some(reason) = sim_window_too_narrow(c.period_ns, self.max_future_ms)
+        {
+            return Err(BaseConfigError::Invalid {
+                field: "max_future_ms",
+                reason,
+            });
+        }
         self.bus_load(robot)?;
         c.watchdog_ns = self.watchdog_ms.saturating_mul(MS);
         c.stop_ramp_ns = self.stop_ramp_ms.saturating_mul(MS);
@@ -205,6 +214,32 @@ impl BaseNodeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// On the simulator's clock a window narrower than the period (10 ms at 100 Hz) plus
+    /// the realtime lead (10 ms) is refused, naming the field and the width it needs; on the
+    /// wall clock, and at exactly 20 ms, it stands.
+    #[test]
+    fn a_freshness_window_too_narrow_for_the_simulators_clock_is_refused() {
+        let robot = RobotDescription::irl1();
+        let sim = |max_future_ms| BaseNodeConfig {
+            clock: ClockKind::Sim,
+            max_future_ms,
+            ..BaseNodeConfig::default()
+        };
+        match sim(19).core_config(&robot) {
+            Err(BaseConfigError::Invalid { field, reason }) => {
+                assert_eq!(field, "max_future_ms");
+                assert!(reason.contains("narrower than 20 ms"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(sim(20).core_config(&robot).is_ok());
+        let wall = BaseNodeConfig {
+            max_future_ms: 5,
+            ..BaseNodeConfig::default()
+        };
+        assert!(wall.core_config(&robot).is_ok());
+    }
 
     #[test]
     fn deploy_configs_load() {

@@ -64,6 +64,24 @@ pub const DEFAULT_ORDER: [&str; 4] = handguide_sim::runner::LOCKSTEP_ORDER;
 /// each other's messages.
 pub const REALTIME_LEAD_NS: u64 = 10_000_000;
 
+/// Why a freshness window of `max_future_ms` is too narrow for a node stepping every
+/// `period_ns` on the simulator's clock, if it is. Paced to wall time, a message reaches a
+/// node up to its own period plus [`REALTIME_LEAD_NS`] ahead of its clock; a window
+/// narrower than that refuses messages that are on time. Node configs with `clock = "sim"`
+/// are refused at start-up with this reason.
+pub fn sim_window_too_narrow(period_ns: u64, max_future_ms: u64) -> Option<String> {
+    let min_ms = period_ns
+        .saturating_add(REALTIME_LEAD_NS)
+        .div_ceil(1_000_000);
+    (max_future_ms < min_ms).then(|| {
+        format!(
+            "{max_future_ms} ms is narrower than {min_ms} ms, the node's period ({} ms) plus              the realtime lead ({} ms): on the simulator's clock (`clock = \"sim\"`) messages              arrive up to that far ahead when it paces to wall time, and would be refused              (docs/NODES.md, \"Realtime\")",
+            period_ns as f64 / 1e6,
+            REALTIME_LEAD_NS / 1_000_000
+        )
+    })
+}
+
 enum Ctl {
     Register(u64),
     /// The step at `.0` is over; `.1`: the loop's promise (nothing the simulator reads

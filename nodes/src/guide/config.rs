@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::clock::ClockKind;
+use crate::clock::lockstep::sim_window_too_narrow;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
 use handguide_cores::guide::{GuideCoreConfig, parse_mode};
@@ -93,11 +94,43 @@ impl GuideNodeConfig {
         }
         let mode = parse_mode(&self.estimator_mode)
             .map_err(|e| NodeError::Config(format!("`estimator_mode`: {e}")))?;
+        let period_ns = (1e9 / self.rate_hz).round() as u64;
+        if self.clock == ClockKind::Sim
+            && let Some(reason) = sim_window_too_narrow(period_ns, self.max_future_ms)
+        {
+            return Err(NodeError::Config(format!("`max_future_ms`: {reason}")));
+        }
         Ok(GuideCoreConfig {
-            period_ns: (1e9 / self.rate_hz).round() as u64,
+            period_ns,
             stale_ns: self.stale_ms * MS,
             estimator_mode: mode,
             hold_when_idle: self.hold_when_idle,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The guide steps every 10 ms: on the simulator's clock its window must reach 20 ms
+    /// (the deployed value); on the wall clock a narrower one stands.
+    #[test]
+    fn a_freshness_window_too_narrow_for_the_simulators_clock_is_refused() {
+        let with = |clock, max_future_ms| GuideNodeConfig {
+            clock,
+            max_future_ms,
+            ..GuideNodeConfig::default()
+        };
+        let e = with(ClockKind::Sim, 15)
+            .core_config()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`max_future_ms`") && e.contains("narrower than 20 ms"),
+            "{e}"
+        );
+        assert!(with(ClockKind::Sim, 20).core_config().is_ok());
+        assert!(with(ClockKind::Wall, 15).core_config().is_ok());
     }
 }
