@@ -94,6 +94,8 @@ pub enum KinematicsError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmModel {
     joints: Vec<JointDescription>,
+    /// Each joint's [`DhFixed`], in the order of `joints`.
+    fixed: Vec<DhFixed>,
     base_from_arm0: Isometry3<f64>,
     last_from_hand: Isometry3<f64>,
     gripper_mass_kg: f64,
@@ -131,13 +133,31 @@ pub struct PointJacobian {
 /// assert!((t.rotation * Vector3::z() - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
 /// ```
 pub fn dh_transform(row: &DhRow, theta_rad: f64) -> Isometry3<f64> {
-    let (sa, ca) = row.alpha_rad.sin_cos();
-    let rotation = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), row.alpha_rad)
-        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta_rad);
-    Isometry3::from_parts(
-        Translation3::new(row.a_m, -sa * row.d_m, ca * row.d_m),
-        rotation,
-    )
+    DhFixed::of(row).at(theta_rad)
+}
+
+/// The part of a DH row's transform that does not depend on the joint angle (the twist
+/// `Rx(α)` and the translation), computed once per model: [`ArmModel::forward`] then takes
+/// one sine and cosine per joint instead of three, with the same result bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct DhFixed {
+    translation: Translation3<f64>,
+    twist: UnitQuaternion<f64>,
+}
+
+impl DhFixed {
+    fn of(row: &DhRow) -> Self {
+        let (sa, ca) = row.alpha_rad.sin_cos();
+        DhFixed {
+            translation: Translation3::new(row.a_m, -sa * row.d_m, ca * row.d_m),
+            twist: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), row.alpha_rad),
+        }
+    }
+
+    fn at(&self, theta_rad: f64) -> Isometry3<f64> {
+        let rotation = self.twist * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta_rad);
+        Isometry3::from_parts(self.translation, rotation)
+    }
 }
 
 /// The transform of a [`Mount`]: translation, then `Rz(yaw) Ry(pitch) Rx(roll)`.
@@ -233,6 +253,7 @@ impl ArmModel {
         };
         Ok(Self {
             joints: arm.joints.clone(),
+            fixed: arm.joints.iter().map(|j| DhFixed::of(&j.dh)).collect(),
             base_from_arm0,
             last_from_hand: dh_transform(&tool_row, 0.0),
             gripper_mass_kg: tool.gripper_mass_kg,
@@ -327,8 +348,8 @@ impl ArmModel {
         self.check_joint_values(q_rad)?;
         let mut base_from_joint = [Isometry3::identity(); MAX_DOF];
         let mut current = self.base_from_arm0;
-        for (i, (joint, q)) in self.joints.iter().zip(q_rad).enumerate() {
-            current *= dh_transform(&joint.dh, q + joint.dh.theta_offset_rad);
+        for (i, ((joint, fixed), q)) in self.joints.iter().zip(&self.fixed).zip(q_rad).enumerate() {
+            current *= fixed.at(q + joint.dh.theta_offset_rad);
             base_from_joint[i] = current;
         }
         Ok(ArmPoses {

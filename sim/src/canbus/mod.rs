@@ -529,21 +529,20 @@ impl CanBus {
 
     /// Arbitrates at `at_ns` (the bus is idle) and puts the winner on the wire.
     fn start_transmission(&mut self, at_ns: u64) {
-        let offers: Vec<(usize, Pending)> = self
-            .nodes
-            .iter()
-            .enumerate()
-            .filter_map(|(i, node)| node.offer(at_ns).map(|&p| (i, p)))
-            .collect();
+        let offers = || {
+            self.nodes
+                .iter()
+                .enumerate()
+                .filter_map(|(i, node)| node.offer(at_ns).map(|&p| (i, p)))
+        };
         // `min_by_key` keeps the first of equal keys: the node attached first.
-        let Some(&(source, pending)) = offers.iter().min_by_key(|(_, p)| p.frame.id()) else {
+        let Some((source, pending)) = offers().min_by_key(|(_, p)| p.frame.id()) else {
             return;
         };
-        if offers
-            .iter()
+        if offers()
             .filter(|(_, p)| p.frame.id() == pending.frame.id())
-            .count()
-            > 1
+            .nth(1)
+            .is_some()
         {
             self.totals.arbitration_ties += 1;
         }

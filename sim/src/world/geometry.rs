@@ -63,6 +63,45 @@ fn orient(a: Point2<f64>, b: Point2<f64>, c: Point2<f64>) -> f64 {
     cross(b - a, c - a)
 }
 
+/// An axis-aligned box around a set: the broad phase of the clearance queries. The distance
+/// between two sets is never less than the distance between their boxes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Bounds {
+    min: Point2<f64>,
+    max: Point2<f64>,
+}
+
+impl Bounds {
+    fn around(points: impl IntoIterator<Item = Point2<f64>>) -> Self {
+        points.into_iter().fold(
+            Bounds {
+                min: Point2::new(f64::INFINITY, f64::INFINITY),
+                max: Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+            },
+            |b, p| Bounds {
+                min: Point2::new(b.min.x.min(p.x), b.min.y.min(p.y)),
+                max: Point2::new(b.max.x.max(p.x), b.max.y.max(p.y)),
+            },
+        )
+    }
+
+    /// The box of a single point.
+    pub(super) fn point(p: Point2<f64>) -> Self {
+        Bounds { min: p, max: p }
+    }
+
+    /// Squared distance between the two boxes (0 when they overlap).
+    pub(super) fn distance_squared(&self, other: &Bounds) -> f64 {
+        let dx = (other.min.x - self.max.x)
+            .max(self.min.x - other.max.x)
+            .max(0.0);
+        let dy = (other.min.y - self.max.y)
+            .max(self.min.y - other.max.y)
+            .max(0.0);
+        dx * dx + dy * dy
+    }
+}
+
 impl Segment {
     /// The segment from `a` to `b`.
     pub const fn new(a: Point2<f64>, b: Point2<f64>) -> Self {
@@ -72,6 +111,11 @@ impl Segment {
     /// Its length.
     pub fn length_m(&self) -> f64 {
         (self.b - self.a).norm()
+    }
+
+    /// Its axis-aligned box.
+    pub(super) fn bounds(&self) -> Bounds {
+        Bounds::around([self.a, self.b])
     }
 
     /// The point at parameter `t` in `[0, 1]` from `a` to `b`.
@@ -191,6 +235,11 @@ impl ConvexPolygon {
     /// The vertices, counter-clockwise.
     pub fn vertices(&self) -> &[Point2<f64>] {
         &self.vertices
+    }
+
+    /// Its axis-aligned box.
+    pub(super) fn bounds(&self) -> Bounds {
+        Bounds::around(self.vertices.iter().copied())
     }
 
     /// The edges, each from a vertex to the next.

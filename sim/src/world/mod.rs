@@ -68,6 +68,7 @@ use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
 pub use file::{BoxSpec, WallSpec, WorldError, WorldFile};
+use geometry::Bounds;
 pub use geometry::{Closest, ConvexPolygon, Pose2, Segment};
 
 /// The text of `sim/worlds/doorway.toml`.
@@ -213,6 +214,21 @@ impl Clearance {
     }
 }
 
+/// Rounding allowance of the broad phase: a wall whose bounding box is further than the
+/// nearest wall so far by more than this is skipped. The exact distance is computed in
+/// floating point and may come out a few ulps below its box's; with this margin a skipped
+/// wall could never have been the nearer one, so a query returns what measuring every wall
+/// returns, bit for bit.
+const BROAD_PHASE_MARGIN_M: f64 = 1e-9;
+
+/// True when a wall whose box is `box_distance_squared` (m²) from the query's cannot be
+/// strictly nearer than `nearest`, for a query that reaches `reach_m` beyond its box (a
+/// disc's radius).
+fn cannot_be_nearer(box_distance_squared: f64, reach_m: f64, nearest: &Clearance) -> bool {
+    let bound = nearest.distance_m + reach_m + BROAD_PHASE_MARGIN_M;
+    bound.is_finite() && box_distance_squared > bound * bound
+}
+
 /// A validated world: walls (boxes already turned into their edges), named poses, regions
 /// and paths.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -318,25 +334,26 @@ impl World {
     /// Clearance of the filled polygon `poly`: distance to the nearest wall, 0 if it
     /// touches or contains one.
     pub fn polygon_clearance(&self, poly: &ConvexPolygon) -> Clearance {
-        let start = Clearance::none(
+        let mut nearest = Clearance::none(
             poly.vertices()
                 .first()
                 .copied()
                 .unwrap_or_else(Point2::origin),
         );
-        self.walls
-            .iter()
-            .enumerate()
-            .map(|(i, w)| {
-                let c = poly.closest_to_segment(&w.segment);
-                Clearance {
-                    distance_m: c.distance_m,
-                    wall: Some(i),
-                    robot_point: c.on_first,
-                    wall_point: c.on_second,
-                }
-            })
-            .fold(start, Clearance::nearer)
+        let bounds = poly.bounds();
+        for (i, w) in self.walls.iter().enumerate() {
+            if cannot_be_nearer(bounds.distance_squared(&w.segment.bounds()), 0.0, &nearest) {
+                continue;
+            }
+            let c = poly.closest_to_segment(&w.segment);
+            nearest = nearest.nearer(Clearance {
+                distance_m: c.distance_m,
+                wall: Some(i),
+                robot_point: c.on_first,
+                wall_point: c.on_second,
+            });
+        }
+        nearest
     }
 
     /// Clearance of the robot's chassis (`footprint` at `pose`).
@@ -357,25 +374,27 @@ impl World {
     /// Clearance of a disc in the world: distance from its centre to the nearest wall minus
     /// its radius, floored at 0.
     pub fn circle_clearance(&self, center: Point2<f64>, radius_m: f64) -> Clearance {
-        self.walls
-            .iter()
-            .enumerate()
-            .map(|(i, w)| {
-                let on_wall = w.segment.closest_point(center);
-                let d = (on_wall - center).norm();
-                let toward = if d > 0.0 {
-                    center + (on_wall - center) * (radius_m.min(d) / d)
-                } else {
-                    center
-                };
-                Clearance {
-                    distance_m: (d - radius_m).max(0.0),
-                    wall: Some(i),
-                    robot_point: toward,
-                    wall_point: on_wall,
-                }
-            })
-            .fold(Clearance::none(center), Clearance::nearer)
+        let mut nearest = Clearance::none(center);
+        let at = Bounds::point(center);
+        for (i, w) in self.walls.iter().enumerate() {
+            if cannot_be_nearer(at.distance_squared(&w.segment.bounds()), radius_m, &nearest) {
+                continue;
+            }
+            let on_wall = w.segment.closest_point(center);
+            let d = (on_wall - center).norm();
+            let toward = if d > 0.0 {
+                center + (on_wall - center) * (radius_m.min(d) / d)
+            } else {
+                center
+            };
+            nearest = nearest.nearer(Clearance {
+                distance_m: (d - radius_m).max(0.0),
+                wall: Some(i),
+                robot_point: toward,
+                wall_point: on_wall,
+            });
+        }
+        nearest
     }
 
     /// Smallest clearance of discs attached to the robot at `pose` (grippers, wheels'

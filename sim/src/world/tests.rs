@@ -508,3 +508,82 @@ fn shipped_worlds_load_and_their_guide_paths_are_collision_free() {
     }
     assert!(World::shipped("no-such-world").is_none());
 }
+
+// ----- the broad phase -------------------------------------------------------------------------
+
+#[test]
+fn the_broad_phase_returns_what_measuring_every_wall_returns() {
+    // A world of random walls (some crossing, some parallel, some of zero length, some
+    // touching at a shared end) and random rectangles and discs among them, some touching or
+    // overlapping walls: the nearest wall, its distance and both points must be exactly the
+    // exhaustive search's, the first nearest wall on ties included.
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let mut world = World::empty("random");
+    let mut last = p(0.0, 0.0);
+    for i in 0..40 {
+        let a = if i % 7 == 3 {
+            last
+        } else {
+            p(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0))
+        };
+        let b = match i % 9 {
+            0 => a,
+            1 => p(a.x + 2.0, a.y),
+            _ => p(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)),
+        };
+        world.add_wall(format!("w{i}"), a, b);
+        last = b;
+    }
+    let exhaustive_polygon = |poly: &ConvexPolygon| {
+        world
+            .walls
+            .iter()
+            .enumerate()
+            .map(|(i, w)| (i, poly.closest_to_segment(&w.segment)))
+            .fold(None, |best: Option<(usize, Closest)>, (i, c)| match best {
+                Some((_, b)) if c.distance_m >= b.distance_m => best,
+                _ => Some((i, c)),
+            })
+    };
+    let mut pruned = 0;
+    for k in 0..3000 {
+        let centre = p(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0));
+        if k % 2 == 0 {
+            let size = [rng.random_range(0.0..1.5), rng.random_range(0.0..1.0)];
+            let poly = ConvexPolygon::rectangle(centre, size, rng.random_range(-3.2..3.2));
+            let got = world.polygon_clearance(&poly);
+            let (i, c) = exhaustive_polygon(&poly).unwrap();
+            assert_eq!(got.wall, Some(i), "{poly:?}");
+            assert_eq!(got.distance_m, c.distance_m);
+            assert_eq!((got.robot_point, got.wall_point), (c.on_first, c.on_second));
+            let boxes = poly.bounds();
+            pruned += world
+                .walls
+                .iter()
+                .filter(|w| {
+                    cannot_be_nearer(boxes.distance_squared(&w.segment.bounds()), 0.0, &got)
+                })
+                .count();
+        } else {
+            let radius = if k % 10 == 1 {
+                0.0
+            } else {
+                rng.random_range(0.0..0.5)
+            };
+            let got = world.circle_clearance(centre, radius);
+            let (i, d) = world
+                .walls
+                .iter()
+                .map(|w| ((w.segment.closest_point(centre) - centre).norm() - radius).max(0.0))
+                .enumerate()
+                .fold((usize::MAX, f64::INFINITY), |(bi, bd), (i, d)| {
+                    if d < bd { (i, d) } else { (bi, bd) }
+                });
+            assert_eq!(got.wall, Some(i), "{centre} {radius}");
+            assert_eq!(got.distance_m, d);
+            assert_eq!(got.wall_point, world.walls[i].segment.closest_point(centre));
+        }
+    }
+    // The broad phase did skip walls (it would pass trivially if it never did).
+    assert!(pruned > 1500 * 20, "{pruned}");
+}
