@@ -260,9 +260,29 @@ impl ImpedanceController {
         qd_radps: &[f64],
         out_nm: &mut [f64],
     ) -> Result<TorqueReport, ImpedanceFault> {
-        let result = self.law(q_rad, qd_radps, out_nm);
+        let result = self.law(q_rad, qd_radps, out_nm, None);
         if result.is_err() {
             out_nm.fill(0.0);
+        }
+        result
+    }
+
+    /// [`torques_into`](Self::torques_into), and the part of those torques a joint module
+    /// closing the spring and damper itself still needs from the host: the gravity
+    /// compensation (0 when it is off), clamped to the joint's torque limit, into
+    /// `feedforward_nm`. The module adds `k (q_ref − q) − d q̇` at its own rate, from its own
+    /// measurements. On error every entry of both is zero.
+    pub fn torques_and_feedforward_into(
+        &self,
+        q_rad: &[f64],
+        qd_radps: &[f64],
+        out_nm: &mut [f64],
+        feedforward_nm: &mut [f64],
+    ) -> Result<TorqueReport, ImpedanceFault> {
+        let result = self.law(q_rad, qd_radps, out_nm, Some(&mut *feedforward_nm));
+        if result.is_err() {
+            out_nm.fill(0.0);
+            feedforward_nm.fill(0.0);
         }
         result
     }
@@ -272,12 +292,17 @@ impl ImpedanceController {
         q_rad: &[f64],
         qd_radps: &[f64],
         out_nm: &mut [f64],
+        feedforward_nm: Option<&mut [f64]>,
     ) -> Result<TorqueReport, ImpedanceFault> {
         let dof = self.model.dof();
         for (what, got) in [
             ("positions", q_rad.len()),
             ("velocities", qd_radps.len()),
             ("torques", out_nm.len()),
+            (
+                "feed-forward torques",
+                feedforward_nm.as_ref().map_or(dof, |f| f.len()),
+            ),
         ] {
             if got != dof {
                 return Err(ImpedanceFault::WrongLength {
@@ -309,6 +334,12 @@ impl ImpedanceController {
             })?;
         } else {
             out_nm.fill(0.0);
+        }
+        if let Some(ff) = feedforward_nm {
+            for (i, (f, g)) in ff.iter_mut().zip(out_nm.iter()).enumerate() {
+                let max = self.model.joints()[i].limits.max_torque_nm;
+                *f = g.clamp(-max, max);
+            }
         }
         let mut report = TorqueReport::default();
         for (i, tau) in out_nm.iter_mut().enumerate() {
@@ -365,6 +396,41 @@ mod tests {
         for i in 0..4 {
             assert!((tau[i] - g[i]).abs() < 1e-6, "joint {i}: {tau:?} vs {g:?}");
         }
+    }
+
+    #[test]
+    fn the_feedforward_is_gravity_and_the_module_adds_the_spring_and_damper() {
+        // Away from the reference and moving: the feed-forward is gravity (from the energy,
+        // not the controller's path), and a module adding `k (q_ref − q) − d q̇` with the
+        // description's gains gets the host's whole law back.
+        let robot = RobotDescription::irl1();
+        let ctl = controller();
+        let q = [0.2, -0.7, -0.3, 1.1];
+        let qd = [0.4, -0.2, 0.9, -0.5];
+        let (mut total, mut ff) = ([0.0; 4], [0.0; 4]);
+        ctl.torques_and_feedforward_into(&q, &qd, &mut total, &mut ff)
+            .unwrap();
+        let g = gravity_from_energy(&ctl, &q);
+        for (i, joint) in robot.arms.left.joints.iter().enumerate() {
+            assert!((ff[i] - g[i]).abs() < 1e-6, "joint {i}: {ff:?} vs {g:?}");
+            let imp = joint.impedance;
+            let module = imp.stiffness_nm_per_rad * (imp.neutral_rad - q[i])
+                - imp.damping_nms_per_rad * qd[i];
+            assert!(module.abs() > 0.01, "joint {i}");
+            assert!((ff[i] + module - total[i]).abs() < 1e-9, "joint {i}");
+        }
+        // Bad input: both zero.
+        let (mut total, mut ff) = ([1.0; 4], [1.0; 4]);
+        let bad = [0.2, f64::NAN, -0.3, 1.1];
+        assert!(
+            ctl.torques_and_feedforward_into(&bad, &qd, &mut total, &mut ff)
+                .is_err()
+        );
+        assert_eq!((total, ff), ([0.0; 4], [0.0; 4]));
+        assert!(
+            ctl.torques_and_feedforward_into(&q, &qd, &mut total, &mut [0.0; 3])
+                .is_err()
+        );
     }
 
     #[test]

@@ -14,7 +14,7 @@ use crate::clock::ClockKind;
 use crate::clock::lockstep::sim_window_too_narrow;
 use crate::params::load_toml;
 use crate::runtime::NodeError;
-use handguide_cores::arm::ArmCoreConfig;
+use handguide_cores::arm::{ArmCoreConfig, ImpedanceLoop};
 
 const MS: u64 = 1_000_000;
 
@@ -48,6 +48,11 @@ pub struct ArmNodeConfig {
     pub max_future_ms: u64,
     /// Diagnostics period, ms.
     pub diag_period_ms: u64,
+    /// Where each joint's spring and damper are closed: `"modules"` (the default: the joint
+    /// modules, at their own rate, given the gains in `JointGains` frames; the host sends the
+    /// gravity compensation) or `"host"` (this node, at the exchange rate; the modules are
+    /// torque actuators). docs/NODES.md, "Where the impedance loop is closed".
+    pub impedance_loop: ImpedanceLoop,
 }
 
 impl Default for ArmNodeConfig {
@@ -66,6 +71,7 @@ impl Default for ArmNodeConfig {
             max_age_ms: 100,
             max_future_ms: 20,
             diag_period_ms: 1000,
+            impedance_loop: ImpedanceLoop::default(),
         }
     }
 }
@@ -150,6 +156,7 @@ impl ArmNodeConfig {
             exchange_every: ratio.round() as u32,
             feedback_timeout_ns: timeout_ns,
             arms,
+            impedance_loop: self.impedance_loop,
         })
     }
 }
@@ -157,6 +164,33 @@ impl ArmNodeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_impedance_loop_is_the_modules_unless_the_file_says_host() {
+        let parse = |text: &str| toml::from_str::<ArmNodeConfig>(text);
+        assert_eq!(
+            parse("").unwrap().core_config().unwrap().impedance_loop,
+            ImpedanceLoop::Modules
+        );
+        let host = parse("impedance_loop = \"host\"").unwrap();
+        assert_eq!(
+            host.core_config().unwrap().impedance_loop,
+            ImpedanceLoop::Host
+        );
+        let e = parse("impedance_loop = \"wrist\"").unwrap_err().to_string();
+        assert!(
+            e.contains("wrist") && e.contains("modules") && e.contains("host"),
+            "{e}"
+        );
+        // The deployed files say so explicitly.
+        for f in ["arm.toml", "arm-sim.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("deploy/nodes")
+                .join(f);
+            let c = ArmNodeConfig::load(&path).unwrap();
+            assert_eq!(c.impedance_loop, ImpedanceLoop::Modules, "{f}");
+        }
+    }
 
     /// The arm steps every 1 ms: on the simulator's clock its window must reach 11 ms.
     #[test]

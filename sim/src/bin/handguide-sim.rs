@@ -17,7 +17,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use handguide_sim::runner::{Runner, Snapshot};
+use handguide_cores::arm::{ArmCoreConfig, ImpedanceLoop};
+use handguide_sim::runner::{Runner, Snapshot, StackConfig};
 use handguide_sim::scenario::Scenario;
 
 /// Plays a handguide scenario headless (deterministic, faster than real time), or runs a
@@ -60,6 +61,18 @@ struct Args {
     /// Prints nothing but errors (and the JSON if --summary is `-`).
     #[arg(long, short)]
     quiet: bool,
+    /// Where the arm node closes each joint's spring and damper: in the joint modules (the
+    /// default) or on the host, at the CAN exchange rate (docs/NODES.md).
+    #[arg(long, value_name = "WHERE", default_value = "modules", value_parser = parse_impedance_loop)]
+    impedance_loop: ImpedanceLoop,
+}
+
+fn parse_impedance_loop(s: &str) -> Result<ImpedanceLoop, String> {
+    match s {
+        "modules" => Ok(ImpedanceLoop::Modules),
+        "host" => Ok(ImpedanceLoop::Host),
+        other => Err(format!("`{other}`: expected `modules` or `host`")),
+    }
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -168,7 +181,14 @@ fn run(args: &Args) -> Result<bool, String> {
     if let Some(seed) = args.seed {
         scenario = scenario.with_seed(seed).map_err(|e| e.to_string())?;
     }
-    let mut runner = Runner::new(&scenario).map_err(|e| e.to_string())?;
+    let config = StackConfig {
+        arm: ArmCoreConfig {
+            impedance_loop: args.impedance_loop,
+            ..ArmCoreConfig::default()
+        },
+        ..StackConfig::default()
+    };
+    let mut runner = Runner::with_config(&scenario, &config).map_err(|e| e.to_string())?;
     let wall = Instant::now();
     let summary = match &args.trace {
         None => runner.run(),

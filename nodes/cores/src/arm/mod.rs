@@ -9,11 +9,20 @@
 //! their own 200 Hz schedule. An arm's [`JointState`] is published once per complete new set
 //! of feedback (every joint of the arm heard since the last one): at the exchange rate, with
 //! the least latency, and never twice from the same measurements. Host heartbeat and the
-//! joints' [`JointGains`] (all zero: the host closes the impedance loop, the modules are
-//! torque actuators) go out at 10 Hz, as the schedule counts them. Every other frame (the
+//! joints' [`JointGains`] go out at 10 Hz, as the schedule counts them. Every other frame (the
 //! e-stop's stop and start, the automatic resets below) goes out on an exchange tick too, so
 //! each tick can say when the next frame may go out at the earliest
 //! ([`ArmTick::quiet_until_ns`]), whatever comes in meanwhile.
+//!
+//! # Where the loop is closed
+//!
+//! [`ImpedanceLoop::Modules`] (the default): every joint is sent its spring and damper in
+//! [`JointGains`] (on the first tick, with each 10 Hz heartbeat, and on the next exchange
+//! after a parameter changes them) and, at the exchange rate, the gravity compensation as its
+//! torque; the module closes `k (q_ref − q) − d q̇` at its own rate. [`ImpedanceLoop::Host`]:
+//! zero gains (torque actuators) and the whole law as the torque, on the exchanged feedback;
+//! held stiffly, an arm can ring at 20 Hz that way (docs/NODES.md, "Where the impedance loop
+//! is closed").
 //!
 //! # When an arm is not controlled
 //!
@@ -71,6 +80,8 @@ pub struct ArmCoreConfig {
     pub feedback_timeout_ns: u64,
     /// The arms driven.
     pub arms: Vec<ArmSide>,
+    /// Where each joint's spring and damper are closed.
+    pub impedance_loop: ImpedanceLoop,
 }
 
 impl Default for ArmCoreConfig {
@@ -80,8 +91,24 @@ impl Default for ArmCoreConfig {
             exchange_every: 5,
             feedback_timeout_ns: 20 * MS,
             arms: ArmSide::BOTH.to_vec(),
+            impedance_loop: ImpedanceLoop::default(),
         }
     }
+}
+
+/// Where each joint's spring `k (q_ref − q)` and damper `− d q̇` are closed (see the module
+/// docs, "Where the loop is closed").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImpedanceLoop {
+    /// In the joint modules, at their own rate on their own measurements: the host sends
+    /// each joint its gains ([`JointGains`]) and, at the exchange rate, only the gravity
+    /// compensation as the commanded torque. The default.
+    #[default]
+    Modules,
+    /// On this host, at the exchange rate on the exchanged feedback: the modules are torque
+    /// actuators (zero gains) and the commanded torque is the whole law.
+    Host,
 }
 
 /// What became of one arm this tick (see the module docs).
@@ -124,7 +151,12 @@ struct Arm {
     side: ArmSide,
     ctl: ImpedanceController,
     joints: Vec<Joint>,
+    /// The whole law's torques this tick.
     tau_nm: Vec<f64>,
+    /// Their gravity compensation alone (what goes out when the modules close the loop).
+    feedforward_nm: Vec<f64>,
+    /// The gains changed since they last went out: send them on the next exchange.
+    gains_changed: bool,
     health: ArmHealth,
 }
 
@@ -193,6 +225,8 @@ impl ArmCore {
             arms.push(Arm {
                 side: *side,
                 tau_nm: vec![0.0; joints.len()],
+                feedforward_nm: vec![0.0; joints.len()],
+                gains_changed: false,
                 ctl: ImpedanceController::new(model),
                 joints,
                 health: ArmHealth::Stale,
@@ -200,6 +234,29 @@ impl ArmCore {
         }
         if config.exchange_every == 0 {
             return Err("exchange_every must be >= 1".into());
+        }
+        if config.impedance_loop == ImpedanceLoop::Modules {
+            // The modules are told the reference in a JointGains frame: every angle the
+            // reference may be set to (the joint's range) must fit it.
+            for (side, arm) in config.arms.iter().map(|s| (s, robot.arms.get(*s))) {
+                for j in &arm.joints {
+                    for reference_rad in [j.limits.min_rad, j.limits.max_rad] {
+                        let gains = JointGains {
+                            stiffness_nm_per_rad: j.impedance.stiffness_nm_per_rad,
+                            damping_nms_per_rad: j.impedance.damping_nms_per_rad,
+                            reference_rad,
+                        };
+                        let node = NodeId::new(j.can_node).map_err(|e| e.to_string())?;
+                        gains.encode(node).map_err(|e| {
+                            format!(
+                                "{side} arm joint {}: the joint modules cannot be given its \
+                                 impedance ({e}); set `impedance_loop = \"host\"`",
+                                j.name
+                            )
+                        })?;
+                    }
+                }
+            }
         }
         Ok(ArmCore {
             config,
@@ -389,6 +446,7 @@ impl ArmCore {
         let monitor = self.monitor.as_ref();
         let arm = &mut self.arms[i];
         arm.tau_nm.fill(0.0);
+        arm.feedforward_nm.fill(0.0);
         if self.estop_latched {
             return ArmHealth::EStopped;
         }
@@ -427,7 +485,12 @@ impl ArmCore {
         }
         if arm
             .ctl
-            .torques_into(&q[..n], &qd[..n], &mut arm.tau_nm[..n])
+            .torques_and_feedforward_into(
+                &q[..n],
+                &qd[..n],
+                &mut arm.tau_nm[..n],
+                &mut arm.feedforward_nm[..n],
+            )
             .is_err()
         {
             self.counters.incr("arm.control_faults");
@@ -446,12 +509,21 @@ impl ArmCore {
 
     /// Appends the arm's command frames: the torques, or the safe state for the whole arm.
     fn exchange(&mut self, i: usize, frames: &mut Vec<CanFrame>) {
+        let loop_in = self.config.impedance_loop;
         let arm = &mut self.arms[i];
+        if arm.gains_changed {
+            arm.gains_changed = false;
+            frames.extend(gains_frames(arm, loop_in));
+        }
         if arm.health.commands_torque() {
             // Every joint's torque or none: a refused one takes the whole arm safe.
             let start = frames.len();
             let mut refused = None;
-            for (j, t) in arm.joints.iter().zip(&arm.tau_nm) {
+            let torques = match loop_in {
+                ImpedanceLoop::Modules => &arm.feedforward_nm,
+                ImpedanceLoop::Host => &arm.tau_nm,
+            };
+            for (j, t) in arm.joints.iter().zip(torques) {
                 let cmd = JointCommand {
                     torque_nm: *t,
                     enable: true,
@@ -472,6 +544,7 @@ impl ArmCore {
                     tracing::error!(side = %arm.side, error = %e, "torque refused by the encoder; arm to its safe state");
                     arm.health = ArmHealth::ControlFault;
                     arm.tau_nm.fill(0.0);
+                    arm.feedforward_nm.fill(0.0);
                 }
             }
         }
@@ -527,7 +600,7 @@ impl ArmCore {
         }
     }
 
-    /// Heartbeat and the joints' (zero) gains, at 10 Hz.
+    /// Heartbeat and the joints' gains (zero when the host closes the loop), at 10 Hz.
     fn slow_frames(&mut self, frames: &mut Vec<CanFrame>) {
         let hb = Heartbeat {
             state: if self.estop_latched {
@@ -542,8 +615,11 @@ impl ArmCore {
         if let Ok(f) = hb.encode(TORSO_HOST) {
             frames.push(f);
         }
-        let zero = JointGains::default();
-        frames.extend(self.all_nodes().filter_map(|n| zero.encode(n).ok()));
+        let loop_in = self.config.impedance_loop;
+        for arm in &mut self.arms {
+            arm.gains_changed = false;
+            frames.extend(gains_frames(arm, loop_in));
+        }
         if self.estop_latched {
             // The e-stop's CAN side repeats the stop while latched.
             let stop = |node| {
@@ -589,6 +665,25 @@ impl ArmCore {
         .find(|f| *f == field)?;
         Some((a, j, field))
     }
+}
+
+/// The [`JointGains`] frames of an arm's joints: the controller's gains and references when
+/// the modules close the loop, zero (torque actuators) when the host does. Every value the
+/// node accepts fits the frame (stiffness ≤ 100 N·m/rad, damping ≤ 10 N·m·s/rad, a
+/// reference within the joint's limits, which [`ArmCore::new`] checks the frame carries);
+/// a frame that would not encode is not sent, so the module keeps the gains it had.
+fn gains_frames(arm: &Arm, loop_in: ImpedanceLoop) -> impl Iterator<Item = CanFrame> + '_ {
+    arm.joints.iter().enumerate().filter_map(move |(k, j)| {
+        let gains = match loop_in {
+            ImpedanceLoop::Host => JointGains::default(),
+            ImpedanceLoop::Modules => JointGains {
+                stiffness_nm_per_rad: arm.ctl.gains()[k].stiffness_nm_per_rad,
+                damping_nms_per_rad: arm.ctl.gains()[k].damping_nms_per_rad,
+                reference_rad: arm.ctl.reference_rad()[k],
+            },
+        };
+        gains.encode(j.node).ok()
+    })
 }
 
 fn joint_state(arm: &Arm) -> JointState {
@@ -654,7 +749,7 @@ impl Params for ArmCore {
         let v = as_f64(name, value)?;
         let ctl = &mut self.arms[a].ctl;
         let g = ctl.gains()[j];
-        match field {
+        let set = match field {
             "stiffness_nm_per_rad" => ctl
                 .set_gains(
                     j,
@@ -674,7 +769,12 @@ impl Params for ArmCore {
                 )
                 .map_err(refused),
             _ => ctl.set_reference_rad(j, v).map_err(refused),
+        };
+        if set.is_ok() {
+            // The modules hear of it on the next exchange (and every 10 Hz refresh after).
+            self.arms[a].gains_changed = true;
         }
+        set
     }
 }
 

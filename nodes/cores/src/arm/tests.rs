@@ -7,6 +7,25 @@ fn core() -> ArmCore {
     ArmCore::new(&RobotDescription::irl1(), ArmCoreConfig::default()).unwrap()
 }
 
+/// The core with the impedance loop closed on the host (the modules torque actuators).
+fn host_loop_core() -> ArmCore {
+    let cfg = ArmCoreConfig {
+        impedance_loop: ImpedanceLoop::Host,
+        ..ArmCoreConfig::default()
+    };
+    ArmCore::new(&RobotDescription::irl1(), cfg).unwrap()
+}
+
+fn gains(t: &ArmTick) -> Vec<(u8, JointGains)> {
+    t.frames
+        .iter()
+        .filter_map(|f| match decode_any(f) {
+            Ok(AnyFrame::JointGains(n, g)) => Some((n.get(), g)),
+            _ => None,
+        })
+        .collect()
+}
+
 fn node(n: u8) -> NodeId {
     NodeId::new(n).unwrap()
 }
@@ -127,7 +146,8 @@ fn no_feedback_means_safe_state_and_no_joint_state() {
 
 #[test]
 fn fresh_feedback_commands_impedance_at_the_exchange_rate_and_publishes_each_set_once() {
-    let mut c = core();
+    // The host closes the loop here: the command is the whole law.
+    let mut c = host_loop_core();
     let mut now = 0;
     let mut q = HOME;
     q[0] = 0.1; // pan pushed 0.1 rad: the 10 N·m/rad spring answers −1 N·m (plus gravity 0)
@@ -175,6 +195,126 @@ fn fresh_feedback_commands_impedance_at_the_exchange_rate_and_publishes_each_set
     assert_eq!(states, 400);
     assert_eq!(heartbeats, 10);
     assert_eq!(c.health(ArmSide::Right), Some(ArmHealth::Following));
+}
+
+#[test]
+fn with_the_loop_in_the_modules_they_get_the_gains_and_the_host_sends_gravity_alone() {
+    // The same pushed pan as above: the module closes the spring (its gains say 10 N·m/rad
+    // about 0 rad, 0.6 N·m·s/rad), so the host's torque is the gravity compensation, 0 for
+    // the pan at home; the elbow's is gravity's alone too (against the energy-free check:
+    // host total minus the module's spring and damper).
+    let robot = RobotDescription::irl1();
+    let mut c = core();
+    assert_eq!(c.config().impedance_loop, ImpedanceLoop::Modules);
+    let mut q = HOME;
+    q[0] = 0.1;
+    // Tick 0 sends every joint's gains with the first commands.
+    let first = c.tick(0);
+    let g = gains(&first);
+    assert_eq!(g.len(), 8);
+    for (n, got) in &g {
+        let side = if *n <= 4 {
+            &robot.arms.left
+        } else {
+            &robot.arms.right
+        };
+        let imp = side.joints[usize::from((*n - 1) % 4)].impedance;
+        assert!(
+            (got.stiffness_nm_per_rad - imp.stiffness_nm_per_rad).abs() < 1e-9,
+            "{n}"
+        );
+        assert!(
+            (got.damping_nms_per_rad - imp.damping_nms_per_rad).abs() < 1e-9,
+            "{n}"
+        );
+        assert!((got.reference_rad - imp.neutral_rad).abs() < 1e-9, "{n}");
+    }
+    let mut host = host_loop_core();
+    host.tick(0);
+    let (mut now, mut refreshes) = (MS, 0);
+    for k in 1..300u64 {
+        if k % 5 == 2 {
+            feed(&mut c, q, true, now);
+            feed(&mut host, q, true, now);
+        }
+        if k.is_multiple_of(100) {
+            for core in [&mut c, &mut host] {
+                heartbeat(core, NodeState::Operational, FaultCode::None, 1, now);
+            }
+        }
+        let (t, h) = (c.tick(now), host.tick(now));
+        refreshes += usize::from(!gains(&t).is_empty());
+        assert!(gains(&h).iter().all(|(_, g)| *g == JointGains::default()));
+        if t.exchanged && k > 5 {
+            for ((n, cmd), (_, whole)) in commands(&t).iter().zip(commands(&h)) {
+                assert!(cmd.enable);
+                let (side, j) = if *n <= 4 {
+                    (&robot.arms.left, n - 1)
+                } else {
+                    (&robot.arms.right, n - 5)
+                };
+                let imp = side.joints[usize::from(j)].impedance;
+                let spring = imp.stiffness_nm_per_rad * (imp.neutral_rad - q[usize::from(j)]);
+                // The torque frame's resolution is 1e-3 N·m.
+                assert!(
+                    (cmd.torque_nm + spring - whole.torque_nm).abs() < 2e-3,
+                    "node {n}"
+                );
+            }
+            let pan = commands(&t)[0].1;
+            assert!(pan.torque_nm.abs() < 1e-3, "{pan:?}");
+        }
+        now += MS;
+    }
+    // Refreshed at 10 Hz: at 100 and 200 ms.
+    assert_eq!(refreshes, 2);
+    // A gain changed goes out with the next exchange, not before it (the tick's promise);
+    // away from the 10 Hz refresh (the next is at 400 ms).
+    while now < 320 * MS {
+        c.tick(now);
+        now += MS;
+    }
+    c.set_param(
+        "impedance.left.shoulder_pan.stiffness_nm_per_rad",
+        &ParamValue::F64(12.5),
+    )
+    .unwrap();
+    assert!(
+        c.set_param(
+            "impedance.left.shoulder_pan.stiffness_nm_per_rad",
+            &ParamValue::F64(-1.0)
+        )
+        .is_err()
+    );
+    loop {
+        let t = c.tick(now);
+        now += MS;
+        if !t.exchanged {
+            assert!(gains(&t).is_empty());
+            continue;
+        }
+        let g = gains(&t);
+        assert_eq!(g.len(), 4, "the left arm's joints");
+        assert_eq!(g[0].0, 1);
+        assert!((g[0].1.stiffness_nm_per_rad - 12.5).abs() < 1e-9);
+        break;
+    }
+}
+
+#[test]
+fn a_joint_range_the_gains_frame_cannot_carry_is_refused_at_start_up_with_the_modules_loop() {
+    let mut robot = RobotDescription::irl1();
+    robot.arms.left.joints[2].limits.max_rad = 3.5;
+    let e = ArmCore::new(&robot, ArmCoreConfig::default()).unwrap_err();
+    assert!(
+        e.contains("left arm joint") && e.contains("impedance_loop"),
+        "{e}"
+    );
+    let host = ArmCoreConfig {
+        impedance_loop: ImpedanceLoop::Host,
+        ..ArmCoreConfig::default()
+    };
+    assert!(ArmCore::new(&robot, host).is_ok());
 }
 
 #[test]
