@@ -235,7 +235,8 @@ impl Physics {
         let operator = match &scenario.operator {
             Operator::Guide { hold, path, params } => OperatorState::Guide(Box::new(
                 Guide::new(*params, path_points(path)?, *hold, scenario.seed)
-                    .map_err(|e| setup("guide")(e.to_string()))?,
+                    .map_err(|e| setup("guide")(e.to_string()))?
+                    .slow_at_passages(|p, heading_rad| scenario.world.free_width_m(p, heading_rad)),
             )),
             Operator::Gamepad { path, params } => OperatorState::Gamepad(Box::new(
                 GamepadOperator::new(*params, path_points(path)?, scenario.seed)

@@ -859,3 +859,146 @@ waypoints_m = [[0.3, -0.6], [4.2, -0.6], [4.2, -4.3]]
         s.to_text()
     );
 }
+
+/// Second differences of a joint trajectory over 12 ms (a quarter period at 20 Hz), RMS over
+/// each second, the worst second: radians. Slow guiding gives a few milliradians; an arm
+/// ringing in the hand gives tenths.
+fn worst_ringing_rad(q: &[[f64; 4]]) -> f64 {
+    const H: usize = 12;
+    let mut worst: f64 = 0.0;
+    for second in q.chunks(1000) {
+        if second.len() <= 2 * H {
+            continue;
+        }
+        let sum: f64 = (H..second.len() - H)
+            .map(|i| {
+                (0..4)
+                    .map(|j| (second[i + H][j] - 2.0 * second[i][j] + second[i - H][j]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum();
+        worst = worst.max((sum / second.len() as f64).sqrt());
+    }
+    worst
+}
+
+/// Found in the doorway: with the spring and damper closed on the host, on feedback
+/// exchanged at 200 Hz, 3 of 30 sampled participants (seeds 1, 3 and 22; all slowing through
+/// the door) set the left arm ringing at about 20 Hz in their hand at the room's loop, for
+/// 3–4 s (worst second 0.42–0.56 rad of second difference; yaw jerk 15.9–18.0 rad/s³);
+/// closed in the joint modules, at their own rate on their own measurements (the default),
+/// none of the 30 does (worst second 0.003 rad, yaw jerk 4.5–4.8 rad/s³ for those three).
+/// Docs: NODES.md, "Where the impedance loop is closed".
+#[test]
+fn the_joint_modules_closing_the_impedance_loop_keep_a_held_arm_from_ringing() {
+    use handguide_cores::arm::{ArmCoreConfig, ImpedanceLoop};
+    use handguide_sim::runner::StackConfig;
+
+    let text = Scenario::builtin_text("doorway").unwrap().replace(
+        "path = \"guide\"\n",
+        "path = \"guide\"\nsample_params = true\n",
+    );
+    let run_with = |seed, impedance_loop| {
+        let scenario = Scenario::from_toml_str(&text, None)
+            .unwrap()
+            .with_seed(seed)
+            .unwrap();
+        let config = StackConfig {
+            arm: ArmCoreConfig {
+                impedance_loop,
+                ..ArmCoreConfig::default()
+            },
+            ..StackConfig::default()
+        };
+        let mut left = Vec::new();
+        let summary =
+            Runner::with_config(&scenario, &config)
+                .unwrap()
+                .run_with(&mut |s: &Snapshot| {
+                    left.push(std::array::from_fn(|j| s.q_rad[0][j]));
+                });
+        (summary, worst_ringing_rad(&left))
+    };
+    for seed in [1, 3, 22] {
+        let (modules, calm) = run_with(seed, ImpedanceLoop::Modules);
+        assert_doorway_done(&modules);
+        assert!(
+            calm < 0.02,
+            "seed {seed}: {calm} rad\n{}",
+            modules.to_text()
+        );
+        assert!(
+            modules.yaw_jerk_rms_radps3 < SMOOTH_YAW_JERK_RADPS3,
+            "seed {seed}\n{}",
+            modules.to_text()
+        );
+        let (host, ringing) = run_with(seed, ImpedanceLoop::Host);
+        assert!(
+            ringing > 0.2,
+            "seed {seed}: {ringing} rad\n{}",
+            host.to_text()
+        );
+        assert!(
+            host.yaw_jerk_rms_radps3 > SMOOTH_YAW_JERK_RADPS3,
+            "seed {seed}"
+        );
+    }
+}
+
+/// Issue 12's "slows down at a door": a sampled participant (who walks no faster than
+/// 0.25–0.35 m/s where the free width across their path is under 1.1 m, slowing over the
+/// metre before it) takes the 75 cm door without dragging the robot through it: the robot
+/// is at its 0.45 m/s limit there, pulled at about 20 N by the same person told not to slow
+/// down; slowing, they pull less and the robot slows with them, and nothing is touched.
+/// Measured (release, seed 1): mean pull within 0.3 m of the door line 13.8 vs 19.9 N, the
+/// least speed within 0.5 m of it 0.374 vs 0.448 m/s; 27.2 vs 26.4 s for the whole walk.
+#[test]
+fn a_person_slows_down_through_the_door_and_the_robot_with_them() {
+    let text = Scenario::builtin_text("doorway")
+        .unwrap()
+        .replace("world = \"doorway\"", "world = \"door-75\"")
+        .replace(
+            "path = \"guide\"\n",
+            "path = \"guide\"\nsample_params = true\n",
+        );
+    let in_the_door = |text: &str| {
+        let scenario = Scenario::from_toml_str(text, None).unwrap();
+        let (mut pulls, mut least) = (Vec::new(), f64::INFINITY);
+        let summary = Runner::new(&scenario)
+            .unwrap()
+            .run_with(&mut |s: &Snapshot| {
+                let off_door_m = (s.pose.y_m - 2.05).abs();
+                if off_door_m < 0.3 {
+                    pulls.push(
+                        s.force_world_n
+                            .iter()
+                            .flatten()
+                            .map(|f| f.norm())
+                            .sum::<f64>(),
+                    );
+                }
+                if off_door_m < 0.5 {
+                    least = least.min(s.body_twist.linear_speed_mps());
+                }
+            });
+        assert_doorway_done(&summary);
+        let mean_pull = pulls.iter().sum::<f64>() / pulls.len() as f64;
+        (summary, mean_pull, least)
+    };
+    let (slowing, pull, least) = in_the_door(&text);
+    let (striding, striding_pull, striding_least) = in_the_door(&format!(
+        "{text}\n[operator.params]\npassage_width_m = 0.0\n"
+    ));
+    assert!(pull < 0.8 * striding_pull, "{pull} vs {striding_pull} N");
+    assert!(
+        least < 0.9 * striding_least,
+        "{least} vs {striding_least} m/s"
+    );
+    assert_eq!(slowing.collisions, 0, "{}", slowing.to_text());
+    assert!(
+        slowing.duration_s < striding.duration_s + 2.0,
+        "{} vs {} s",
+        slowing.duration_s,
+        striding.duration_s
+    );
+}

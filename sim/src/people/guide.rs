@@ -84,6 +84,16 @@ pub struct GuideParams {
     pub careful_clearance_m: f64,
     /// The fraction of their pace the person walks at with the robot touching a wall.
     pub careful_speed_fraction: f64,
+    /// Where the free width across their path (wall to wall, square to it) is narrower
+    /// than this (a door, a gap between furniture), the person walks no faster than
+    /// `passage_speed_mps`: they see it coming, slow down over the [`PASSAGE_RAMP_M`] before
+    /// it and pick up over as much after it, as planned from the path and the world,
+    /// whatever the robot does (0, the default: they do not). Needs the world: see
+    /// [`Guide::slow_at_passages`].
+    pub passage_width_m: f64,
+    /// The fastest the person walks through a passage (an absolute pace: slower than the
+    /// robot's 0.45 m/s, or a person who slows down would still outpace it).
+    pub passage_speed_mps: f64,
     /// Where the path doubles back (turns by more than this within 1.5 m), the person does
     /// not walk the robot round the turn but turns it on the spot with the spin gesture
     /// (see [`Guide`]); 0, the default: they never do (a person who was not shown the
@@ -114,6 +124,8 @@ impl Default for GuideParams {
             wall_margin_m: 0.08,
             careful_clearance_m: 0.0,
             careful_speed_fraction: 0.6,
+            passage_width_m: 0.0,
+            passage_speed_mps: 0.3,
             spin_above_rad: 0.0,
             spin_push_m: 0.15,
         }
@@ -132,7 +144,7 @@ impl GuideParams {
     /// One simulated participant: every behavioural parameter drawn uniformly around the
     /// default (walking speed 0.5–0.9 m/s, force limit 30–50 N, stiffness 200–400 N/m,
     /// damping 20–40 N·s/m, reaction delay 0.12–0.28 s, lead 0.17–0.33 m, comfortable pull
-    /// 6–14 N, effort time 1–3 s, wall margin 0.05–0.11 m; no careful pace). Same seed, same
+    /// 6–14 N, effort time 1–3 s, wall margin 0.05–0.11 m; no careful pace; through doors, [`SAMPLED_PASSAGE_WIDTH_M`], no faster than 0.25–0.35 m/s). Same seed, same
     /// participant.
     pub fn sample(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -148,6 +160,8 @@ impl GuideParams {
             comfortable_pull_n: around(d.comfortable_pull_n, 4.0),
             effort_time_s: around(d.effort_time_s, 1.0),
             wall_margin_m: around(d.wall_margin_m, 0.03),
+            passage_width_m: SAMPLED_PASSAGE_WIDTH_M,
+            passage_speed_mps: around(d.passage_speed_mps, 0.05),
             ..d
         }
     }
@@ -201,6 +215,13 @@ impl GuideParams {
             0.05,
             1.0,
         )?;
+        finite_in("passage_width_m", self.passage_width_m, 0.0, 5.0)?;
+        finite_in(
+            "passage_speed_mps",
+            self.passage_speed_mps,
+            0.05,
+            Self::MAX_WALKING_SPEED_MPS,
+        )?;
         finite_in(
             "spin_above_rad",
             self.spin_above_rad,
@@ -244,8 +265,18 @@ const SPIN_GIVE_UP_S: f64 = 40.0;
 /// the turning spot: advancing along the path slower than this.
 const SPIN_START_BELOW_MPS: f64 = 0.05;
 
-/// Time constant with which the person's pace follows how near a wall the robot is.
+/// Time constant with which the person's pace follows how near a wall the robot is (and
+/// their planned pace at passages).
 const CAREFUL_PACE_TIME_CONSTANT_S: f64 = 0.5;
+/// The simulated participants slow down where the free width across their path is
+/// narrower than this: through every door of the study's worlds (75 cm to 1 m), not in the
+/// 1.2 m corridor. An assumption.
+pub const SAMPLED_PASSAGE_WIDTH_M: f64 = 1.1;
+/// Over this length of path before a passage the person slows down to their passage pace,
+/// and over as much after it they pick up again (see [`GuideParams::passage_width_m`]).
+pub const PASSAGE_RAMP_M: f64 = 1.0;
+/// Spacing of the planned passage pace along the path.
+const PASSAGE_SAMPLE_M: f64 = 0.05;
 /// How far the person moves their hands off a wall per metre the robot is inside their
 /// margin (half: a full step each time gave a limit cycle between the jambs of a 75 cm door).
 const WALL_SHIFT_PER_SHORTFALL: f64 = 0.5;
@@ -379,6 +410,9 @@ pub struct Guide {
     rejected_inputs: u64,
     seen_wall: Option<SeenWall>,
     careful: f64,
+    /// The planned speed cap at passages, m/s, one per [`PASSAGE_SAMPLE_M`] of path from
+    /// its start (empty: none planned).
+    passage_cap_mps: Vec<f64>,
     hairpins: Vec<Hairpin>,
     next_hairpin: usize,
     spin: Option<Spin>,
@@ -478,6 +512,7 @@ impl Guide {
             rejected_inputs: 0,
             seen_wall: None,
             careful: 1.0,
+            passage_cap_mps: Vec::new(),
             hairpins: if params.spin_above_rad > 0.0 {
                 path.hairpins(HAIRPIN_WINDOW_M, params.spin_above_rad)
             } else {
@@ -490,6 +525,58 @@ impl Guide {
             s_floor_m: 0.0,
             path,
         })
+    }
+
+    /// Plans where the person slows down: `width_m(p, heading_rad)` is the free width of
+    /// the world across a line through `p` square to `heading_rad` (wall to wall; infinite
+    /// or non-finite: open). Along the path, every [`PASSAGE_SAMPLE_M`], the person's speed
+    /// is capped at `passage_speed_mps` where that width (square to the path's heading) is
+    /// below `passage_width_m`, the cap rising linearly to the fastest walk
+    /// ([`GuideParams::MAX_WALKING_SPEED_MPS`], no cap) over [`PASSAGE_RAMP_M`] either side
+    /// of such a stretch. Does nothing when `passage_width_m` is 0.
+    pub fn slow_at_passages(mut self, width_m: impl Fn(Point2<f64>, f64) -> f64) -> Self {
+        let p = self.params;
+        if p.passage_width_m <= 0.0 {
+            return self;
+        }
+        let n = (self.path.length_m() / PASSAGE_SAMPLE_M).ceil() as usize + 1;
+        let free = GuideParams::MAX_WALKING_SPEED_MPS;
+        let mut cap: Vec<f64> = (0..n)
+            .map(|i| {
+                let s = i as f64 * PASSAGE_SAMPLE_M;
+                let heading = self.path.chord_heading(s, HEADING_CHORD_HALF_M);
+                let w = width_m(self.path.point_at(s), heading);
+                if w.is_finite() && w < p.passage_width_m {
+                    p.passage_speed_mps
+                } else {
+                    free
+                }
+            })
+            .collect();
+        // The lower envelope of cones of slope (free − passage) / ramp under every passage
+        // sample: two sweeps, forward (picking up after) and backward (slowing before).
+        let step = (free - p.passage_speed_mps) * PASSAGE_SAMPLE_M / PASSAGE_RAMP_M;
+        for i in 1..n {
+            cap[i] = cap[i].min(cap[i - 1] + step);
+        }
+        for i in (0..n.saturating_sub(1)).rev() {
+            cap[i] = cap[i].min(cap[i + 1] + step);
+        }
+        self.passage_cap_mps = cap;
+        self
+    }
+
+    /// The planned speed cap at `s_m` along the path, m/s
+    /// ([`GuideParams::MAX_WALKING_SPEED_MPS`] where none is planned).
+    pub fn passage_speed_cap_mps(&self, s_m: f64) -> f64 {
+        let cap = &self.passage_cap_mps;
+        if cap.is_empty() {
+            return GuideParams::MAX_WALKING_SPEED_MPS;
+        }
+        let x = (s_m / PASSAGE_SAMPLE_M).clamp(0.0, (cap.len() - 1) as f64);
+        let i = (x.floor() as usize).min(cap.len() - 1);
+        let j = (i + 1).min(cap.len() - 1);
+        cap[i] + (cap[j] - cap[i]) * (x - i as f64)
     }
 
     /// What the person sees before the next step: the robot's clearance (its point nearest
@@ -596,11 +683,14 @@ impl Guide {
             }
             _ => 1.0,
         };
+        let pace_mps = self.segment_speed[self.path.segment_index(self.s_person_m)];
+        // And at a passage ahead, as they planned it.
+        let careful = careful.min(self.passage_speed_cap_mps(self.s_person_m) / pace_mps);
         if dt_s > 0.0 {
             self.careful +=
                 (careful - self.careful) * (dt_s / CAREFUL_PACE_TIME_CONSTANT_S).min(1.0);
         }
-        let speed = self.segment_speed[self.path.segment_index(self.s_person_m)] * self.careful;
+        let speed = pace_mps * self.careful;
         let s_ref = self.s_robot_m.max(s_held);
         if dt_s > 0.0 && !first_step {
             let raw_rate = (s_ref - self.s_ref_m) / dt_s;

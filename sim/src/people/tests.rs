@@ -221,9 +221,20 @@ fn steady_walker() -> GuideParams {
 /// `v → min(k_f F_x, cap_mps)` along x with a 0.5 s lag (an admittance), grippers rigidly at
 /// home. Returns, per step, the time, the larger pull along x and the robot's speed.
 fn straight_follower(params: GuideParams, cap_mps: f64, seconds: f64) -> Vec<(f64, f64, f64)> {
-    let (k_f, tau_s) = (0.04, 0.5);
     let path = vec![Point2::new(0.0, 0.0), Point2::new(30.0, 0.0)];
-    let mut guide = Guide::new(params, path, Hold::Both, 1).expect("valid");
+    let guide = Guide::new(params, path, Hold::Both, 1).expect("valid");
+    let pulls = follower_with(guide, cap_mps, seconds);
+    pulls
+        .into_iter()
+        .map(|(t, _, v, pull)| (t, pull, v))
+        .collect()
+}
+
+/// [`straight_follower`] with a guide already built (on the straight path along +x):
+/// per step the time, the robot's x, its speed and the larger pull along x.
+fn follower_with(mut guide: Guide, cap_mps: f64, seconds: f64) -> Vec<(f64, f64, f64, f64)> {
+    let params = *guide.params();
+    let (k_f, tau_s) = (0.04, 0.5);
     let mut pose = Pose2::new(0.0, 0.0, 0.0);
     let mut v = 0.0;
     let dt = 0.01;
@@ -235,11 +246,87 @@ fn straight_follower(params: GuideParams, cap_mps: f64, seconds: f64) -> Vec<(f6
         let f = f.map(|f| f.expect("held"));
         v += ((k_f * (f[0].x + f[1].x)).clamp(0.0, cap_mps) - v) * (dt / tau_s);
         pose = Pose2::new(pose.x_m + v * dt, 0.0, 0.0);
-        out.push((t, f[0].x.max(f[1].x), v));
+        out.push((t, pose.x_m, v, f[0].x.max(f[1].x)));
         assert!((0.0..=params.lead_m).contains(&guide.lead_now_m()));
         t += dt;
     }
     out
+}
+
+#[test]
+fn the_person_plans_to_slow_down_through_a_passage_and_walks_it() {
+    // The straight path with a 0.8 m gap 10.0–10.2 m along it (the width square to the path,
+    // as the world would measure it), walked at 0.7 m/s by a person who walks gaps under
+    // 1.1 m at 0.3 m/s at most, behind a robot that could outrun them: the plan is 0.3 m/s
+    // in the gap, no cap (1 m/s) from a metre either side, linear between; the robot, which
+    // follows the person, goes through at about their slowed pace.
+    let params = GuideParams {
+        passage_width_m: 1.1,
+        passage_speed_mps: 0.3,
+        ..steady_walker()
+    };
+    let path = vec![Point2::new(0.0, 0.0), Point2::new(30.0, 0.0)];
+    let width = |p: Point2<f64>, heading: f64| {
+        assert!(heading.abs() < 1e-9, "square to the path: {heading}");
+        if (9.99..=10.21).contains(&p.x) {
+            0.8
+        } else {
+            2.0
+        }
+    };
+    let guide = Guide::new(params, path.clone(), Hold::Both, 1)
+        .unwrap()
+        .slow_at_passages(width);
+    for (s, want) in [
+        (5.0, 1.0),
+        (8.9, 1.0),
+        (9.5, 0.65),
+        (10.1, 0.3),
+        (10.7, 0.65),
+        (11.3, 1.0),
+    ] {
+        assert_abs_diff_eq!(guide.passage_speed_cap_mps(s), want, epsilon = 1e-9);
+    }
+    // Off (the default width 0), or a gap wider than the person's threshold: no plan.
+    let off = Guide::new(steady_walker(), path.clone(), Hold::Both, 1)
+        .unwrap()
+        .slow_at_passages(width);
+    let wide = Guide::new(
+        GuideParams {
+            passage_width_m: 0.7,
+            ..params
+        },
+        path,
+        Hold::Both,
+        1,
+    )
+    .unwrap()
+    .slow_at_passages(width);
+    for s in [9.5, 10.1, 10.7] {
+        assert_eq!(off.passage_speed_cap_mps(s), 1.0);
+        assert_eq!(wide.passage_speed_cap_mps(s), 1.0);
+    }
+    // Walked: the robot's speed where it crosses the gap, against before and after.
+    let run = follower_with(guide, 1.0, 25.0);
+    let speed_near = |x0: f64, x1: f64| {
+        let v: Vec<f64> = run
+            .iter()
+            .filter(|r| (x0..x1).contains(&r.1))
+            .map(|r| r.2)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let (before, gap, after) = (
+        speed_near(6.0, 8.0),
+        speed_near(10.0, 10.2),
+        speed_near(13.0, 15.0),
+    );
+    let pace = params.walking_speed_mps;
+    assert!(
+        (before - pace).abs() < 0.03 && (after - pace).abs() < 0.03,
+        "{before} {after}"
+    );
+    assert!((0.25..0.45).contains(&gap), "{gap} m/s in the gap");
 }
 
 #[test]

@@ -64,7 +64,7 @@ use std::collections::BTreeMap;
 use std::path::Path as FsPath;
 
 use handguide_protocol::robot::Footprint;
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
 pub use file::{BoxSpec, WallSpec, WorldError, WorldFile};
@@ -213,6 +213,9 @@ impl Clearance {
         }
     }
 }
+
+/// How far to each side [`World::free_width_m`] looks for a wall.
+pub const FREE_WIDTH_REACH_M: f64 = 3.0;
 
 /// Rounding allowance of the broad phase: a wall whose bounding box is further than the
 /// nearest wall so far by more than this is skipped. The exact distance is computed in
@@ -395,6 +398,22 @@ impl World {
             });
         }
         nearest
+    }
+
+    /// The free width across a line through `p` at right angles to `heading_rad`: from the
+    /// nearest wall on its left to the nearest on its right, each looked for up to
+    /// [`FREE_WIDTH_REACH_M`] away (infinite when either side is open that far).
+    pub fn free_width_m(&self, p: Point2<f64>, heading_rad: f64) -> f64 {
+        let normal = Vector2::new(-heading_rad.sin(), heading_rad.cos());
+        let side = |sign: f64| {
+            let ray = Segment::new(p, p + normal * (sign * FREE_WIDTH_REACH_M));
+            self.walls
+                .iter()
+                .filter_map(|w| ray.intersection(&w.segment))
+                .map(|hit| (hit - p).norm())
+                .fold(f64::INFINITY, f64::min)
+        };
+        side(1.0) + side(-1.0)
     }
 
     /// Smallest clearance of discs attached to the robot at `pose` (grippers, wheels'

@@ -587,3 +587,42 @@ fn the_broad_phase_returns_what_measuring_every_wall_returns() {
     // The broad phase did skip walls (it would pass trivially if it never did).
     assert!(pruned > 1500 * 20, "{pruned}");
 }
+
+#[test]
+fn the_free_width_across_a_line_is_wall_to_wall() {
+    let w = World::doorway();
+    // In the 90 cm door (its jambs at x = ±0.45, 10 cm deep), walking into the room.
+    assert_abs_diff_eq!(
+        w.free_width_m(p(0.0, 2.05), FRAC_PI_2),
+        0.9,
+        epsilon = 1e-12
+    );
+    assert_abs_diff_eq!(
+        w.free_width_m(p(0.2, 2.05), -FRAC_PI_2),
+        0.9,
+        epsilon = 1e-12
+    );
+    // Across the 2 m hallway, walking along it, away from the door.
+    assert_abs_diff_eq!(w.free_width_m(p(-1.0, 0.7), 0.0), 2.0, epsilon = 1e-12);
+    // Below the door, across the hallway: the door opens onto the room, 4 m on, beyond the
+    // 3 m the person looks.
+    assert_eq!(w.free_width_m(p(0.0, 1.0), 0.0), f64::INFINITY);
+    // Nothing in an empty world; a diagonal line in a 1 m square box is √2 corner to corner
+    // (the corners count as wall).
+    assert_eq!(
+        World::empty("e").free_width_m(p(0.0, 0.0), 0.3),
+        f64::INFINITY
+    );
+    let mut square = World::empty("square");
+    square.add_box(BoxSpec {
+        name: "b".into(),
+        center_m: [0.0, 0.0],
+        size_m: [1.0, 1.0],
+        yaw_rad: 0.0,
+    });
+    assert_abs_diff_eq!(
+        square.free_width_m(p(0.0, 0.0), FRAC_PI_4),
+        2f64.sqrt(),
+        epsilon = 1e-12
+    );
+}
