@@ -1,6 +1,6 @@
 //! The arm node over a real Zenoh session with a loopback CAN bus whose other end plays the
-//! eight joint modules (feedback at 200 Hz, heartbeats at 10 Hz): rates, torques, joint
-//! states, and the safe state when the feedback stops.
+//! eight joint modules (feedback at 200 Hz, heartbeats at 10 Hz): rates, torques and
+//! gains, joint states, and the safe state when the feedback stops.
 
 #![allow(clippy::unwrap_used)]
 
@@ -14,8 +14,8 @@ use handguide::clock::{Clock, WallClock};
 use handguide::runtime::{NodeContext, shutdown_pair};
 use handguide::zenoh_config::{free_loopback_port, loopback_config};
 use handguide_protocol::can::{
-    AnyFrame, DeviceFrame, DeviceStatus, Heartbeat, JointCommand, JointFeedback, NodeId, NodeState,
-    decode_any,
+    AnyFrame, DeviceFrame, DeviceStatus, Heartbeat, JointCommand, JointFeedback, JointGains,
+    NodeId, NodeState, decode_any,
 };
 use handguide_protocol::codec;
 use handguide_protocol::keys::KeySpace;
@@ -105,11 +105,18 @@ async fn arm_node_runs_the_impedance_loop_and_goes_safe_when_feedback_stops() {
         }
     });
     let commands = Arc::new(Mutex::new(Vec::<(u64, u8, JointCommand)>::new()));
-    let (cm, c) = (commands.clone(), clock.clone());
+    let gains = Arc::new(Mutex::new(Vec::<(u64, u8, JointGains)>::new()));
+    let (cm, gn, c) = (commands.clone(), gains.clone(), clock.clone());
     tokio::spawn(async move {
         while let Some(f) = peer.from_node.recv().await {
-            if let Ok(AnyFrame::JointCommand(n, cmd)) = decode_any(&f) {
-                cm.lock().unwrap().push((c.now_ns(), n.get(), cmd));
+            match decode_any(&f) {
+                Ok(AnyFrame::JointCommand(n, cmd)) => {
+                    cm.lock().unwrap().push((c.now_ns(), n.get(), cmd));
+                }
+                Ok(AnyFrame::JointGains(n, g)) => {
+                    gn.lock().unwrap().push((c.now_ns(), n.get(), g));
+                }
+                _ => {}
             }
         }
     });
@@ -187,11 +194,28 @@ async fn arm_node_runs_the_impedance_loop_and_goes_safe_when_feedback_stops() {
         "bus load {load} vs {expected}"
     );
     assert!((150..=210).contains(&pan.len()), "{} exchanges", pan.len());
+    // The modules close the spring and damper (the default `impedance_loop`): the pan is
+    // sent its gravity compensation, 0 N·m at home, and its gains, 10 N·m/rad about 0 rad
+    // and 0.6 N·m·s/rad, ten times a second; the module's law then answers the 0.1 rad
+    // push with −1 N·m.
+    let pan_gains: Vec<JointGains> = gains
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(t, n, _)| *t > t0 && *t <= t1 && *n == 1)
+        .map(|(_, _, g)| *g)
+        .collect();
+    assert!((9..=11).contains(&pan_gains.len()), "{pan_gains:?}");
+    for c in &pan {
+        let g = pan_gains[0];
+        let module = c.torque_nm + g.stiffness_nm_per_rad * (g.reference_rad - 0.1);
+        assert!(c.enable && c.torque_nm.abs() < 2e-3, "{c:?}");
+        assert!((module + 1.0).abs() < 2e-3, "{c:?} {g:?}");
+    }
     assert!(
-        pan.iter()
-            .all(|c| c.enable && (c.torque_nm + 1.0).abs() < 2e-3),
-        "{:?}",
-        pan.first()
+        pan_gains
+            .iter()
+            .all(|g| (g.damping_nms_per_rad - 0.6).abs() < 1e-9)
     );
     assert!(
         (150..=210).contains(&left) && (150..=210).contains(&right),
