@@ -43,7 +43,7 @@ fn crc15_of(bits: impl Iterator<Item = bool>) -> u16 {
     crc
 }
 
-/// The stuffed region (SOF through CRC, at most `34 + 64 + 15 = 113` bits) packed into the
+/// The stuffed region (SOF through CRC, at most `34 + 64 = 98` bits) packed into the
 /// low `len` bits of a `u128`, first bit on the wire most significant: the frame's bits
 /// without a heap allocation, for the simulated bus, which times every frame it carries.
 #[derive(Clone, Copy)]

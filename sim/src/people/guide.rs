@@ -85,11 +85,12 @@ pub struct GuideParams {
     /// The fraction of their pace the person walks at with the robot touching a wall.
     pub careful_speed_fraction: f64,
     /// Where the free width across their path (wall to wall, square to it) is narrower
-    /// than this (a door, a gap between furniture), the person walks no faster than
+    /// than this (a door, a gap between furniture), the person slows to
     /// `passage_speed_mps`: they see it coming, slow down over the [`PASSAGE_RAMP_M`] before
     /// it and pick up over as much after it, as planned from the path and the world,
-    /// whatever the robot does (0, the default: they do not). Needs the world: see
-    /// [`Guide::slow_at_passages`].
+    /// whatever the robot does (0, the default: they do not). Their pace follows the plan
+    /// over 0.5 s, so they reach the passage a little faster than the cap (about 0.1 m/s
+    /// with the defaults). Needs the world: see [`Guide::slow_at_passages`].
     pub passage_width_m: f64,
     /// The fastest the person walks through a passage (an absolute pace: slower than the
     /// robot's 0.45 m/s, or a person who slows down would still outpace it).
@@ -144,7 +145,8 @@ impl GuideParams {
     /// One simulated participant: every behavioural parameter drawn uniformly around the
     /// default (walking speed 0.5–0.9 m/s, force limit 30–50 N, stiffness 200–400 N/m,
     /// damping 20–40 N·s/m, reaction delay 0.12–0.28 s, lead 0.17–0.33 m, comfortable pull
-    /// 6–14 N, effort time 1–3 s, wall margin 0.05–0.11 m; no careful pace; through doors, [`SAMPLED_PASSAGE_WIDTH_M`], no faster than 0.25–0.35 m/s). Same seed, same
+    /// 6–14 N, effort time 1–3 s, wall margin 0.05–0.11 m; no careful pace; slowing to
+    /// 0.25–0.35 m/s through doors, [`SAMPLED_PASSAGE_WIDTH_M`]). Same seed, same
     /// participant.
     pub fn sample(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -17,8 +17,10 @@
 //! # Where the loop is closed
 //!
 //! [`ImpedanceLoop::Modules`] (the default): every joint is sent its spring and damper in
-//! [`JointGains`] (on the first tick, with each 10 Hz heartbeat, and on the next exchange
-//! after a parameter changes them) and, at the exchange rate, the gravity compensation as its
+//! [`JointGains`] (on the first tick, with each 10 Hz heartbeat, with every `Start` sent, and
+//! on the next exchange after a parameter changes them or a module that was operational
+//! drops out of it or is heard again after a silence) and, at the exchange rate, the gravity
+//! compensation as its
 //! torque; the module closes `k (q_ref − q) − d q̇` at its own rate. [`ImpedanceLoop::Host`]:
 //! zero gains (torque actuators) and the whole law as the torque, on the exchanged feedback;
 //! held stiffly, an arm can ring at 20 Hz that way (docs/NODES.md, "Where the impedance loop
@@ -143,6 +145,8 @@ struct Joint {
     rx_ns: u64,
     /// Heard since the arm's last joint state.
     new: bool,
+    /// Its last heartbeat said operational.
+    operational: bool,
     last_reset_ns: Option<u64>,
 }
 
@@ -217,6 +221,7 @@ impl ArmCore {
                             feedback: None,
                             rx_ns: 0,
                             new: false,
+                            operational: false,
                             last_reset_ns: None,
                         })
                         .map_err(|e| format!("{side} arm joint {}: {e}", j.name))
@@ -334,6 +339,22 @@ impl ArmCore {
                     }
                 }
             }
+            // A module that was operational and no longer is may have rebooted (its gains
+            // back to zero): it hears them again on the next exchange. (One that boots after
+            // this node started has them within 100 ms, from the 10 Hz refresh.)
+            Ok(AnyFrame::Heartbeat(node, hb)) => {
+                let operational = hb.state == NodeState::Operational;
+                let mut dropped_out = false;
+                for j in self.arms.iter_mut().flat_map(|a| a.joints.iter_mut()) {
+                    if j.node == node {
+                        dropped_out |= j.operational && !operational;
+                        j.operational = operational;
+                    }
+                }
+                if dropped_out {
+                    self.resend_gains_of(node);
+                }
+            }
             Ok(_) => {}
             Err(_) => self.counters.incr(names::CAN_RX_INVALID),
         }
@@ -354,6 +375,15 @@ impl ArmCore {
             None => HostMonitor::new(self.all_nodes(), now_ns),
         };
         self.monitor.insert(monitor)
+    }
+
+    /// The arm with the joint module `node` sends its gains on its next exchange.
+    fn resend_gains_of(&mut self, node: NodeId) {
+        for arm in &mut self.arms {
+            if arm.joints.iter().any(|j| j.node == node) {
+                arm.gains_changed = true;
+            }
+        }
     }
 
     fn all_nodes(&self) -> impl Iterator<Item = NodeId> + '_ {
@@ -380,6 +410,8 @@ impl ArmCore {
                 }
                 MonitorEvent::Recovered { node, .. } => {
                     tracing::info!(node = node.get(), "joint module heard again");
+                    // Silent for a while: it may have lost power and its gains.
+                    self.resend_gains_of(node);
                 }
                 MonitorEvent::Hung { node, .. } => {
                     self.counters.incr("can.device_hung");
@@ -567,14 +599,21 @@ impl ArmCore {
         if std::mem::take(&mut self.estop_frames_due) {
             frames.extend(self.all_nodes().map(|n| cmd(NodeAction::Stop, n)));
         }
+        let loop_in = self.config.impedance_loop;
         if std::mem::take(&mut self.start_frames_due) {
             frames.extend(self.all_nodes().map(|n| cmd(NodeAction::Start, n)));
+            // Started modules get their gains with the start, not up to 100 ms later.
+            for arm in &mut self.arms {
+                arm.gains_changed = false;
+                frames.extend(gains_frames(arm, loop_in));
+            }
         }
         if self.estop_latched {
             return;
         }
         let timeout = self.config.feedback_timeout_ns;
         let monitor = self.monitor.as_ref();
+        let mut restarted = Vec::new();
         for j in self.arms.iter_mut().flat_map(|a| a.joints.iter_mut()) {
             let host_caused = monitor
                 .and_then(|m| m.health(j.node))
@@ -596,6 +635,15 @@ impl ArmCore {
                 );
                 frames.push(cmd(NodeAction::ResetFault, j.node));
                 frames.push(cmd(NodeAction::Start, j.node));
+                restarted.push(j.node);
+            }
+        }
+        // A reset module's gains go out with its start.
+        for arm in &self.arms {
+            for (k, j) in arm.joints.iter().enumerate() {
+                if restarted.contains(&j.node) {
+                    frames.extend(gains_frame(arm, k, loop_in));
+                }
             }
         }
     }
@@ -673,17 +721,20 @@ impl ArmCore {
 /// reference within the joint's limits, which [`ArmCore::new`] checks the frame carries);
 /// a frame that would not encode is not sent, so the module keeps the gains it had.
 fn gains_frames(arm: &Arm, loop_in: ImpedanceLoop) -> impl Iterator<Item = CanFrame> + '_ {
-    arm.joints.iter().enumerate().filter_map(move |(k, j)| {
-        let gains = match loop_in {
-            ImpedanceLoop::Host => JointGains::default(),
-            ImpedanceLoop::Modules => JointGains {
-                stiffness_nm_per_rad: arm.ctl.gains()[k].stiffness_nm_per_rad,
-                damping_nms_per_rad: arm.ctl.gains()[k].damping_nms_per_rad,
-                reference_rad: arm.ctl.reference_rad()[k],
-            },
-        };
-        gains.encode(j.node).ok()
-    })
+    (0..arm.joints.len()).filter_map(move |k| gains_frame(arm, k, loop_in))
+}
+
+/// The [`JointGains`] frame of the arm's joint `k` (see [`gains_frames`]).
+fn gains_frame(arm: &Arm, k: usize, loop_in: ImpedanceLoop) -> Option<CanFrame> {
+    let gains = match loop_in {
+        ImpedanceLoop::Host => JointGains::default(),
+        ImpedanceLoop::Modules => JointGains {
+            stiffness_nm_per_rad: arm.ctl.gains()[k].stiffness_nm_per_rad,
+            damping_nms_per_rad: arm.ctl.gains()[k].damping_nms_per_rad,
+            reference_rad: arm.ctl.reference_rad()[k],
+        },
+    };
+    gains.encode(arm.joints[k].node).ok()
 }
 
 fn joint_state(arm: &Arm) -> JointState {

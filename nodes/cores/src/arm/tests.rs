@@ -390,7 +390,43 @@ fn silent_or_faulted_devices_and_the_estop() {
             .iter()
             .all(|n| n.action == NodeAction::Start)
     );
+    // The started modules get their gains with the start.
+    assert_eq!(gains(&t).len(), 8);
     assert_eq!(c.health(ArmSide::Left), Some(ArmHealth::Following));
+}
+
+/// A module that may have lost its gains (rebooted: operational, then a heartbeat that is
+/// not) hears them on the next exchange, not at the next 10 Hz refresh.
+#[test]
+fn a_module_that_may_have_rebooted_gets_its_gains_on_the_next_exchange() {
+    let mut c = core();
+    let mut now = 0;
+    heartbeat(&mut c, NodeState::Operational, FaultCode::None, 0, now);
+    // Past the first tick's gains and away from the 10 Hz refresh.
+    while now < 30 * MS {
+        c.tick(now);
+        now += MS;
+    }
+    let boot = Heartbeat {
+        state: NodeState::Boot,
+        fault: FaultCode::None,
+        counter: 0,
+    };
+    c.on_can_frame(&boot.encode(node(6)).unwrap(), now);
+    let (t, later) = next_exchange(&mut c, now);
+    let g = gains(&t);
+    assert_eq!(
+        g.iter().map(|(n, _)| *n).collect::<Vec<_>>(),
+        vec![5, 6, 7, 8],
+        "the right arm's joints"
+    );
+    assert!((g[0].1.stiffness_nm_per_rad - 10.0).abs() < 1e-9);
+    // Operational heartbeats change nothing, and neither does a second boot heartbeat (the
+    // module was not operational in between).
+    c.on_can_frame(&boot.encode(node(6)).unwrap(), later);
+    heartbeat(&mut c, NodeState::Operational, FaultCode::None, 1, later);
+    let (t, _) = next_exchange(&mut c, later + MS);
+    assert!(gains(&t).is_empty());
 }
 
 #[test]
