@@ -641,30 +641,7 @@ fn a_failed_arm_encoder_takes_that_arm_out_and_the_other_arm_still_guides() {
 /// still crabbed the robot with its full lateral force, `ONE_HAND_CRAB_SHARE`).
 #[test]
 fn a_guide_who_turns_on_the_spot_takes_the_u_turn_without_touching_a_wall() {
-    let text = |params: &str| {
-        format!(
-            r#"
-name = "u-turn-spin"
-description = "U-turn"
-seed = 1
-world = "u-turn"
-robot = "irl1"
-start_pose = "start"
-duration_s = 120.0
-
-[end]
-operator_finished = true
-in_region = "return_goal"
-after_visiting = ["goal"]
-
-[operator]
-kind = "guide"
-hold = "both"
-path = "guide"
-params = {{ {params} }}
-"#
-        )
-    };
+    let text = |params: &str| u_turn_text("u-turn", "both", params);
     let spun = run_text(&text("spin_above_rad = 2.5"));
     assert!(spun.completed, "{}", spun.to_text());
     assert_eq!(spun.collisions, 0, "{}", spun.to_text());
@@ -683,6 +660,214 @@ params = {{ {params} }}
         walked.to_text(),
         spun.to_text()
     );
+}
+
+/// A U-turn scenario for the guide holding `hold`, in `world` (a built-in name or a path),
+/// with the guide's parameter overrides `params`.
+fn u_turn_text(world: &str, hold: &str, params: &str) -> String {
+    format!(
+        r#"
+name = "u-turn-manoeuvre"
+description = "U-turn"
+seed = 1
+world = "{world}"
+robot = "irl1"
+start_pose = "start"
+duration_s = 120.0
+
+[end]
+operator_finished = true
+in_region = "return_goal"
+after_visiting = ["goal"]
+
+[operator]
+kind = "guide"
+hold = "{hold}"
+path = "guide"
+params = {{ {params} }}
+"#
+    )
+}
+
+/// Runs `text` and measures on the base plant how far the robot drove backwards (its centre
+/// along −x of `{B}`, counted while it backs faster than 2 cm/s).
+fn run_measuring_backing(text: &str, base_dir: Option<&std::path::Path>) -> (RunSummary, f64) {
+    let scenario = Scenario::from_toml_str(text, base_dir).unwrap();
+    let mut runner = Runner::new(&scenario).unwrap();
+    let dt = runner.dt_s();
+    let mut backed_m = 0.0;
+    let s = runner.run_with(&mut |snap| {
+        let vx = snap.body_twist.x_mps;
+        if vx < -0.02 {
+            backed_m -= vx * dt;
+        }
+    });
+    (s, backed_m)
+}
+
+/// The U-turn with a guide who makes a three-point turn where the path doubles back
+/// (`three_point_above_rad`, the paper's Fig. 6(b)): they stop where the turn begins, drive
+/// the robot forward turning until the far wall is near, back it, and walk out once it faces
+/// back. Measured on the plant: it drove backwards (0.25 m for this guide), the base stopped
+/// to steer its wheels round (2 reorientation stops, the paper's cost of a three-point turn),
+/// it turned round and touched nothing; the same guide walking the turn never backs and
+/// never stops.
+#[test]
+fn a_guide_who_makes_a_three_point_turn_backs_the_robot_and_takes_the_u_turn_cleanly() {
+    let (turned, backed_m) = run_measuring_backing(
+        &u_turn_text("u-turn", "both", "three_point_above_rad = 2.5"),
+        None,
+    );
+    println!(
+        "three-point turn: backed {backed_m:.2} m, {} stops, {:.1} s",
+        turned.reorientation_stops, turned.duration_s
+    );
+    assert!(turned.completed, "{}", turned.to_text());
+    assert_eq!(turned.collisions, 0, "{}", turned.to_text());
+    assert!(backed_m > 0.15, "backed {backed_m} m\n{}", turned.to_text());
+    assert!(turned.reorientation_stops >= 1, "{}", turned.to_text());
+    assert!(
+        turned.final_pose.yaw_rad.abs() > 2.7,
+        "{}",
+        turned.to_text()
+    );
+    let (walked, walked_back_m) = run_measuring_backing(&u_turn_text("u-turn", "both", ""), None);
+    assert!(walked.completed, "{}", walked.to_text());
+    assert!(walked_back_m < 0.02, "walking backed {walked_back_m} m");
+    assert_eq!(walked.reorientation_stops, 0, "{}", walked.to_text());
+}
+
+/// The paper's doorway, turned round in the room with a three-point turn (its Fig. 6(b))
+/// instead of the drawn loop (Fig. 6(a)), by the default guide with both hands. The paper:
+/// "with DPI, the fastest performance was recorded with 6(a) instead of the three-point turn
+/// path represented by Fig. 6(b). The latter requires more frequent stops to reorient
+/// IRL-1's wheels". Measured on the plant: the three-point turn backs the robot, stops it
+/// to steer its wheels round, and takes longer; the loop does neither.
+#[test]
+fn in_the_doorway_a_three_point_turn_is_slower_than_the_loop_and_stops_more() {
+    let doorway = Scenario::builtin_text("doorway").unwrap();
+    assert!(
+        doorway.contains("[operator]\nkind = \"guide\""),
+        "{doorway}"
+    );
+    let turned_text = doorway.replace(
+        "[operator]\nkind = \"guide\"",
+        "[operator]\nkind = \"guide\"\nparams = { three_point_above_rad = 1.65 }",
+    );
+    let (looped, looped_back_m) = run_measuring_backing(doorway, None);
+    let (turned, backed_m) = run_measuring_backing(&turned_text, None);
+    println!(
+        "doorway: loop {:.1} s, {} stops; three-point turn {:.1} s, {} stops, backed {backed_m:.2} m",
+        looped.duration_s,
+        looped.reorientation_stops,
+        turned.duration_s,
+        turned.reorientation_stops
+    );
+    assert_doorway_done(&looped);
+    assert_doorway_done(&turned);
+    assert_eq!(turned.collisions, 0, "{}", turned.to_text());
+    assert!(backed_m > 0.1, "backed {backed_m} m");
+    assert!(looped_back_m < 0.02, "the loop backed {looped_back_m} m");
+    assert!(
+        turned.reorientation_stops > looped.reorientation_stops,
+        "{}\n{}",
+        turned.to_text(),
+        looped.to_text()
+    );
+    assert!(
+        turned.duration_s > looped.duration_s + 3.0,
+        "{}\n{}",
+        turned.to_text(),
+        looped.to_text()
+    );
+}
+
+/// The three-point turn was tuned on the U-turn; tried on a world it was not (a 1.8 m
+/// dead-end corridor written for this test, turned in with a semicircle of 0.45 m), with
+/// each way of holding the robot: the robot backs, turns round and comes out without
+/// touching a wall, with one hand more slowly (more legs, more stops).
+#[test]
+fn a_three_point_turn_works_in_a_dead_end_it_was_not_tuned_on() {
+    let dir = std::env::temp_dir().join(format!("handguide-dead-end-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (w, c, r, cx) = (1.8, 0.9, 0.45, 3.9);
+    let mut waypoints = vec![(0.3, c), (2.3, c - r), (cx, c - r)];
+    for k in 1..12 {
+        let a = -std::f64::consts::FRAC_PI_2 + f64::from(k) * std::f64::consts::PI / 12.0;
+        waypoints.push((cx + r * a.cos(), c + r * a.sin()));
+    }
+    waypoints.extend([(cx, c + r), (2.3, c + r), (0.3, c)]);
+    let waypoints: Vec<String> = waypoints
+        .iter()
+        .map(|(x, y)| format!("[{x:.3}, {y:.3}]"))
+        .collect();
+    let world = format!(
+        r#"
+name = "dead-end-1.8"
+description = "A 1.8 m corridor closed at the far end."
+
+[[walls]]
+name = "south"
+from_m = [-0.5, 0.0]
+to_m = [5.0, 0.0]
+
+[[walls]]
+name = "north"
+from_m = [-0.5, {w}]
+to_m = [5.0, {w}]
+
+[[walls]]
+name = "end"
+from_m = [5.0, 0.0]
+to_m = [5.0, {w}]
+
+[[walls]]
+name = "behind"
+from_m = [-0.5, 0.0]
+to_m = [-0.5, {w}]
+
+[poses.start]
+x_m = 0.3
+y_m = {c}
+yaw_rad = 0.0
+
+[regions.goal]
+kind = "circle"
+center_m = [{cx}, {goal_y}]
+radius_m = 0.4
+
+[regions.return_goal]
+kind = "box"
+min_m = [-0.2, {lo}]
+max_m = [0.8, {hi}]
+
+[paths.guide]
+waypoints_m = [{points}]
+"#,
+        goal_y = c - r + 0.1,
+        lo = c - 0.4,
+        hi = c + 0.4,
+        points = waypoints.join(", ")
+    );
+    std::fs::write(dir.join("dead-end.toml"), world).unwrap();
+    let mut stops = Vec::new();
+    for hold in ["both", "left", "right"] {
+        let (s, backed_m) = run_measuring_backing(
+            &u_turn_text("dead-end.toml", hold, "three_point_above_rad = 2.5"),
+            Some(&dir),
+        );
+        assert!(s.completed, "{hold}: {}", s.to_text());
+        assert_eq!(s.collisions, 0, "{hold}: {}", s.to_text());
+        assert!(
+            backed_m > 0.1,
+            "{hold}: backed {backed_m} m\n{}",
+            s.to_text()
+        );
+        assert!(s.final_pose.yaw_rad.abs() > 2.7, "{hold}: {}", s.to_text());
+        stops.push(s.reorientation_stops);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(stops[1] > stops[0] && stops[2] > stops[0], "{stops:?}");
 }
 
 /// The simulated bus during the doorway walk carries what the protocol's schedule says the

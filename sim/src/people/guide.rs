@@ -12,6 +12,9 @@ use super::path::{Hairpin, PathTrack};
 use super::scripted::Grip;
 use super::{PeopleError, finite_in, wrap_angle};
 
+mod three_point;
+use three_point::ThreePoint;
+
 /// How the guide holds the robot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -103,6 +106,13 @@ pub struct GuideParams {
     /// How far the person pushes the raised gripper sideways, round the pan axis, for the
     /// spin gesture.
     pub spin_push_m: f64,
+    /// Where the path doubles back (turns by more than this within 1.5 m), the person does
+    /// not walk the robot round the turn but turns it with a **three-point turn**: forward
+    /// and turning until a wall is ahead, backward (turning on, holding both grippers)
+    /// until a wall is behind, and so on until the robot faces the way on (see [`Guide`]);
+    /// 0, the default: they never do. A person chooses one manoeuvre: this and `spin_above_rad` cannot both be
+    /// set.
+    pub three_point_above_rad: f64,
 }
 
 impl Default for GuideParams {
@@ -129,6 +139,7 @@ impl Default for GuideParams {
             passage_speed_mps: 0.3,
             spin_above_rad: 0.0,
             spin_push_m: 0.15,
+            three_point_above_rad: 0.0,
         }
     }
 }
@@ -141,6 +152,13 @@ impl GuideParams {
     /// path doubles back by more than 2.5 rad (143°) within 1.5 m (of the study's worlds,
     /// only the U-turn's end; the doorway's loop turns 1.9 rad in 1.5 m). An assumption.
     pub const SHOWN_SPIN_ABOVE_RAD: f64 = 2.5;
+
+    /// `three_point_above_rad` of a person who turns the robot round with three-point turns:
+    /// where the path turns by more than 1.65 rad (95°) within 1.5 m: of the study's worlds,
+    /// the U-turn's end (π) and the loop in the room of the doorway and the doors (1.95 rad,
+    /// the paper's Fig. 6(b) against the loop of 6(a)), not the L corridor's right angle
+    /// (1.57 rad), which they walk. An assumption.
+    pub const THREE_POINT_ABOVE_RAD: f64 = 1.65;
 
     /// One simulated participant: every behavioural parameter drawn uniformly around the
     /// default (walking speed 0.5–0.9 m/s, force limit 30–50 N, stiffness 200–400 N/m,
@@ -231,6 +249,22 @@ impl GuideParams {
             std::f64::consts::PI,
         )?;
         finite_in("spin_push_m", self.spin_push_m, 0.01, 0.3)?;
+        finite_in(
+            "three_point_above_rad",
+            self.three_point_above_rad,
+            0.0,
+            std::f64::consts::PI,
+        )?;
+        if self.spin_above_rad > 0.0 && self.three_point_above_rad > 0.0 {
+            return Err(super::invalid(
+                "three_point_above_rad",
+                format!(
+                    "is {} with spin_above_rad {}: a person turns the robot at a hairpin one \
+                     way, set one of them to 0",
+                    self.three_point_above_rad, self.spin_above_rad
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -332,6 +366,63 @@ pub fn bounded_pull(
     }
 }
 
+/// The robot's yaw rate and centre velocity (world) from its pose at the last step
+/// (`last`: when and where) to `pose` at `t_s`; zero without one or with no time between.
+fn robot_rates(last: Option<(f64, Pose2)>, t_s: f64, pose: &Pose2) -> (f64, Vector2<f64>) {
+    match last {
+        Some((t0, q)) if t_s > t0 => {
+            let dt = t_s - t0;
+            (
+                wrap_angle(pose.yaw_rad - q.yaw_rad) / dt,
+                (pose.position() - q.position()) / dt,
+            )
+        }
+        _ => (0.0, Vector2::zeros()),
+    }
+}
+
+/// A hand's grip on a gripper as stiff and damped as the person's arm, vertically and
+/// horizontally.
+fn arm_grip(p: &GuideParams) -> Grip {
+    Grip {
+        stiffness_n_per_m: p.spring_n_per_m,
+        damping_ns_per_m: p.damping_ns_per_m,
+        planar_stiffness_n_per_m: p.spring_n_per_m,
+        planar_damping_ns_per_m: p.damping_ns_per_m,
+    }
+}
+
+/// The force (world frame) of a hand that holds a gripper at `held_b_m` in `{B}` through
+/// `grip`, moving with the robot (the robot's centre velocity, world, and yaw rate in
+/// `robot_rates`): the gripper's position and velocity (`gripper_world`, world) relative to
+/// the robot, the force scaled down to `max_force_n` if larger (direction kept).
+fn grip_on_robot(
+    pose: &Pose2,
+    robot_rates: (Vector2<f64>, f64),
+    gripper_world: (Vector3<f64>, Vector3<f64>),
+    held_b_m: &Vector3<f64>,
+    grip: &Grip,
+    max_force_n: f64,
+) -> Vector3<f64> {
+    let (centre_vel, yaw_rate) = robot_rates;
+    let (g, v) = gripper_world;
+    let g_b = pose.body_from_world(Point2::new(g.x, g.y)).coords;
+    let r_w = Vector2::new(g.x, g.y) - pose.position().coords;
+    let v_rel_w = Vector2::new(v.x, v.y) - centre_vel - Vector2::new(-r_w.y, r_w.x) * yaw_rate;
+    let (sn, cs) = pose.yaw_rad.sin_cos();
+    let v_rel_b = Vector3::new(
+        cs * v_rel_w.x + sn * v_rel_w.y,
+        -sn * v_rel_w.x + cs * v_rel_w.y,
+        v.z,
+    );
+    let mut f_b = grip.force_base_n(&Vector3::new(g_b.x, g_b.y, g.z), held_b_m, &v_rel_b);
+    let n = f_b.norm();
+    if n > max_force_n {
+        f_b *= max_force_n / n;
+    }
+    Vector3::new(cs * f_b.x - sn * f_b.y, sn * f_b.x + cs * f_b.y, f_b.z)
+}
+
 /// A person walking a path while holding the robot's grippers.
 ///
 /// The model, each step:
@@ -382,6 +473,30 @@ pub fn bounded_pull(
 /// (`spring_n_per_m`, `damping_ns_per_m`), relative to the moving robot, the force bounded
 /// by `max_force_n`: the scripted `spin-raised-arm` gesture done by the simulated person.
 ///
+/// **A three-point turn** (`three_point_above_rad` > 0; the paper's Fig. 6(b), "making the
+/// robot move forward and backward"): at such a hairpin the person walks to where its
+/// window begins (half of [`HAIRPIN_WINDOW_M`] before the apex, leaving the room ahead) and
+/// waits for the robot to come to rest. Then they drive it in legs, forward first, their
+/// hands on the grippers through a grip as stiff and damped as their arm, relative to the
+/// moving robot, at the grippers' rest height: both hands moved along the robot's heading
+/// by a reach corrected by feel towards half their comfortable pull (the mean over the
+/// held hands along the way the robot should go: a manoeuvre is slow) and, holding both,
+/// their frame twisted about the robot's centre towards the turn (one hand forward, the
+/// other back); holding one, that hand pushed sideways towards the turn by as much, and
+/// only while pulling (pushed back and sideways at once, the compliant arm turns the side
+/// push into a forward pull and the robot does not back). The twist starts at 0.1 rad and
+/// is corrected by feel towards the robot turning at 0.5 rad/s while it moves, at most 0.3
+/// rad. They change direction (over 0.6 s, through holding still) a reaction delay after
+/// they see a wall on the way (the direction from the robot's nearest point to its wall
+/// within 60° of the way it drives) nearer than their wall margin plus what the robot
+/// covers in their reaction delay and one more second (it takes it about that to stop and
+/// steer its wheels round), or after the robot has not moved for 2 s; each leg lasts 1 s at
+/// least. Off a wall closer than their margin they move the hands away by half the
+/// shortfall, as when walking. When they see the robot face the path's heading after the
+/// hairpin within 0.3 rad (plus what it turns in their reaction delay; or after 10 changes
+/// of direction, or 60 s) they walk on as after the spin gesture. Every value here is an
+/// assumption (docs/SCENARIOS.md, "Three-point turns").
+///
 /// The seed varies the walking speed from segment to segment by `±speed_jitter`.
 #[derive(Debug, Clone)]
 pub struct Guide {
@@ -404,6 +519,8 @@ pub struct Guide {
     s_ref_m: f64,
     robot_xy: Point2<f64>,
     offsets_base: [Vector2<f64>; 2],
+    /// The grippers' heights at the first step (at rest).
+    rest_z_m: [f64; 2],
     last_hands_xy: Option<[Point2<f64>; 2]>,
     intents: VecDeque<Intent>,
     hands: [Option<Vector3<f64>>; 2],
@@ -425,6 +542,9 @@ pub struct Guide {
     /// The path before this is behind the person (a hairpin they turned the robot at on
     /// the spot): neither they nor the robot are looked for there again.
     s_floor_m: f64,
+    three_point: Option<ThreePoint>,
+    three_point_turns: u32,
+    three_point_legs: u32,
 }
 
 /// The spin gesture in progress (see [`Guide`]).
@@ -506,6 +626,7 @@ impl Guide {
             s_ref_m: 0.0,
             robot_xy: start,
             offsets_base: [Vector2::zeros(); 2],
+            rest_z_m: [0.0; 2],
             last_hands_xy: None,
             intents: VecDeque::new(),
             hands: [None; 2],
@@ -517,6 +638,8 @@ impl Guide {
             passage_cap_mps: Vec::new(),
             hairpins: if params.spin_above_rad > 0.0 {
                 path.hairpins(HAIRPIN_WINDOW_M, params.spin_above_rad)
+            } else if params.three_point_above_rad > 0.0 {
+                path.hairpins(HAIRPIN_WINDOW_M, params.three_point_above_rad)
             } else {
                 Vec::new()
             },
@@ -525,6 +648,9 @@ impl Guide {
             spins: 0,
             lead_offset_m: Vector2::zeros(),
             s_floor_m: 0.0,
+            three_point: None,
+            three_point_turns: 0,
+            three_point_legs: 0,
             path,
         })
     }
@@ -635,6 +761,17 @@ impl Guide {
         {
             return forces;
         }
+        if self.three_point.is_some()
+            && let Some(forces) = self.three_point_step(
+                t_s,
+                dt_s,
+                robot_pose,
+                &grippers_world_m,
+                &grippers_vel_world_mps,
+            )
+        {
+            return forces;
+        }
 
         // 1. Where the robot is along the path.
         let first_step = !self.started;
@@ -646,6 +783,7 @@ impl Guide {
                     .body_from_world(Point2::new(grippers_world_m[i].x, grippers_world_m[i].y))
                     .coords
             });
+            self.rest_z_m = grippers_world_m.map(|g| g.z);
             self.s_robot_m = self
                 .path
                 .project_within(robot_xy, 0.0, PROJECTION_WINDOW_M.1)
@@ -734,7 +872,7 @@ impl Guide {
         let pending = self.hairpins.get(self.next_hairpin).copied();
         let goal = (s_ref + self.lead_now_m)
             .min(self.path.length_m())
-            .min(pending.map_or(f64::INFINITY, |h| h.apex_m));
+            .min(pending.map_or(f64::INFINITY, |h| self.turning_spot_m(&h)));
         // Walking: towards the goal at up to the walking speed, speeding up at a person's
         // acceleration; they stop at the goal at once.
         let to_go = goal - self.s_person_m;
@@ -751,10 +889,14 @@ impl Guide {
         };
         self.s_person_m = (self.s_person_m + self.walk_mps * dt_s).max(self.s_floor_m);
         if let Some(h) = pending
-            && self.s_person_m >= h.apex_m - 1e-6
+            && self.s_person_m >= self.turning_spot_m(&h) - 1e-6
             && self.progress_rate_mps < SPIN_START_BELOW_MPS
         {
-            self.start_spin(t_s, robot_pose, &grippers_world_m, h);
+            if p.three_point_above_rad > 0.0 {
+                self.start_three_point(t_s, robot_pose, h);
+            } else {
+                self.start_spin(t_s, robot_pose, &grippers_world_m, h);
+            }
         }
         let want = self
             .path
@@ -898,16 +1040,7 @@ impl Guide {
         let p = self.params;
         let mut spin = self.spin?;
         // The robot's rates, from its last pose.
-        let (yaw_rate, centre_vel) = match spin.last {
-            Some((t0, q)) if t_s > t0 => {
-                let dt = t_s - t0;
-                (
-                    wrap_angle(pose.yaw_rad - q.yaw_rad) / dt,
-                    (pose.position() - q.position()) / dt,
-                )
-            }
-            _ => (0.0, Vector2::zeros()),
-        };
+        let (yaw_rate, centre_vel) = robot_rates(spin.last, t_s, pose);
         spin.last = Some((t_s, *pose));
         let t_lift = spin.t0_s + SPIN_SETTLE_S;
         let t_over = t_lift + SPIN_LIFT_S;
@@ -1002,27 +1135,15 @@ impl Guide {
             None => z0 + SPIN_LIFT_M * lift,
         };
         let held_b = Vector3::new(target_xy.x, target_xy.y, z);
-        let r_w = Vector2::new(g.x, g.y) - pose.position().coords;
-        let v = grippers_vel_world_mps[i];
-        let v_rel_w = Vector2::new(v.x, v.y) - centre_vel - Vector2::new(-r_w.y, r_w.x) * yaw_rate;
-        let (sn, cs) = pose.yaw_rad.sin_cos();
-        let v_rel_b = Vector3::new(
-            cs * v_rel_w.x + sn * v_rel_w.y,
-            -sn * v_rel_w.x + cs * v_rel_w.y,
-            v.z,
+        let grip = arm_grip(&p);
+        let f_w = grip_on_robot(
+            pose,
+            (centre_vel, yaw_rate),
+            (g, grippers_vel_world_mps[i]),
+            &held_b,
+            &grip,
+            p.max_force_n,
         );
-        let grip = Grip {
-            stiffness_n_per_m: p.spring_n_per_m,
-            damping_ns_per_m: p.damping_ns_per_m,
-            planar_stiffness_n_per_m: p.spring_n_per_m,
-            planar_damping_ns_per_m: p.damping_ns_per_m,
-        };
-        let mut f_b = grip.force_base_n(&Vector3::new(g_b.x, g_b.y, g.z), &held_b, &v_rel_b);
-        let n = f_b.norm();
-        if n > p.max_force_n {
-            f_b *= p.max_force_n / n;
-        }
-        let f_w = Vector3::new(cs * f_b.x - sn * f_b.y, sn * f_b.x + cs * f_b.y, f_b.z);
         let held_w = pose.world_from_body(Point2::new(held_b.x, held_b.y));
         self.peak_force_n = self.peak_force_n.max(f_w.norm());
         self.hands = [None; 2];
@@ -1057,14 +1178,28 @@ impl Guide {
         hairpin: Hairpin,
         grippers_world_m: &[Vector3<f64>; 2],
     ) {
-        let p = self.params;
         self.spin = None;
         self.spins += 1;
+        self.walk_on(t_s, pose, hairpin, grippers_world_m, hairpin.exit_m);
+    }
+
+    /// A manoeuvre at `hairpin` is over: the person walks on (see [`Guide`]), taking the
+    /// grippers again where they are (as at the start); from `unfaced_m` along the path if
+    /// the robot faces none of the points they look at.
+    fn walk_on(
+        &mut self,
+        t_s: f64,
+        pose: &Pose2,
+        hairpin: Hairpin,
+        grippers_world_m: &[Vector3<f64>; 2],
+        unfaced_m: f64,
+    ) {
+        let p = self.params;
         self.next_hairpin += 1;
         // They walk on from the point of the rest of the path nearest the robot among those
         // it now faces (heading within 0.4 rad): not back round the turn, not from the
         // hairpin's exit with a yank.
-        let mut s = hairpin.exit_m;
+        let mut s = unfaced_m;
         let mut best = f64::INFINITY;
         let mut k = 0u32;
         loop {
@@ -1196,6 +1331,9 @@ impl Guide {
 
     /// The pose where the person wants the robot's centre now (before the reaction delay).
     pub fn lead_pose(&self) -> Pose2 {
+        if let Some(turn) = &self.three_point {
+            return turn.lead;
+        }
         let p = self.path.point_at(self.s_person_m) + self.lead_offset_m;
         Pose2::new(p.x, p.y, self.heading_rad)
     }

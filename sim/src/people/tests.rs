@@ -110,6 +110,26 @@ fn hairpins_are_found_where_the_path_doubles_back() {
     }
 }
 
+/// The three-point turner's threshold finds the U-turn's end and the doorway's loop (and
+/// the doors', the same path), not the L corridor's right angle or anything in the clutter.
+#[test]
+fn three_point_turns_are_made_at_the_u_turn_and_the_rooms_loop_not_at_a_corner() {
+    for (name, expected) in [
+        ("u-turn", 1),
+        ("doorway", 1),
+        ("door-75", 1),
+        ("door-80", 1),
+        ("door-100", 1),
+        ("l-corridor", 0),
+        ("clutter", 0),
+    ] {
+        let w = World::shipped(name).expect("shipped");
+        let path = PathTrack::new(w.path("guide").expect("guide").points().collect()).expect("ok");
+        let h = path.hairpins(HAIRPIN_WINDOW_M, GuideParams::THREE_POINT_ABOVE_RAD);
+        assert_eq!(h.len(), expected, "{name}: {h:?}");
+    }
+}
+
 #[test]
 fn spin_parameters_are_validated() {
     for (field, bad) in [
@@ -128,6 +148,89 @@ fn spin_parameters_are_validated() {
             other => panic!("{field} = {bad}: {other:?}"),
         }
     }
+}
+
+/// The three-point turn's threshold is an angle like the spin's, and a person chooses one
+/// manoeuvre at a hairpin: both set is refused, the error naming both values.
+#[test]
+fn three_point_parameters_are_validated_and_exclude_the_spin() {
+    for bad in [-0.1, 4.0, f64::NAN] {
+        let p = GuideParams {
+            three_point_above_rad: bad,
+            ..GuideParams::default()
+        };
+        match p.validate() {
+            Err(PeopleError::Invalid { field, .. }) => assert_eq!(field, "three_point_above_rad"),
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+    let both = GuideParams {
+        three_point_above_rad: 2.5,
+        spin_above_rad: 2.0,
+        ..GuideParams::default()
+    };
+    match both.validate() {
+        Err(PeopleError::Invalid { field, reason }) => {
+            assert_eq!(field, "three_point_above_rad");
+            assert!(
+                reason.contains("2.5") && reason.contains("spin_above_rad 2"),
+                "{reason}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    let one = GuideParams {
+        three_point_above_rad: 2.5,
+        ..GuideParams::default()
+    };
+    assert!(one.validate().is_ok());
+}
+
+/// A guide who makes three-point turns walks to where the hairpin's window begins, not to
+/// its apex, and stops there while the robot stands behind them; a guide who spins walks on
+/// to the apex. Measured on the U-turn's path with a robot that stays where it is put.
+#[test]
+fn a_three_point_turn_starts_where_the_hairpin_begins() {
+    let uturn = World::shipped("u-turn").expect("u-turn");
+    let points: Vec<Point2<f64>> = uturn.path("guide").expect("guide").points().collect();
+    let track = PathTrack::new(points.clone()).expect("ok");
+    let h = track.hairpins(HAIRPIN_WINDOW_M, GuideParams::SHOWN_SPIN_ABOVE_RAD)[0];
+    let stop_at = |params: GuideParams| {
+        let mut g = Guide::new(params, points.clone(), Hold::Both, 1).expect("valid");
+        // The robot is carried along the path up to where the person is, at most 0.4 m/s,
+        // like one that follows their pull.
+        let dt = 0.01;
+        let mut s_robot = 0.0;
+        for k in 0..4000 {
+            let t = f64::from(k) * dt;
+            let p = track.point_at(s_robot);
+            let yaw = track.chord_heading(s_robot, 0.3);
+            let pose = Pose2::new(p.x, p.y, yaw);
+            let grip = |side: f64| {
+                let w = pose.world_from_body(Point2::new(0.45, 0.25 * side));
+                Vector3::new(w.x, w.y, 1.0)
+            };
+            g.step(t, dt, &pose, [grip(1.0), grip(-1.0)], [Vector3::zeros(); 2]);
+            if g.turning_three_point() || g.spinning() {
+                return (g.progress() * track.length_m(), true);
+            }
+            let s_person = g.progress() * track.length_m();
+            s_robot = (s_robot + 0.4 * dt).min(s_person.max(s_robot));
+        }
+        (g.progress() * track.length_m(), false)
+    };
+    let (s3, started3) = stop_at(GuideParams {
+        three_point_above_rad: GuideParams::SHOWN_SPIN_ABOVE_RAD,
+        ..GuideParams::default()
+    });
+    assert!(started3, "the three-point turn began");
+    assert_abs_diff_eq!(s3, h.apex_m - 0.5 * HAIRPIN_WINDOW_M, epsilon = 1e-3);
+    let (s_spin, started_spin) = stop_at(GuideParams {
+        spin_above_rad: GuideParams::SHOWN_SPIN_ABOVE_RAD,
+        ..GuideParams::default()
+    });
+    assert!(started_spin, "the spin began");
+    assert_abs_diff_eq!(s_spin, h.apex_m, epsilon = 1e-3);
 }
 
 // ----- guide -----------------------------------------------------------------------------------

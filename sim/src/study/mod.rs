@@ -120,11 +120,17 @@ pub enum Feature {
     /// walking it round the turn. Off in `improved` (the committed study was run without
     /// it); `improved+spin_turns` measures it.
     SpinTurns,
+    /// Like [`Feature::SpinTurns`], what the participants choose: where the path doubles
+    /// back they turn the robot with a three-point turn (`GuideParams::three_point_above_rad`
+    /// at [`GuideParams::THREE_POINT_ABOVE_RAD`]: the U-turn's end and the doorway's loop),
+    /// forward and backward, as the paper's did (Fig. 6(b)). Off in every base condition;
+    /// not with `spin_turns`.
+    ThreePointTurns,
 }
 
 impl Feature {
     /// Every feature, in the order conditions print them.
-    pub const ALL: [Feature; 9] = [
+    pub const ALL: [Feature; 10] = [
         Feature::Exact,
         Feature::Gains,
         Feature::Admittance,
@@ -134,6 +140,7 @@ impl Feature {
         Feature::SlowSteer,
         Feature::SteerComp,
         Feature::SpinTurns,
+        Feature::ThreePointTurns,
     ];
 
     /// The word in a condition (`min_radius`).
@@ -148,6 +155,7 @@ impl Feature {
             Feature::SlowSteer => "slow_steer",
             Feature::SteerComp => "steer_comp",
             Feature::SpinTurns => "spin_turns",
+            Feature::ThreePointTurns => "three_point_turns",
         }
     }
 
@@ -246,6 +254,13 @@ impl Condition {
             }
             features = features.with(f, on);
             rest = &body[end..];
+        }
+        if features.has(Feature::SpinTurns) && features.has(Feature::ThreePointTurns) {
+            return Err(err(
+                "`spin_turns` and `three_point_turns` together: a participant turns the robot \
+                 at a hairpin one way"
+                    .into(),
+            ));
         }
         Ok(Condition {
             name: text.to_string(),
@@ -724,6 +739,12 @@ pub fn trial_scenario(
             params: GuideParams {
                 spin_above_rad: if condition.features.has(Feature::SpinTurns) {
                     GuideParams::SHOWN_SPIN_ABOVE_RAD
+                } else {
+                    0.0
+                },
+                // One who chooses a three-point turn there.
+                three_point_above_rad: if condition.features.has(Feature::ThreePointTurns) {
+                    GuideParams::THREE_POINT_ABOVE_RAD
                 } else {
                     0.0
                 },

@@ -390,10 +390,11 @@ fn num(v: f64, digits: usize) -> String {
 const CANNOT_STAND_IN: &str = "## What a simulation cannot stand in for\n\n\
 - **People.** The participants are models (docs/SCENARIOS.md, \"The guide\"): they walk a \
   path drawn into the world, pull by a stated rule and never learn, tire, hesitate, talk or \
-  change their minds; the one manoeuvre they choose is turning the robot on the spot where \
-  the path doubles back (`+spin_turns`). The paper's participants chose their own routes \
-  (Fig. 6: loops and three-point turns), learnt over five trials and answered a questionnaire (Table III) no \
-  simulation can fill in. Comfort, trust and effort as felt are not measured here; the pull \
+  change their minds; where the path doubles back a condition may have them turn the robot \
+  on the spot (`+spin_turns`) or with a three-point turn (`+three_point_turns`), every \
+  participant the same way, and the loops are the ones drawn into the worlds' paths. The \
+  paper's participants chose their own routes (Fig. 6: loops and three-point turns), learnt \
+  over five trials and answered a questionnaire (Table III) no simulation can fill in. Comfort, trust and effort as felt are not measured here; the pull \
   force is a proxy.\n\
 - **The robot's body.** Arms, base and wheels are rigid-body models with the description's \
   parameters; friction, cable drag, backlash, the series-elastic actuators' own dynamics \

@@ -31,6 +31,53 @@ fn conditions_parse_with_their_features_and_bad_words_are_named() {
     }
 }
 
+/// What the participants do where the path doubles back reaches them as their parameter,
+/// one manoeuvre at a time: `spin_turns` and `three_point_turns` together are refused.
+#[test]
+fn the_hairpin_manoeuvre_reaches_the_participant_and_one_is_chosen() {
+    let world = StudyWorld::load("u-turn").unwrap();
+    let p = Participant::draw(1, 1, Hands::Both);
+    let guide = |condition: &str| match trial_scenario(
+        &world,
+        &Condition::parse(condition).unwrap(),
+        &p,
+        1,
+        60.0,
+    )
+    .unwrap()
+    .operator
+    {
+        Operator::Guide { params, .. } => params,
+        other => panic!("{condition}: {other:?}"),
+    };
+    let plain = guide("improved");
+    assert_eq!(
+        (plain.spin_above_rad, plain.three_point_above_rad),
+        (0.0, 0.0)
+    );
+    let spin = guide("improved+spin_turns");
+    assert_eq!(spin.spin_above_rad, GuideParams::SHOWN_SPIN_ABOVE_RAD);
+    assert_eq!(spin.three_point_above_rad, 0.0);
+    let three = guide("paper+three_point_turns");
+    assert_eq!(
+        three.three_point_above_rad,
+        GuideParams::THREE_POINT_ABOVE_RAD
+    );
+    assert_eq!(three.spin_above_rad, 0.0);
+    assert_eq!(
+        GuideParams {
+            three_point_above_rad: 0.0,
+            ..three
+        },
+        plain,
+        "nothing else of the participant changes"
+    );
+    let e = Condition::parse("improved+spin_turns+three_point_turns")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("one way"), "{e}");
+}
+
 fn params(condition: &str) -> Vec<(String, String)> {
     let world = StudyWorld::load("doorway").unwrap();
     let p = Participant::draw(1, 1, Hands::Both);

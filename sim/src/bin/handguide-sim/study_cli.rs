@@ -14,8 +14,9 @@ pub struct StudyArgs {
     #[arg(long = "world", value_name = "NAME|FILE")]
     worlds: Vec<String>,
     /// A condition: `paper`, `gamepad`, `improved`, each with any `+feature`/`-feature`
-    /// (exact, gains, admittance, min_radius, spin, one_hand, slow_steer, steer_comp); repeat
-    /// (default: paper, gamepad, improved).
+    /// (exact, gains, admittance, min_radius, spin, one_hand, slow_steer, steer_comp, and what
+    /// the participants do where the path doubles back: spin_turns or three_point_turns);
+    /// repeat (default: paper, gamepad, improved).
     #[arg(long = "condition", value_name = "COND")]
     conditions: Vec<String>,
     /// Simulated participants.
