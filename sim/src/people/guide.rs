@@ -109,9 +109,9 @@ pub struct GuideParams {
     /// Where the path doubles back (turns by more than this within 1.5 m), the person does
     /// not walk the robot round the turn but turns it with a **three-point turn**: forward
     /// and turning until a wall is ahead, backward (turning on, holding both grippers)
-    /// until a wall is behind, and so on until the robot faces the way on (see [`Guide`]);
-    /// 0, the default: they never do. A person chooses one manoeuvre: this and `spin_above_rad` cannot both be
-    /// set.
+    /// until a wall is behind or it has backed enough, and so on until the robot faces the
+    /// way on (see [`Guide`]); 0, the default: they never do. A person chooses one
+    /// manoeuvre: this and `spin_above_rad` cannot both be set.
     pub three_point_above_rad: f64,
 }
 
@@ -490,12 +490,15 @@ fn grip_on_robot(
 /// they see a wall on the way (the direction from the robot's nearest point to its wall
 /// within 60° of the way it drives) nearer than their wall margin plus what the robot
 /// covers in their reaction delay and one more second (it takes it about that to stop and
-/// steer its wheels round), or after the robot has not moved for 2 s; each leg lasts 1 s at
-/// least. Off a wall closer than their margin they move the hands away by half the
-/// shortfall, as when walking. When they see the robot face the path's heading after the
-/// hairpin within 0.3 rad (plus what it turns in their reaction delay; or after 10 changes
-/// of direction, or 60 s) they walk on as after the spin gesture. Every value here is an
-/// assumption (docs/SCENARIOS.md, "Three-point turns").
+/// steer its wheels round), after the robot has not moved for 2 s, and, backing, once it has
+/// backed 0.6 m in the leg or turned 0.2 rad the wrong way; each leg lasts 1 s at least. Off
+/// a wall closer than their margin they move the hands away by half the shortfall, as when
+/// walking. They turn the robot the way the path turns, even past its heading. When they
+/// see the robot face the path's heading after the hairpin within 0.3 rad (plus what it
+/// turns in their reaction delay) they walk on as after the spin gesture; after 10 changes
+/// of direction, or 60 s, they give up and walk the robot round the turn as drawn, from
+/// where they began. Every value here is an assumption (docs/SCENARIOS.md, "Three-point
+/// turns").
 ///
 /// The seed varies the walking speed from segment to segment by `±speed_jitter`.
 #[derive(Debug, Clone)]
