@@ -3,7 +3,9 @@
 //!
 //! Protocol (full argument in `docs/NODES.md`, "Lockstep simulation"):
 //!
-//! * The simulator publishes `SimClock(t_k)` for tick `k` after the CAN frames due by `t_k`.
+//! * The simulator publishes `SimClock(t_k)` for tick `k` after the CAN frames due by `t_k`;
+//!   in lockstep only for the ticks somebody waits for (a tick every live participant has
+//!   acknowledged or promised is left out: the arm takes it with the next published one).
 //! * Participants are ordered (data-flow order, [`DEFAULT_ORDER`]: arm, teleop, guide, base).
 //!   A node whose period divides `t_k` *steps* at `t_k` once it has heard `SimClock(t_k)`,
 //!   the acknowledgement of `t_k` from every live participant before it in the order, and of
@@ -19,9 +21,10 @@
 //!   step time: an acknowledgement of `x` says "I have published everything I will publish
 //!   stamped up to `x`", and a node publishes only at its steps, so the ticks between its
 //!   steps need no message of their own (a 100 Hz node sends one acknowledgement per
-//!   10 physics steps instead of ten). A tick heard between steps (joining) is
-//!   acknowledged the same way at once. The simulator advances when every live participant
-//!   has acknowledged the tick.
+//!   10 physics steps instead of ten). A node running straight on into its next step
+//!   sends only the later acknowledgement (`Participant::take_ack`). A tick heard between
+//!   steps (joining) is acknowledged the same way at once. The simulator advances when
+//!   every live participant has acknowledged the tick.
 //! * A node that joins late first acknowledges `t − 1 ns` for the first tick `t` it hears
 //!   (it has published nothing stamped before `t`), so nobody waits for its past.
 //! * While it waits, the simulator publishes the tick's clock again every 20 ms; a node that
@@ -239,6 +242,22 @@ impl Participant {
         }
     }
 
+    /// The acknowledgement to publish now, if any: the latest in the outbox, once no step
+    /// is in progress. While the node runs straight on from one step into the next (the
+    /// arm taking the ticks up to the simulator's next published one), each step's
+    /// acknowledgement is superseded by the next before anybody could use it (nobody waits
+    /// for this node meanwhile: the simulator has its promise, and its successors wait for
+    /// a step it has not reached), so only the last goes out: one per burst instead of one
+    /// per step. Acknowledgements only grow, so the latest covers every one it replaces.
+    fn take_ack(&mut self) -> Option<Ack> {
+        if self.in_step.is_some() {
+            return None;
+        }
+        let latest = self.outbox.pop();
+        self.outbox.clear();
+        latest
+    }
+
     /// `SimTickDone(tick)` heard from `source`.
     fn on_ack(&mut self, source: &str, tick_ns: u64) {
         let e = self.acks.entry(source.to_owned()).or_insert(0);
@@ -416,7 +435,7 @@ impl LockstepClock {
                     }
                 }
                 p.progress();
-                for a in std::mem::take(&mut p.outbox) {
+                if let Some(a) = p.take_ack() {
                     let t = a.tick_ns;
                     let msg = SimTickDone {
                         header: Header::new(me_name.clone(), 0, t),
@@ -560,6 +579,8 @@ mod tests {
         name: String,
         p: Participant,
         released: mpsc::UnboundedReceiver<u64>,
+        /// Acknowledgements it published.
+        sent: usize,
     }
 
     enum Ev {
@@ -575,6 +596,11 @@ mod tests {
         unreachable: BTreeSet<String>,
         sim_acks: BTreeMap<String, u64>,
         steps: BTreeMap<String, Vec<u64>>,
+        /// The simulator node's rule in lockstep: a tick every node has already
+        /// acknowledged or promised is not published.
+        skip_covered: bool,
+        /// Ticks whose clock was published.
+        published: Vec<u64>,
     }
 
     impl Net {
@@ -591,6 +617,7 @@ mod tests {
                 name: name.to_owned(),
                 p,
                 released: rx,
+                sent: 0,
             });
         }
 
@@ -620,7 +647,8 @@ mod tests {
                     n.p.on_done(t, promise);
                 }
                 let from = n.name.clone();
-                for ack in std::mem::take(&mut n.p.outbox) {
+                if let Some(ack) = n.p.take_ack() {
+                    n.sent += 1;
                     let t = ack.tick_ns;
                     let a = self.sim_acks.entry(from.clone()).or_insert(0);
                     *a = (*a).max(t).max(ack.quiet_through_ns.unwrap_or(0));
@@ -642,6 +670,10 @@ mod tests {
         /// The simulator's tick `t`: publish the clock, wait, say it again every 20 ms (five
         /// times at most; links come up before the first repeat). Whether it was released.
         fn tick(&mut self, t: u64) -> bool {
+            if self.skip_covered && self.done(t) {
+                return true;
+            }
+            self.published.push(t);
             for attempt in 0..6 {
                 if attempt > 0 {
                     self.unreachable.clear();
@@ -753,6 +785,41 @@ mod tests {
         }
     }
 
+    /// The simulator publishes only the ticks somebody waits for (its lockstep rule,
+    /// `sim_node`), and a node running straight on through several steps sends only the
+    /// last one's acknowledgement: every node still takes every step of its period, in
+    /// order, and per 10 ms the simulator publishes 2 clocks instead of 10 and the arm
+    /// sends 2 acknowledgements instead of 10.
+    #[test]
+    fn the_ticks_nobody_waits_for_are_not_published_and_no_step_is_lost() {
+        let mut sent = BTreeMap::new();
+        for skip in [false, true] {
+            let mut net = Net {
+                skip_covered: skip,
+                ..Net::default()
+            };
+            for n in ORDER {
+                net.start(n);
+            }
+            net.run(0, 200);
+            // The steps the clock of 199 ms released; the arm's up to the last published
+            // tick (195 ms) when the simulator skips: it takes 196..199 with the next clock.
+            let arm_to = if skip { 196 } else { 200 };
+            assert_eq!(net.steps["arm"], every(1, 0, arm_to), "skip {skip}");
+            assert_eq!(net.steps["guide"], every(10, 0, 200), "skip {skip}");
+            assert_eq!(net.steps["base"], every(10, 0, 200), "skip {skip}");
+            if skip {
+                assert_eq!(net.published, every(5, 0, 200));
+            } else {
+                assert_eq!(net.published, every(1, 0, 200));
+            }
+            let arm = net.nodes.iter().find(|n| n.name == "arm").map(|n| n.sent);
+            sent.insert(skip, arm);
+        }
+        assert_eq!(sent[&false], Some(200));
+        assert_eq!(sent[&true], Some(40));
+    }
+
     #[test]
     fn every_node_steps_at_every_multiple_of_its_period() {
         let mut net = Net::default();
@@ -770,25 +837,38 @@ mod tests {
     /// (what they put before it subscribed is lost to it), and runs to `end_ms`. Then every
     /// node stepped at every multiple of its period from `from_ms` on, `node` none while it
     /// was gone.
+    /// Both ways: the simulator publishing every tick, and only those somebody waits for
+    /// (then a node takes the steps up to the last published tick).
     fn restart_and_check(node: &str, from_ms: u64, killed_ms: u64, restart_ms: u64, end_ms: u64) {
-        let mut net = Net::default();
-        for n in ORDER {
-            net.start(n);
-        }
-        net.run(0, killed_ms);
-        net.kill(node);
-        net.run(killed_ms, restart_ms);
-        net.start(node);
-        net.unreachable.insert(node.into());
-        net.run(restart_ms, end_ms);
-        for n in ORDER {
-            let p = period_of(n) / MS;
-            let expected = if n == node {
-                [every(p, from_ms, killed_ms), every(p, restart_ms, end_ms)].concat()
-            } else {
-                every(p, from_ms, end_ms)
+        for skip in [false, true] {
+            let mut net = Net {
+                skip_covered: skip,
+                ..Net::default()
             };
-            assert_eq!(net.steps_from(n, from_ms), expected, "{n}");
+            for n in ORDER {
+                net.start(n);
+            }
+            net.run(0, killed_ms);
+            // Killed before the ticks after the last published one reached it.
+            let last_before = net.published.last().copied().unwrap_or(0);
+            net.kill(node);
+            net.run(killed_ms, restart_ms);
+            net.start(node);
+            net.unreachable.insert(node.into());
+            net.run(restart_ms, end_ms);
+            let last = net.published.last().copied().unwrap_or(0);
+            for n in ORDER {
+                let p = period_of(n) / MS;
+                let mut expected = if n == node {
+                    let mut before = every(p, from_ms, killed_ms);
+                    before.retain(|t| *t <= last_before);
+                    [before, every(p, restart_ms, end_ms)].concat()
+                } else {
+                    every(p, from_ms, end_ms)
+                };
+                expected.retain(|t| *t <= last);
+                assert_eq!(net.steps_from(n, from_ms), expected, "{n}, skip {skip}");
+            }
         }
     }
 
@@ -936,7 +1016,7 @@ mod tests {
                     p.on_done(t, None);
                     p.progress();
                 }
-                for a in std::mem::take(&mut p.outbox) {
+                if let Some(a) = p.take_ack() {
                     in_flight.push((k + delay_ms, i, a.tick_ns));
                 }
             }

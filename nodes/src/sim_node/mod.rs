@@ -4,7 +4,9 @@
 //! - CAN: each host name in [`SimNodeConfig::hosts`] (`torso`, `base`) is a controller of
 //!   its own on IRL-1's **one** physical bus, tunnelled on `<ns>/sim/can/<host>/{to,from}_devices`
 //!   (a node's `can = "sim:<host>"`). Each host sees every frame on the bus, as on the robot.
-//! - `<ns>/sim/clock` every physics step, `<ns>/sim/truth` every `truth_every` steps (walls in
+//! - `<ns>/sim/clock` every physics step (in lockstep, every step somebody waits for: the
+//!   arm's ticks between its exchanges are left out, and their device frames go out with the
+//!   next published one), `<ns>/sim/truth` every `truth_every` steps (walls in
 //!   the first one only), `<ns>/sim/gamepad` when the gamepad operator moved a stick (a
 //!   teleop node with `device = "sim"` drives with it), and the final [`RunSummary`] as JSON
 //!   on `<ns>/sim/summary` (and returned).
@@ -222,6 +224,7 @@ pub async fn run_sim_node(
     let z = NodeError::zenoh;
 
     let mut can_out = Vec::new();
+    let mut held: HeldFrames = Vec::new();
     let mut can_in = Vec::new();
     for h in &config.hosts {
         let bus = BusName::new(h).map_err(|e| cfg_err(&e))?;
@@ -363,38 +366,25 @@ pub async fn run_sim_node(
             break;
         }
         let t = hw.now_ns();
+        // In lockstep, a tick every live participant has already acknowledged or promised
+        // (the arm's ticks between two exchanges) is not published: nobody waits for it,
+        // and the arm, hearing the next published tick, takes every step up to it in order,
+        // reading each CAN batch once its clock reaches the batch's stamp (docs/NODES.md,
+        // "Lockstep simulation"). Paced to wall time, every tick is published.
+        let publish_clock = !(lockstep && all_covered(&participants, &alive, &acks, t));
         // 1. What the devices sent, then the gamepad, then the clock (this order: a node that
-        //    hears the clock has everything the simulator published before it).
-        for (i, (bus, publisher)) in can_out.iter_mut().enumerate() {
+        //    hears the clock has everything the simulator published before it). The
+        //    devices' frames of a tick whose clock is not published are held, stamped with
+        //    their tick, and go out just before the next published clock: nobody reads
+        //    them sooner, and a burst wakes the receiving sessions once, not once a tick.
+        for i in 0..can_out.len() {
             let frames = hw.take_received(i);
-            if frames.is_empty() {
-                continue;
+            if !frames.is_empty() {
+                held.push((i, t, frames));
             }
-            for chunk in frames.chunks(handguide_protocol::msg::bounds::MAX_CAN_FRAMES) {
-                let batch = CanFrames {
-                    header: Header::new(node.clone(), 0, t),
-                    bus: bus.clone(),
-                    frames: chunk
-                        .iter()
-                        .map(|f| StampedCanFrame {
-                            stamp_ns: f.end_ns,
-                            frame: f.frame,
-                        })
-                        .collect(),
-                };
-                let put_at = Instant::now();
-                if publisher.put(batch, t).await.is_err() {
-                    counters.incr("can.tx_dropped");
-                }
-                let took = put_at.elapsed();
-                if took > SLIP_WARNING / 5 {
-                    tracing::warn!(
-                        bus = bus.as_str(),
-                        took_ms = took.as_millis() as u64,
-                        "a CAN tunnel publication blocked the simulator"
-                    );
-                }
-            }
+        }
+        if publish_clock {
+            publish_held(&mut held, &mut can_out, &node, &mut counters).await;
         }
         if let Some(events) = hw.take_gamepad_events()
             && !events.is_empty()
@@ -424,20 +414,18 @@ pub async fn run_sim_node(
             header: Header::new(node.clone(), 0, t),
             sim_time_ns: t,
         };
-        clock_pub
-            .put(clock_msg.clone(), t)
-            .await
-            .map_err(cfg_err_pub)?;
+        if publish_clock {
+            clock_pub
+                .put(clock_msg.clone(), t)
+                .await
+                .map_err(cfg_err_pub)?;
+        }
 
         // 2. Wait (lockstep) or pace (realtime).
         if lockstep {
             let mut last_send = Instant::now();
             loop {
-                let done = participants
-                    .iter()
-                    .filter(|p| alive.contains(*p))
-                    .all(|p| acks.get(p).is_some_and(|a| *a >= t));
-                if done {
+                if all_covered(&participants, &alive, &acks, t) {
                     break;
                 }
                 tokio::select! {
@@ -526,7 +514,8 @@ pub async fn run_sim_node(
         log_fault_changes(&mut hw, &wall);
         log_device_changes(&mut devices_seen, &hw, &wall);
     }
-    // A last clock so that followers see the end time.
+    // A last clock so that followers see the end time, after the frames held for it.
+    publish_held(&mut held, &mut can_out, &node, &mut counters).await;
     let t = hw.now_ns();
     let _ = clock_pub
         .put(
@@ -659,6 +648,63 @@ fn log_device_changes(seen: &mut DeviceWatch, hw: &SimHardware, wall: &crate::cl
             );
         }
     }
+}
+
+/// The devices' frames held for the next published clock, per bus: `(bus index, tick, frames)`.
+type HeldFrames = Vec<(usize, u64, Vec<handguide_sim::canbus::StampedFrame>)>;
+
+/// Publishes the held device frames, oldest tick first, each tick's as batches stamped with
+/// that tick (what a host may read once its clock reaches it).
+async fn publish_held(
+    held: &mut HeldFrames,
+    can_out: &mut [(BusName, Publisher<CanFrames>)],
+    node: &NodeName,
+    counters: &mut Counters,
+) {
+    for (i, t, frames) in held.drain(..) {
+        let Some((bus, publisher)) = can_out.get_mut(i) else {
+            continue;
+        };
+        for chunk in frames.chunks(handguide_protocol::msg::bounds::MAX_CAN_FRAMES) {
+            let batch = CanFrames {
+                header: Header::new(node.clone(), 0, t),
+                bus: bus.clone(),
+                frames: chunk
+                    .iter()
+                    .map(|f| StampedCanFrame {
+                        stamp_ns: f.end_ns,
+                        frame: f.frame,
+                    })
+                    .collect(),
+            };
+            let put_at = Instant::now();
+            if publisher.put(batch, t).await.is_err() {
+                counters.incr("can.tx_dropped");
+            }
+            let took = put_at.elapsed();
+            if took > SLIP_WARNING / 5 {
+                tracing::warn!(
+                    bus = bus.as_str(),
+                    took_ms = took.as_millis() as u64,
+                    "a CAN tunnel publication blocked the simulator"
+                );
+            }
+        }
+    }
+}
+
+/// Whether every live participant has acknowledged tick `t` or promised past it: the
+/// simulator may step past `t` without waiting (and, in lockstep, without publishing it).
+fn all_covered(
+    participants: &BTreeSet<String>,
+    alive: &BTreeSet<String>,
+    acks: &BTreeMap<String, u64>,
+    t: u64,
+) -> bool {
+    participants
+        .iter()
+        .filter(|p| alive.contains(*p))
+        .all(|p| acks.get(p).is_some_and(|a| *a >= t))
 }
 
 fn on_ack(s: &zenoh::sample::Sample, acks: &mut BTreeMap<String, u64>, counters: &mut Counters) {
