@@ -604,6 +604,18 @@ mod tests {
     }
 
     impl Net {
+        /// The three nodes started, the simulator skipping the covered ticks or not.
+        fn all(skip_covered: bool) -> Net {
+            let mut net = Net {
+                skip_covered,
+                ..Net::default()
+            };
+            for n in ORDER {
+                net.start(n);
+            }
+            net
+        }
+
         fn start(&mut self, name: &str) {
             let (tx, rx) = mpsc::unbounded_channel();
             let mut p = Participant::new(name, &ORDER, SimClockFollower::new(), tx);
@@ -794,13 +806,7 @@ mod tests {
     fn the_ticks_nobody_waits_for_are_not_published_and_no_step_is_lost() {
         let mut sent = BTreeMap::new();
         for skip in [false, true] {
-            let mut net = Net {
-                skip_covered: skip,
-                ..Net::default()
-            };
-            for n in ORDER {
-                net.start(n);
-            }
+            let mut net = Net::all(skip);
             net.run(0, 200);
             // The steps the clock of 199 ms released; the arm's up to the last published
             // tick (195 ms) when the simulator skips: it takes 196..199 with the next clock.
@@ -841,13 +847,7 @@ mod tests {
     /// (then a node takes the steps up to the last published tick).
     fn restart_and_check(node: &str, from_ms: u64, killed_ms: u64, restart_ms: u64, end_ms: u64) {
         for skip in [false, true] {
-            let mut net = Net {
-                skip_covered: skip,
-                ..Net::default()
-            };
-            for n in ORDER {
-                net.start(n);
-            }
+            let mut net = Net::all(skip);
             net.run(0, killed_ms);
             // Killed before the ticks after the last published one reached it.
             let last_before = net.published.last().copied().unwrap_or(0);
