@@ -301,6 +301,56 @@ fn the_embedded_sim_records_its_run_through_the_nodes() {
     assert!(!of("irl1/cmd_vel/teleop").is_empty());
     assert!(!of("irl1/sim/can/base/to_devices").is_empty());
 
+    // In lockstep the simulator publishes only the ticks somebody waits for: the arm's
+    // exchanges every 5 ms (the 100 Hz steps are among them), not the 1 kHz physics ticks
+    // (docs/NODES.md, "Lockstep simulation"); a clock said again while it waits is the
+    // same tick. The arm acknowledges once per burst of steps, and the devices' frames of
+    // the ticks between go out stamped with their own ticks, in order.
+    use handguide_protocol::msg::{CanFrames, SimClock};
+    let ticks: std::collections::BTreeSet<u64> = of("irl1/sim/clock")
+        .iter()
+        .map(|m| codec::decode::<SimClock>(&m.payload).unwrap().sim_time_ns)
+        .collect();
+    assert!(
+        ticks.iter().all(|t| t % 5_000_000 == 0),
+        "a clock off the arm's exchange ticks: {:?}",
+        ticks.iter().find(|t| *t % 5_000_000 != 0)
+    );
+    assert!(
+        (790..=802).contains(&ticks.len()),
+        "{} ticks published in a 4 s run",
+        ticks.len()
+    );
+    let arm_acks = of("irl1/sim/tick_done/arm").len();
+    assert!(
+        (790..=900).contains(&arm_acks),
+        "{arm_acks} acknowledgements of the 1 kHz arm in 4 s"
+    );
+    for bus in ["torso", "base"] {
+        let stamps: Vec<u64> = of(&format!("irl1/sim/can/{bus}/from_devices"))
+            .iter()
+            .map(|m| {
+                codec::decode::<CanFrames>(&m.payload)
+                    .unwrap()
+                    .header
+                    .stamp_ns
+            })
+            .collect();
+        assert!(
+            stamps.len() > 800,
+            "{} device batches on {bus}",
+            stamps.len()
+        );
+        assert!(
+            stamps.windows(2).all(|w| w[0] < w[1]),
+            "{bus}: device batches out of order"
+        );
+        assert!(
+            stamps.iter().any(|t| t % 5_000_000 != 0),
+            "{bus}: the frames of the ticks between exchanges are missing"
+        );
+    }
+
     // The ROS 2 view (docs/ROS2.md, "MCAP"): a `cdr` channel per ROS topic with its
     // `ros2msg` schema; one odometry per base state, same stamps; joint states of both arms.
     use handguide_protocol::ros2::msgs::{JointState, Odometry, RosMessage};
