@@ -5,8 +5,7 @@
 //!   its own on IRL-1's **one** physical bus, tunnelled on `<ns>/sim/can/<host>/{to,from}_devices`
 //!   (a node's `can = "sim:<host>"`). Each host sees every frame on the bus, as on the robot.
 //! - `<ns>/sim/clock` every physics step (in lockstep, every step somebody waits for: the
-//!   arm's ticks between its exchanges are left out, and their device frames go out with the
-//!   next published one), `<ns>/sim/truth` every `truth_every` steps (walls in
+//!   arm's ticks between its exchanges are left out), `<ns>/sim/truth` every `truth_every` steps (walls in
 //!   the first one only), `<ns>/sim/gamepad` when the gamepad operator moved a stick (a
 //!   teleop node with `device = "sim"` drives with it), and the final [`RunSummary`] as JSON
 //!   on `<ns>/sim/summary` (and returned).
@@ -224,7 +223,6 @@ pub async fn run_sim_node(
     let z = NodeError::zenoh;
 
     let mut can_out = Vec::new();
-    let mut held: HeldFrames = Vec::new();
     let mut can_in = Vec::new();
     for h in &config.hosts {
         let bus = BusName::new(h).map_err(|e| cfg_err(&e))?;
@@ -374,17 +372,12 @@ pub async fn run_sim_node(
         let publish_clock = !(lockstep && all_covered(&participants, &alive, &acks, t));
         // 1. What the devices sent, then the gamepad, then the clock (this order: a node that
         //    hears the clock has everything the simulator published before it). The
-        //    devices' frames of a tick whose clock is not published are held, stamped with
-        //    their tick, and go out just before the next published clock: nobody reads
-        //    them sooner, and a burst wakes the receiving sessions once, not once a tick.
-        for i in 0..can_out.len() {
-            let frames = hw.take_received(i);
-            if !frames.is_empty() {
-                held.push((i, t, frames));
-            }
-        }
-        if publish_clock {
-            publish_held(&mut held, &mut can_out, &node, &mut counters).await;
+        //    devices' frames go out at their own tick, clock or not (held for the next
+        //    published clock instead, `tests/one_stack.rs` found runs through the nodes
+        //    that differed from the in-process runner under load: docs/PERFORMANCE.md).
+        for (i, (bus, publisher)) in can_out.iter_mut().enumerate() {
+            publish_device_frames(bus, publisher, hw.take_received(i), t, &node, &mut counters)
+                .await;
         }
         if let Some(events) = hw.take_gamepad_events()
             && !events.is_empty()
@@ -514,8 +507,7 @@ pub async fn run_sim_node(
         log_fault_changes(&mut hw, &wall);
         log_device_changes(&mut devices_seen, &hw, &wall);
     }
-    // A last clock so that followers see the end time, after the frames held for it.
-    publish_held(&mut held, &mut can_out, &node, &mut counters).await;
+    // A last clock so that followers see the end time.
     let t = hw.now_ns();
     let _ = clock_pub
         .put(
@@ -650,45 +642,39 @@ fn log_device_changes(seen: &mut DeviceWatch, hw: &SimHardware, wall: &crate::cl
     }
 }
 
-/// The devices' frames held for the next published clock, per bus: `(bus index, tick, frames)`.
-type HeldFrames = Vec<(usize, u64, Vec<handguide_sim::canbus::StampedFrame>)>;
-
-/// Publishes the held device frames, oldest tick first, each tick's as batches stamped with
-/// that tick (what a host may read once its clock reaches it).
-async fn publish_held(
-    held: &mut HeldFrames,
-    can_out: &mut [(BusName, Publisher<CanFrames>)],
+/// Publishes the frames the devices sent during the last step, as batches stamped `t` (what
+/// a host may read once its clock reaches it).
+async fn publish_device_frames(
+    bus: &BusName,
+    publisher: &mut Publisher<CanFrames>,
+    frames: Vec<handguide_sim::canbus::StampedFrame>,
+    t: u64,
     node: &NodeName,
     counters: &mut Counters,
 ) {
-    for (i, t, frames) in held.drain(..) {
-        let Some((bus, publisher)) = can_out.get_mut(i) else {
-            continue;
+    for chunk in frames.chunks(handguide_protocol::msg::bounds::MAX_CAN_FRAMES) {
+        let batch = CanFrames {
+            header: Header::new(node.clone(), 0, t),
+            bus: bus.clone(),
+            frames: chunk
+                .iter()
+                .map(|f| StampedCanFrame {
+                    stamp_ns: f.end_ns,
+                    frame: f.frame,
+                })
+                .collect(),
         };
-        for chunk in frames.chunks(handguide_protocol::msg::bounds::MAX_CAN_FRAMES) {
-            let batch = CanFrames {
-                header: Header::new(node.clone(), 0, t),
-                bus: bus.clone(),
-                frames: chunk
-                    .iter()
-                    .map(|f| StampedCanFrame {
-                        stamp_ns: f.end_ns,
-                        frame: f.frame,
-                    })
-                    .collect(),
-            };
-            let put_at = Instant::now();
-            if publisher.put(batch, t).await.is_err() {
-                counters.incr("can.tx_dropped");
-            }
-            let took = put_at.elapsed();
-            if took > SLIP_WARNING / 5 {
-                tracing::warn!(
-                    bus = bus.as_str(),
-                    took_ms = took.as_millis() as u64,
-                    "a CAN tunnel publication blocked the simulator"
-                );
-            }
+        let put_at = Instant::now();
+        if publisher.put(batch, t).await.is_err() {
+            counters.incr("can.tx_dropped");
+        }
+        let took = put_at.elapsed();
+        if took > SLIP_WARNING / 5 {
+            tracing::warn!(
+                bus = bus.as_str(),
+                took_ms = took.as_millis() as u64,
+                "a CAN tunnel publication blocked the simulator"
+            );
         }
     }
 }
