@@ -65,10 +65,10 @@ fn paper_condition(text: &str) -> String {
 }
 
 /// RMS yaw jerk (`RunSummary::yaw_jerk_rms_radps3`) below which the doorway shows no limit
-/// cycle: the default set measures 5.8 rad/s³ (seed 1), the paper's condition, sawing at
-/// about 1 Hz through the room, 44.5 rad/s³.
+/// cycle: the default set measures 5.6 rad/s³ (seed 1), the paper's condition, sawing at
+/// about 1 Hz through the room, 43.3 rad/s³.
 const SMOOTH_YAW_JERK_RADPS3: f64 = 12.0;
-/// The same for the planar jerk: default 3.4 m/s³, paper 11.4 m/s³.
+/// The same for the planar jerk: default 2.9 m/s³, paper 11.1 m/s³.
 const SMOOTH_JERK_MPS3: f64 = 5.0;
 
 #[test]
@@ -98,7 +98,7 @@ fn the_default_set_walks_the_doorway_smoothly_and_the_papers_saws() {
 #[test]
 fn the_paper_condition_needs_twice_the_pull_and_twice_the_time() {
     // The same participant, who pulls harder while the robot lags their pace: 10.6 N and
-    // 26.6 s with the default set, 25.7 N and 55.2 s with the paper's (its estimator reads a
+    // 26.6 s with the default set, 25.6 N and 57.4 s with the paper's (its estimator reads a
     // pull at a quarter of its size and saturates near 7.5 N per arm).
     let text = Scenario::builtin_text("doorway").unwrap();
     let ours = run_text(text);
