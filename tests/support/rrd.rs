@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 
 use handguide::viz::paths;
 use re_log_encoding::DecoderApp;
-use rerun::StoreKind;
-use rerun::log::{Chunk, LogMsg};
+use re_sdk::StoreKind;
+use re_sdk::log::{Chunk, LogMsg};
 
 /// What one entity path holds in a recording.
 #[derive(Debug, Default)]
@@ -118,7 +118,7 @@ pub fn read_rrd(path: &Path) -> BTreeMap<String, Entity> {
             e.timed_texts.push((log, sim, t.clone()));
         }
         e.texts.extend(texts);
-        let translation = rerun::archetypes::Transform3D::descriptor_translation().component;
+        let translation = re_sdk_types::archetypes::Transform3D::descriptor_translation().component;
         for (t, batch) in row_sim_times
             .iter()
             .zip(chunk.iter_slices::<[f32; 3]>(translation))
@@ -127,7 +127,7 @@ pub fn read_rrd(path: &Path) -> BTreeMap<String, Entity> {
                 e.translations.push((*t, *p));
             }
         }
-        let scalars = rerun::archetypes::Scalars::descriptor_scalars().component;
+        let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
         for batch in chunk.iter_slices::<f64>(scalars) {
             e.scalars.extend(batch.iter().copied());
         }
@@ -144,8 +144,8 @@ pub fn read_rrd(path: &Path) -> BTreeMap<String, Entity> {
 /// The `TextLog` and `TextDocument` texts of a chunk, via its string component iterator.
 fn text_lines(chunk: &Chunk) -> Vec<String> {
     [
-        rerun::archetypes::TextLog::descriptor_text(),
-        rerun::archetypes::TextDocument::descriptor_text(),
+        re_sdk_types::archetypes::TextLog::descriptor_text(),
+        re_sdk_types::archetypes::TextDocument::descriptor_text(),
     ]
     .into_iter()
     .flat_map(|d| {

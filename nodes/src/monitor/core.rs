@@ -23,7 +23,7 @@ use handguide_protocol::msg::{
 };
 use handguide_protocol::robot::RobotDescription;
 use nalgebra::{Vector2, Vector3};
-use rerun::archetypes::{Points3D, TextDocument};
+use re_sdk_types::archetypes::{Points3D, TextDocument};
 
 use super::route::{Topic, key_in_namespace, route};
 use crate::io::Counters;

@@ -6,8 +6,8 @@
 //! whole trail and every plot; press play or drag the cursor to replay). The viewer's
 //! "reset blueprint" comes back to it.
 
-use rerun::blueprint::components::{PanelState, PlayState};
-use rerun::blueprint::{
+use re_sdk::blueprint::components::{PanelState, PlayState};
+use re_sdk::blueprint::{
     Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial3DView, Tabs, TextDocumentView,
     TextLogView, TimePanel, TimeSeriesView, Vertical,
 };

@@ -48,8 +48,8 @@ mod visualiser;
 
 use std::path::PathBuf;
 
+pub use re_sdk::RecordingStream;
 pub use record::{record_run, recording_name, run_visualised};
-pub use rerun::RecordingStream;
 pub use visualiser::{
     Decimator, EventLevel, ForceKind, Visualiser, VizConfig, WheelCommand, WheelSample,
 };
@@ -89,7 +89,7 @@ impl std::fmt::Display for Sink {
 pub enum VizError {
     /// rerun refused to open or write the stream.
     #[error("rerun: {0}")]
-    Rerun(#[from] rerun::RecordingStreamError),
+    Rerun(#[from] re_sdk::RecordingStreamError),
     /// The data did not reach the sink.
     #[error("rerun flush: {0}")]
     Flush(String),
@@ -109,13 +109,11 @@ pub fn open_sink(sink: &Sink, recording_name: &str) -> Result<RecordingStream, V
     open_sink_on(sink, recording_name, paths::SIM_TIME)
 }
 
-/// Makes ring the process's rustls crypto provider, if none is set. The rerun SDK's HTTP
-/// client (ehttp → ureq, used by its cloud log-in and analytics, never by handguide) is
-/// built without a provider of its own: that one was aws-lc-sys, 4 % of a clean release
-/// build (third_party/ehttp/PATCH.md); ring is the one our TLS links already use. Without a
-/// process default, ureq would panic on its first HTTPS request.
+/// Makes ring the process's rustls crypto provider, if none is set. rerun's gRPC client
+/// (tonic, which streams to a `rerun+https://` viewer) is built without a provider of its own
+/// and takes the process default; ring is the one our TLS links already use.
 // rustls 0.23.48 deprecates ring's provider for want of post-quantum key exchange (that needs
-// aws-lc-rs, the library this removes); zenoh-link-tls uses the same one.
+// aws-lc-rs, a C library of 88 s of build); zenoh-link-tls uses the same one.
 #[allow(deprecated)]
 pub fn install_tls_provider() {
     if rustls::crypto::CryptoProvider::get_default().is_none() {
@@ -132,16 +130,16 @@ pub fn open_sink_on(
     timeline: &str,
 ) -> Result<RecordingStream, VizError> {
     install_tls_provider();
-    let builder = rerun::RecordingStreamBuilder::new(APP_ID)
+    let builder = re_sdk::RecordingStreamBuilder::new(APP_ID)
         .recording_name(recording_name)
         .with_blueprint(layout::default_blueprint_on(timeline));
     let rec = match sink {
         // Chunks by size, not by wall time: a sim runs at any speed, and rerun's 200 ms tick
         // would cut a slow (debug) run into one-row chunks, ten times the file size.
         Sink::Save(path) => builder
-            .batcher_config(rerun::log::ChunkBatcherConfig {
+            .batcher_config(re_sdk::log::ChunkBatcherConfig {
                 flush_tick: FILE_FLUSH_TICK,
-                ..rerun::log::ChunkBatcherConfig::DEFAULT
+                ..re_sdk::log::ChunkBatcherConfig::DEFAULT
             })
             .save(path)?,
         Sink::Spawn => builder.spawn()?,
@@ -154,21 +152,77 @@ pub fn open_sink_on(
 mod tests {
     use super::*;
 
-    /// rerun's HTTP client has no crypto provider of its own (third_party/ehttp/PATCH.md):
-    /// opening a sink must leave one for the process, or its first HTTPS request panics.
+    /// rerun's gRPC client has no crypto provider of its own: opening a sink must leave one
+    /// for the process, which a `rerun+https://` connection takes.
     #[test]
-    fn opening_a_sink_leaves_a_tls_provider_for_reruns_http_client() {
+    fn opening_a_sink_leaves_a_tls_provider_for_reruns_grpc_client() {
         let dir = std::env::temp_dir().join(format!("hg-viz-tls-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("tls.rrd");
         let rec = open_sink(&Sink::Save(path.clone()), "tls").unwrap();
         let provider = rustls::crypto::CryptoProvider::get_default().expect("a provider is set");
         assert!(!provider.cipher_suites.is_empty());
-        // What ureq does with it: a client configuration from the process default.
+        // What tonic does with it: a client configuration from the process default.
         let config = rustls::ClientConfig::builder_with_provider(provider.clone())
             .with_safe_default_protocol_versions();
         assert!(config.is_ok());
         drop(rec);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// `--connect URL` streams over gRPC: the sink dials the viewer's address and opens
+    /// an HTTP/2 connection (gRPC's transport) for the recording. A listener on loopback
+    /// stands in for the viewer and reads the client's connection preface.
+    #[test]
+    fn a_connect_sink_dials_the_viewer_and_speaks_grpc() {
+        use std::io::Read as _;
+        use std::time::{Duration, Instant};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+        let rec = open_sink(&Sink::Connect(url), "grpc").unwrap();
+        rec.log(
+            "probe",
+            &re_sdk_types::archetypes::Points3D::new([(0.0_f32, 0.0, 0.0)]),
+        )
+        .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let mut conn = loop {
+            match listener.accept() {
+                Ok((conn, _)) => break conn,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    assert!(Instant::now() < deadline, "the sink never dialled {port}");
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Err(e) => panic!("accept: {e}"),
+            }
+        };
+        conn.set_nonblocking(false).unwrap();
+        conn.set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let mut preface = [0_u8; 24];
+        conn.read_exact(&mut preface).unwrap();
+        assert_eq!(&preface, b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n");
+        drop(conn);
+        drop(listener);
+        // Nobody answers: the stream gives up on what it holds without hanging the caller.
+        rec.flush_with_timeout(Duration::from_millis(200)).ok();
+        drop(rec);
+    }
+
+    /// A URL that is not a viewer's proxy endpoint is refused when the sink is opened, with
+    /// rerun's reason, before anything is logged.
+    #[test]
+    fn a_connect_sink_refuses_a_url_that_is_not_a_proxy_endpoint() {
+        for url in [
+            "http://127.0.0.1:9876",
+            "rerun+http://127.0.0.1:9876/catalog",
+            "nonsense",
+        ] {
+            let err = open_sink(&Sink::Connect(url.into()), "bad").expect_err(url);
+            assert!(matches!(err, VizError::Rerun(_)), "{url}: {err}");
+            assert!(err.to_string().starts_with("rerun: "), "{url}: {err}");
+        }
     }
 }

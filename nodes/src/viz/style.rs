@@ -5,7 +5,8 @@
 //! **yellow requested (and guide), green executed, white actual**; teleop cyan, nav and
 //! scripted grey-blue.
 
-use rerun::{Color, Rgba32};
+use re_sdk_types::components::Color;
+use re_sdk_types::datatypes::Rgba32;
 
 const fn rgb(r: u8, g: u8, b: u8) -> Color {
     Color(Rgba32::from_rgb(r, g, b))

@@ -16,13 +16,14 @@ use handguide_protocol::robot::{ArmSide, RobotDescription};
 use handguide_sim::runner::{RunSummary, Snapshot};
 use handguide_sim::world::{Clearance, World};
 use nalgebra::{Vector2, Vector3};
-use rerun::archetypes::{
+use re_sdk::RecordingStream;
+use re_sdk_types::archetypes::{
     Arrows3D, Boxes3D, Clear, LineStrips3D, Points3D, Scalars, SeriesLines, TextDocument, TextLog,
     Transform3D, ViewCoordinates,
 };
-use rerun::components::{FillMode, TextLogLevel};
-use rerun::datatypes::{Angle, RotationAxisAngle};
-use rerun::{Color, RecordingStream};
+use re_sdk_types::components::Color;
+use re_sdk_types::components::{FillMode, TextLogLevel};
+use re_sdk_types::datatypes::{Angle, RotationAxisAngle};
 
 use super::geometry::{
     door_opening, f32x3, icr_in_base, region_outline, steering_state_code, steering_state_name, v3,
