@@ -174,6 +174,30 @@ impl KeySpace {
         self.key(&["sim", "tick_done", "*"])
     }
 
+    /// `<ns>/sim/ready/<node>`: a lockstep participant's liveliness token, declared once the
+    /// node's loop has started (every subscriber of the node declared before it), and the
+    /// simulator's once its own subscribers are (docs/NODES.md, "Lockstep simulation").
+    pub fn sim_ready(&self, node: &NodeName) -> String {
+        self.key(&["sim", "ready", node.as_str()])
+    }
+
+    /// `<ns>/sim/ready/*`.
+    pub fn sim_ready_any(&self) -> String {
+        self.key(&["sim", "ready", "*"])
+    }
+
+    /// `<ns>/sim/sees/<node>/<other>`: a liveliness token `node` holds while it sees
+    /// `other`'s [`sim_ready`](Self::sim_ready) token, i.e. while it has a direct link to
+    /// `other` and every subscriber `other` declared before it.
+    pub fn sim_sees(&self, node: &NodeName, other: &NodeName) -> String {
+        self.key(&["sim", "sees", node.as_str(), other.as_str()])
+    }
+
+    /// `<ns>/sim/sees/*/*`.
+    pub fn sim_sees_any(&self) -> String {
+        self.key(&["sim", "sees", "*", "*"])
+    }
+
     /// `<ns>/sim/gamepad`: the simulated gamepad's input events (a teleop node with
     /// `device = "sim"` reads them).
     pub fn sim_gamepad(&self) -> String {
@@ -231,6 +255,8 @@ mod tests {
             ks.param(&node),
             ks.sim_clock(),
             ks.sim_truth(),
+            ks.sim_ready(&node),
+            ks.sim_sees(&node, &NodeName::new("arm").unwrap()),
             ks.can_bus(&bus, CanDirection::ToDevices),
             ks.can_bus(&bus, CanDirection::FromDevices),
         ];
@@ -245,7 +271,13 @@ mod tests {
     }
 
     fn wildcards(ks: &KeySpace) -> Vec<String> {
-        vec![ks.cmd_vel_any(), ks.diag_any(), ks.alive_any()]
+        vec![
+            ks.cmd_vel_any(),
+            ks.diag_any(),
+            ks.alive_any(),
+            ks.sim_ready_any(),
+            ks.sim_sees_any(),
+        ]
     }
 
     #[test]
@@ -270,6 +302,11 @@ mod tests {
         );
         assert_eq!(ks.sim_clock(), "irl1/sim/clock");
         assert_eq!(ks.sim_truth(), "irl1/sim/truth");
+        assert_eq!(ks.sim_ready(&n), "irl1/sim/ready/base");
+        assert_eq!(
+            ks.sim_sees(&n, &NodeName::new("arm").unwrap()),
+            "irl1/sim/sees/base/arm"
+        );
         assert_eq!(
             ks.can_bus(&BusName::new("can0").unwrap(), CanDirection::FromDevices),
             "irl1/sim/can/can0/from_devices"
@@ -309,6 +346,8 @@ mod tests {
             (ks.cmd_vel_any(), "irl1/cmd_vel/"),
             (ks.diag_any(), "irl1/diag/"),
             (ks.alive_any(), "irl1/alive/"),
+            (ks.sim_ready_any(), "irl1/sim/ready/"),
+            (ks.sim_sees_any(), "irl1/sim/sees/"),
         ];
         for (wild, prefix) in family {
             for k in &keys {

@@ -400,7 +400,13 @@ impl LockstepClock {
             .declare_subscriber(keys.alive_any())
             .history(true)
             .await?;
+        let ready_sub = session
+            .liveliness()
+            .declare_subscriber(keys.sim_ready_any())
+            .history(true)
+            .await?;
         let mut ack_pub = Publisher::declare(session, keys.sim_tick_done(me), me.clone()).await?;
+        let mut mesh = MeshTokens::new(session.clone(), keys.clone(), me.clone());
         let (release_tx, release_rx) = mpsc::unbounded_channel();
         let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel();
         let follower = SimClockFollower::new();
@@ -411,7 +417,10 @@ impl LockstepClock {
             loop {
                 tokio::select! {
                     c = ctl_rx.recv() => match c {
-                        Some(Ctl::Register(period)) => p.on_register(period),
+                        Some(Ctl::Register(period)) => {
+                            p.on_register(period);
+                            mesh.on_register().await;
+                        }
                         Some(Ctl::Done(t, q)) => p.on_done(t, q),
                         None => break,
                     },
@@ -431,6 +440,12 @@ impl LockstepClock {
                         let Ok(s) = s else { break };
                         if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
                             p.on_alive(name, s.kind() == SampleKind::Put);
+                        }
+                    }
+                    s = ready_sub.recv_async() => {
+                        let Ok(s) = s else { break };
+                        if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
+                            mesh.on_ready(name, s.kind() == SampleKind::Put).await;
                         }
                     }
                 }
@@ -456,6 +471,86 @@ impl LockstepClock {
                 clock: follower,
             })),
         }))
+    }
+}
+
+/// The liveliness tokens by which a participant tells the simulator whom it sees, so that
+/// the first tick waits for a complete mesh (docs/NODES.md, "Lockstep simulation", Start):
+/// once the node's loop has registered (its `Ticker` exists, so every subscriber of the node
+/// is declared), `<ns>/sim/ready/<me>`; and for every other node whose ready token it
+/// sees, `<ns>/sim/sees/<me>/<other>`. Seeing `other`'s ready token means a direct link to
+/// `other` (peers do not forward) over which `other`'s liveliness token and subscribers,
+/// declared before it, have arrived: what `me` publishes from then on reaches `other`, and
+/// `me` waits for `other` where the lockstep order says so. A token that cannot be
+/// declared is logged; the simulator then waits for it and names it when it gives up.
+struct MeshTokens {
+    session: zenoh::Session,
+    keys: KeySpace,
+    me: NodeName,
+    registered: Option<zenoh::liveliness::LivelinessToken>,
+    ready: BTreeSet<String>,
+    sees: BTreeMap<String, zenoh::liveliness::LivelinessToken>,
+}
+
+impl MeshTokens {
+    fn new(session: zenoh::Session, keys: KeySpace, me: NodeName) -> Self {
+        MeshTokens {
+            session,
+            keys,
+            me,
+            registered: None,
+            ready: BTreeSet::new(),
+            sees: BTreeMap::new(),
+        }
+    }
+
+    async fn declare(&self, key: String) -> Option<zenoh::liveliness::LivelinessToken> {
+        match self.session.liveliness().declare_token(key.clone()).await {
+            Ok(t) => Some(t),
+            Err(e) => {
+                tracing::warn!(key, error = %e, "lockstep: liveliness token not declared");
+                None
+            }
+        }
+    }
+
+    async fn on_register(&mut self) {
+        if self.registered.is_some() {
+            return;
+        }
+        self.registered = self.declare(self.keys.sim_ready(&self.me)).await;
+        let seen: Vec<String> = self.ready.iter().cloned().collect();
+        for other in seen {
+            self.see(&other).await;
+        }
+    }
+
+    async fn on_ready(&mut self, other: &str, put: bool) {
+        if other == self.me.as_str() {
+            return;
+        }
+        if put {
+            self.ready.insert(other.to_owned());
+            if self.registered.is_some() {
+                self.see(other).await;
+            }
+        } else {
+            self.ready.remove(other);
+            // Dropping the token undeclares it.
+            self.sees.remove(other);
+        }
+    }
+
+    async fn see(&mut self, other: &str) {
+        if self.sees.contains_key(other) {
+            return;
+        }
+        let Ok(name) = NodeName::new(other) else {
+            return;
+        };
+        if let Some(t) = self.declare(self.keys.sim_sees(&self.me, &name)).await {
+            self.sees.insert(other.to_owned(), t);
+        }
     }
 }
 

@@ -82,11 +82,17 @@ pub struct SimNodeConfig {
     pub participants: Vec<String>,
     /// Lockstep or realtime.
     pub pacing: Pacing,
-    /// How long to wait for the participants to appear, s (both pacings).
+    /// How long to wait for every participant's liveliness token (both pacings) and, in
+    /// lockstep, for every participant to see every other and the simulator
+    /// (`<ns>/sim/sees/..` tokens: a direct link each, the loops started), s; past it the
+    /// run fails naming who is missing or which pair does not see each other.
     pub join_timeout_s: f64,
-    /// Once every participant is there, wait this long (s of wall time) before the first
-    /// tick, so that the participants' own links to each other (zenoh peers connect and
-    /// gossip in the background) are up before anything is simulated.
+    /// Paced to wall time: once every participant is there, wait this long (s of wall
+    /// time) before the first tick, so that the participants' own links to each other
+    /// (Zenoh peers connect and gossip in the background) are likely up. The nodes of a
+    /// realtime run may follow their own wall clocks and hold no lockstep tokens, so there
+    /// is nothing to check; in lockstep the simulator waits for the proof instead and this
+    /// is not used.
     pub settle_s: f64,
     /// `<ns>/sim/truth` every this many physics steps.
     pub truth_every: u64,
@@ -277,9 +283,21 @@ pub async fn run_sim_node(
                 .map_err(z)?,
         );
     }
+    let sees_sub = session
+        .liveliness()
+        .declare_subscriber(keys.sim_sees_any())
+        .history(true)
+        .await
+        .map_err(z)?;
     let _token = session
         .liveliness()
         .declare_token(keys.alive(&node))
+        .await
+        .map_err(z)?;
+    // After every subscriber above: a participant that sees it has them all.
+    let _ready = session
+        .liveliness()
+        .declare_token(keys.sim_ready(&node))
         .await
         .map_err(z)?;
 
@@ -307,9 +325,14 @@ pub async fn run_sim_node(
         "sim node waiting for the participants"
     );
 
-    // 0. Everyone registered must be there before the first tick (both pacings), then the
-    //    settle time. No clock is published before: the nodes' clocks wait at 0.
-    while !participants.iter().all(|p| alive.contains(p)) {
+    // 0. Everyone registered must be there before the first tick (both pacings); in
+    //    lockstep their loops started and every one of them seeing every other and the
+    //    simulator; paced to wall time, the settle time instead. No clock is published
+    //    before: the nodes' clocks wait at 0.
+    let mut sees: BTreeSet<(String, String)> = BTreeSet::new();
+    while !(participants.iter().all(|p| alive.contains(p))
+        && (!lockstep || unseen(&participants, node.as_str(), &sees).is_empty()))
+    {
         tokio::select! {
             biased;
             _ = shutdown.wait() => return Ok(hw.interrupted_summary()),
@@ -317,21 +340,39 @@ pub async fn run_sim_node(
                 let Ok(s) = s else { return Err(NodeError::Zenoh("liveliness subscriber closed".into())) };
                 on_alive(&s, &participants, &mut alive, &mut acks);
             }
+            s = sees_sub.recv_async() => {
+                let Ok(s) = s else { return Err(NodeError::Zenoh("liveliness subscriber closed".into())) };
+                on_sees(&s, &mut sees);
+            }
             _ = tokio::time::sleep_until(join_deadline.into()) => {
                 let missing: Vec<&String> = participants
                     .iter()
                     .filter(|p| !alive.contains(*p))
                     .collect();
+                if !missing.is_empty() {
+                    return Err(NodeError::Config(format!(
+                        "participants {missing:?} did not appear within {} s (start them with \
+                         `handguide node <name> --config deploy/nodes/<name>-sim.toml` and the \
+                         same namespace, connected to this node)",
+                        config.join_timeout_s
+                    )));
+                }
+                let pairs: Vec<String> = unseen(&participants, node.as_str(), &sees)
+                    .into_iter()
+                    .map(|(a, b)| format!("{a} does not see {b}"))
+                    .collect();
                 return Err(NodeError::Config(format!(
-                    "participants {missing:?} did not appear within {} s (start them with \
-                     `handguide node <name> --config deploy/nodes/<name>-sim.toml` and the \
-                     same namespace, connected to this node)",
-                    config.join_timeout_s
+                    "the lockstep participants did not all see each other within {} s: {} \
+                     (every two of them need a direct Zenoh link, peers do not forward: let \
+                     gossip connect them or give each the others' endpoints; a node counts \
+                     once its loop has started)",
+                    config.join_timeout_s,
+                    pairs.join(", ")
                 )));
             }
         }
     }
-    if config.settle_s > 0.0 {
+    if !lockstep && config.settle_s > 0.0 {
         let settle = Instant::now() + Duration::from_secs_f64(config.settle_s);
         loop {
             tokio::select! {
@@ -693,6 +734,41 @@ fn all_covered(
         .all(|p| acks.get(p).is_some_and(|a| *a >= t))
 }
 
+/// The pairs `(a, b)` of a participant `a` and another participant or the simulator `b`
+/// for which `a` does not yet hold `<ns>/sim/sees/a/b`.
+fn unseen(
+    participants: &BTreeSet<String>,
+    sim: &str,
+    sees: &BTreeSet<(String, String)>,
+) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for a in participants {
+        for b in participants.iter().map(String::as_str).chain([sim]) {
+            if a != b && !sees.contains(&(a.clone(), b.to_owned())) {
+                out.push((a.clone(), b.to_owned()));
+            }
+        }
+    }
+    out
+}
+
+/// A `<ns>/sim/sees/<a>/<b>` token appeared or went.
+fn on_sees(s: &zenoh::sample::Sample, sees: &mut BTreeSet<(String, String)>) {
+    let mut chunks = s.key_expr().as_str().rsplit('/');
+    let (Some(b), Some(a)) = (chunks.next(), chunks.next()) else {
+        return;
+    };
+    let pair = (a.to_owned(), b.to_owned());
+    match s.kind() {
+        SampleKind::Put => {
+            sees.insert(pair);
+        }
+        SampleKind::Delete => {
+            sees.remove(&pair);
+        }
+    }
+}
+
 fn on_ack(s: &zenoh::sample::Sample, acks: &mut BTreeMap<String, u64>, counters: &mut Counters) {
     if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), counters) {
         // How far this participant lets the simulator go: its acknowledgement, or its
@@ -823,6 +899,90 @@ mod tests {
             }
             .hardware()
             .is_err()
+        );
+    }
+
+    /// The simulator, the arm and the guide on loopback sessions, the nodes linked to the
+    /// simulator, and to each other only if `linked`; gossip off, so no link appears on its
+    /// own. Runs the simulator with those two participants and returns its result, and
+    /// whether a clock was published (the run started) before it gave up or was stopped.
+    async fn start_with(linked: bool) -> (Result<RunSummary, NodeError>, bool) {
+        use crate::clock::Clock;
+        use crate::clock::lockstep::{DEFAULT_ORDER, LockstepClock, Ticker};
+        use crate::zenoh_config::{free_loopback_port, loopback_config};
+        use std::sync::Arc;
+        let ns = if linked { "hgmesh1" } else { "hgmesh2" };
+        let keys = KeySpace::new(ns).unwrap();
+        let open = |listen: u16, connect: Vec<u16>| async move {
+            let mut c = loopback_config(Some(listen), &connect).unwrap();
+            c.insert_json5("scouting/gossip/enabled", "false").unwrap();
+            zenoh::open(c).await.unwrap()
+        };
+        let sim_port = free_loopback_port().unwrap();
+        let arm_port = free_loopback_port().unwrap();
+        let sim = open(sim_port, vec![]).await;
+        let arm = open(arm_port, vec![sim_port]).await;
+        let guide_connects = if linked {
+            vec![sim_port, arm_port]
+        } else {
+            vec![sim_port]
+        };
+        let guide = open(free_loopback_port().unwrap(), guide_connects).await;
+        let mut held = Vec::new();
+        for (name, session) in [("arm", &arm), ("guide", &guide)] {
+            let me = NodeName::new(name).unwrap();
+            let clock: Arc<dyn Clock> = LockstepClock::start(session, &keys, &me, &DEFAULT_ORDER)
+                .await
+                .unwrap();
+            let token = session
+                .liveliness()
+                .declare_token(keys.alive(&me))
+                .await
+                .unwrap();
+            // Registers the node's loop, as a node does once its subscribers are declared.
+            let ticker = Ticker::new(&clock, Duration::from_millis(10));
+            held.push((clock, token, ticker));
+        }
+        let clocks = arm.declare_subscriber(keys.sim_clock()).await.unwrap();
+        let config = SimNodeConfig {
+            namespace: ns.into(),
+            participants: vec!["arm".into(), "guide".into()],
+            join_timeout_s: 2.0,
+            ..SimNodeConfig::default()
+        };
+        let hw = config.hardware().unwrap();
+        let (trigger, shutdown) = crate::runtime::shutdown_pair();
+        let run = tokio::spawn(run_sim_node(config, sim.clone(), hw, &[], shutdown));
+        let started = tokio::time::timeout(Duration::from_secs(3), clocks.recv_async())
+            .await
+            .is_ok();
+        trigger.trigger();
+        let result = run.await.unwrap();
+        drop(held);
+        for s in [sim, arm, guide] {
+            s.close().await.unwrap();
+        }
+        (result, started)
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_first_tick_waits_until_every_participant_sees_every_other() {
+        // The arm and the guide both reach the simulator, not each other: without the mesh
+        // check the run would start, the guide not waiting for the arm it cannot see.
+        let (result, started) = start_with(false).await;
+        assert!(!started, "a clock was published with the mesh incomplete");
+        let err = result.unwrap_err().to_string();
+        assert!(
+            err.contains("arm does not see guide") && err.contains("guide does not see arm"),
+            "{err}"
+        );
+        assert!(!err.contains("see sim"), "{err}");
+        // The same with the link between them: the run starts at once (no settle time).
+        let (result, started) = start_with(true).await;
+        assert!(started, "no clock published with a complete mesh");
+        assert_eq!(
+            result.unwrap().end_reason,
+            handguide_sim::summary::EndReason::Interrupted
         );
     }
 }
