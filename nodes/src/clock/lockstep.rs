@@ -45,14 +45,14 @@ use std::time::Duration;
 
 use handguide_protocol::keys::KeySpace;
 use handguide_protocol::msg::{SimClock, SimTickDone};
-use handguide_protocol::{Header, NodeName};
+use handguide_protocol::{Header, NodeName, codec};
 use tokio::sync::mpsc;
 use tokio::time::{Interval, MissedTickBehavior};
 use zenoh::sample::SampleKind;
 
 use crate::clock::deadline::DeadlineTicker;
 use crate::clock::{Clock, SimClockFollower};
-use crate::io::{Counters, Publisher, decode_counted};
+use crate::io::{Counters, Publisher};
 
 /// The lockstep order of this stack's nodes (data flow: joints → gamepad → estimates →
 /// commands): the in-process runner's order.
@@ -85,11 +85,17 @@ pub fn sim_window_too_narrow(period_ns: u64, max_future_ms: u64) -> Option<Strin
     })
 }
 
-enum Ctl {
-    Register(u64),
-    /// The step at `.0` is over; `.1`: the loop's promise (nothing the simulator reads
-    /// before this time, [`Ticker::promise_quiet_until`]).
-    Done(u64, Option<u64>),
+/// What the participant hears, handed over from Zenoh's receive callbacks (decoded there)
+/// to the node loop's ticker, in arrival order.
+enum Heard {
+    Clock(u64),
+    Ack(NodeName, u64),
+    /// A liveliness token of a node: appeared (`true`) or went.
+    Alive(String, bool),
+    /// A node's lockstep ready token ([`MeshTokens`]): appeared or went.
+    Ready(String, bool),
+    /// A clock or acknowledgement that did not decode: the counter it counts in.
+    Undecodable(&'static str),
 }
 
 /// One acknowledgement to publish: `SimTickDone { tick_ns, sim_quiet_through_ns }`.
@@ -99,21 +105,103 @@ struct Ack {
     quiet_through_ns: Option<u64>,
 }
 
-/// What a node's [`Ticker`] gets from its [`LockstepClock`]: released steps, and the way
-/// to say a step is over.
-#[derive(Debug)]
+/// A node's side of the lockstep protocol, run by its [`Ticker`] in the node loop's own
+/// task: what Zenoh's callbacks heard, the [`Participant`] state machine, its
+/// acknowledgements and mesh tokens. Until the loop creates its ticker, what is heard
+/// waits in the channel (every lockstep node creates one at start-up).
 pub struct TickSource {
+    me: NodeName,
+    participant: Participant,
+    heard: mpsc::UnboundedReceiver<Heard>,
     release: mpsc::UnboundedReceiver<u64>,
-    ctl: mpsc::UnboundedSender<Ctl>,
+    ack_pub: Publisher<SimTickDone>,
+    mesh: MeshTokens,
+    /// The node loop registered and its ready token is not declared yet.
+    mesh_due: bool,
+    /// A step released and not yet taken: the loop polls its inputs first.
+    released: Option<u64>,
+    /// Clocks and acknowledgements that did not decode, by counter.
+    counters: Counters,
     /// The node's clock, moved to a step's time when the loop takes the step.
     clock: SimClockFollower,
+    /// Held for their callbacks: dropping them undeclares them.
+    _subscribers: [zenoh::pubsub::Subscriber<()>; 4],
 }
 
-impl std::fmt::Debug for Ctl {
+impl std::fmt::Debug for TickSource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Ctl::Register(p) => write!(f, "Register({p})"),
-            Ctl::Done(t, q) => write!(f, "Done({t}, {q:?})"),
+        f.debug_struct("TickSource")
+            .field("me", &self.me)
+            .field("released", &self.released)
+            .field("now_ns", &self.clock.now_ns())
+            .finish_non_exhaustive()
+    }
+}
+
+impl TickSource {
+    /// The node loop created its ticker: it steps every `period_ns`.
+    fn register(&mut self, period_ns: u64) {
+        self.participant.on_register(period_ns);
+        self.mesh_due = true;
+    }
+
+    async fn hear(&mut self, h: Heard) {
+        match h {
+            Heard::Clock(t) => self.participant.on_clock(t),
+            Heard::Ack(source, t) => self.participant.on_ack(source.as_str(), t),
+            Heard::Alive(name, put) => self.participant.on_alive(&name, put),
+            Heard::Ready(name, put) => self.mesh.on_ready(&name, put).await,
+            Heard::Undecodable(counter) => self.counters.incr(counter),
+        }
+    }
+
+    /// Publishes the acknowledgement due now, if any.
+    async fn publish_ack(&mut self) {
+        if let Some(a) = self.participant.take_ack() {
+            let t = a.tick_ns;
+            let msg = SimTickDone {
+                header: Header::new(self.me.clone(), 0, t),
+                tick_ns: t,
+                sim_quiet_through_ns: a.quiet_through_ns,
+            };
+            if let Err(e) = self.ack_pub.put(msg, t).await {
+                tracing::warn!(error = %e, "lockstep acknowledgement not sent");
+            }
+        }
+    }
+
+    /// Runs the protocol until the participant releases a step, and returns it.
+    /// Cancel-safe: a step released when the future is dropped is kept for the next call.
+    ///
+    /// A released step is returned only after the task has been polled once more. The
+    /// message that releases a step (the clock, a predecessor's acknowledgement) arrived
+    /// on its link after everything its sender published for the step, and those messages
+    /// are in the node's data subscribers by now; the node loop polls them before its
+    /// ticker (`select!` with `biased`), so yielding once lets it consume them, against
+    /// the frozen clock, before the step.
+    async fn next_step(&mut self) -> u64 {
+        if self.mesh_due {
+            self.mesh_due = false;
+            self.mesh.on_register().await;
+        }
+        loop {
+            if let Some(t) = self.released.take() {
+                return t;
+            }
+            while let Ok(h) = self.heard.try_recv() {
+                self.hear(h).await;
+            }
+            self.participant.progress();
+            self.publish_ack().await;
+            if let Ok(t) = self.release.try_recv() {
+                self.released = Some(t);
+                tokio::task::yield_now().await;
+                continue;
+            }
+            match self.heard.recv().await {
+                Some(h) => self.hear(h).await,
+                None => std::future::pending::<()>().await,
+            }
         }
     }
 }
@@ -385,90 +473,87 @@ impl Participant {
 }
 
 impl LockstepClock {
-    /// Subscribes to the simulator's clock, the acknowledgements and the liveliness tokens,
-    /// and starts the participant task for node `me` with the lockstep `order`.
+    /// Subscribes to the simulator's clock, the acknowledgements and the liveliness tokens
+    /// for node `me` with the lockstep `order`. What they hear is decoded in Zenoh's
+    /// callbacks and handled by the node loop's [`Ticker`] (no task of its own: a message
+    /// that releases a step wakes the node loop directly).
     pub async fn start(
         session: &zenoh::Session,
         keys: &KeySpace,
         me: &NodeName,
         order: &[&str],
     ) -> Result<Arc<LockstepClock>, zenoh::Error> {
-        let clock_sub = session.declare_subscriber(keys.sim_clock()).await?;
-        let ack_sub = session.declare_subscriber(keys.sim_tick_done_any()).await?;
+        let (heard_tx, heard_rx) = mpsc::unbounded_channel();
+        let tx = heard_tx.clone();
+        let clock_sub = session
+            .declare_subscriber(keys.sim_clock())
+            .callback(move |s| {
+                let _ = tx.send(match codec::decode::<SimClock>(&s.payload().to_bytes()) {
+                    Ok(m) => Heard::Clock(m.sim_time_ns),
+                    Err(e) => Heard::Undecodable(e.counter_name()),
+                });
+            })
+            .await?;
+        let tx = heard_tx.clone();
+        let ack_sub = session
+            .declare_subscriber(keys.sim_tick_done_any())
+            .callback(move |s| {
+                let _ = tx.send(
+                    match codec::decode::<SimTickDone>(&s.payload().to_bytes()) {
+                        Ok(m) => Heard::Ack(m.header.source, m.tick_ns),
+                        Err(e) => Heard::Undecodable(e.counter_name()),
+                    },
+                );
+            })
+            .await?;
+        let last_segment = |s: &zenoh::sample::Sample| {
+            s.key_expr()
+                .as_str()
+                .rsplit('/')
+                .next()
+                .map(|n| (n.to_owned(), s.kind() == SampleKind::Put))
+        };
+        let tx = heard_tx.clone();
         let alive_sub = session
             .liveliness()
             .declare_subscriber(keys.alive_any())
             .history(true)
+            .callback(move |s| {
+                if let Some((name, put)) = last_segment(&s) {
+                    let _ = tx.send(Heard::Alive(name, put));
+                }
+            })
             .await?;
+        let tx = heard_tx;
         let ready_sub = session
             .liveliness()
             .declare_subscriber(keys.sim_ready_any())
             .history(true)
+            .callback(move |s| {
+                if let Some((name, put)) = last_segment(&s) {
+                    let _ = tx.send(Heard::Ready(name, put));
+                }
+            })
             .await?;
-        let mut ack_pub = Publisher::declare(session, keys.sim_tick_done(me), me.clone()).await?;
-        let mut mesh = MeshTokens::new(session.clone(), keys.clone(), me.clone());
+        let ack_pub = Publisher::declare(session, keys.sim_tick_done(me), me.clone()).await?;
+        let mesh = MeshTokens::new(session.clone(), keys.clone(), me.clone());
         let (release_tx, release_rx) = mpsc::unbounded_channel();
-        let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel();
         let follower = SimClockFollower::new();
-        let mut p = Participant::new(me.as_str(), order, follower.clone(), release_tx);
-        let me_name = me.clone();
-        tokio::spawn(async move {
-            let mut counters = Counters::default();
-            loop {
-                tokio::select! {
-                    c = ctl_rx.recv() => match c {
-                        Some(Ctl::Register(period)) => {
-                            p.on_register(period);
-                            mesh.on_register().await;
-                        }
-                        Some(Ctl::Done(t, q)) => p.on_done(t, q),
-                        None => break,
-                    },
-                    s = clock_sub.recv_async() => {
-                        let Ok(s) = s else { break };
-                        if let Some(m) = decode_counted::<SimClock>(&s.payload().to_bytes(), &mut counters) {
-                            p.on_clock(m.sim_time_ns);
-                        }
-                    }
-                    s = ack_sub.recv_async() => {
-                        let Ok(s) = s else { break };
-                        if let Some(m) = decode_counted::<SimTickDone>(&s.payload().to_bytes(), &mut counters) {
-                            p.on_ack(m.header.source.as_str(), m.tick_ns);
-                        }
-                    }
-                    s = alive_sub.recv_async() => {
-                        let Ok(s) = s else { break };
-                        if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
-                            p.on_alive(name, s.kind() == SampleKind::Put);
-                        }
-                    }
-                    s = ready_sub.recv_async() => {
-                        let Ok(s) = s else { break };
-                        if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
-                            mesh.on_ready(name, s.kind() == SampleKind::Put).await;
-                        }
-                    }
-                }
-                p.progress();
-                if let Some(a) = p.take_ack() {
-                    let t = a.tick_ns;
-                    let msg = SimTickDone {
-                        header: Header::new(me_name.clone(), 0, t),
-                        tick_ns: t,
-                        sim_quiet_through_ns: a.quiet_through_ns,
-                    };
-                    if let Err(e) = ack_pub.put(msg, t).await {
-                        tracing::warn!(error = %e, "lockstep acknowledgement not sent");
-                    }
-                }
-            }
-        });
+        let participant = Participant::new(me.as_str(), order, follower.clone(), release_tx);
         Ok(Arc::new(LockstepClock {
             now: follower.clone(),
             source: Mutex::new(Some(TickSource {
+                me: me.clone(),
+                participant,
+                heard: heard_rx,
                 release: release_rx,
-                ctl: ctl_tx,
+                ack_pub,
+                mesh,
+                mesh_due: false,
+                released: None,
+                counters: Counters::default(),
                 clock: follower,
+                _subscribers: [clock_sub, ack_sub, alive_sub, ready_sub],
             })),
         }))
     }
@@ -476,7 +561,7 @@ impl LockstepClock {
 
 /// The liveliness tokens by which a participant tells the simulator whom it sees, so that
 /// the first tick waits for a complete mesh (docs/NODES.md, "Lockstep simulation", Start):
-/// once the node's loop has registered (its `Ticker` exists, so every subscriber of the node
+/// once the node's loop waits on its `Ticker` (which it creates once every subscriber of the node
 /// is declared), `<ns>/sim/ready/<me>`; and for every other node whose ready token it
 /// sees, `<ns>/sim/sees/<me>/<other>`. Seeing `other`'s ready token means a direct link to
 /// `other` (peers do not forward) over which `other`'s liveliness token and subscribers,
@@ -566,8 +651,8 @@ pub enum Ticker {
     Wall(Interval),
     /// Steps released by the lockstep participant.
     Sim {
-        /// Released steps and the done channel.
-        source: TickSource,
+        /// The node's side of the protocol, run while the loop waits for its step.
+        source: Box<TickSource>,
         /// The step in progress (acknowledged when the next tick is asked for).
         in_step: Option<u64>,
         /// The step's promise ([`Ticker::promise_quiet_until`]), sent with its
@@ -581,11 +666,11 @@ impl Ticker {
     /// takes part in lockstep, wall time otherwise.
     pub fn new(clock: &Arc<dyn Clock>, period: Duration) -> Ticker {
         match clock.tick_source() {
-            Some(source) => {
+            Some(mut source) => {
                 let ns = u64::try_from(period.as_nanos()).unwrap_or(u64::MAX);
-                let _ = source.ctl.send(Ctl::Register(ns));
+                source.register(ns);
                 Ticker::Sim {
-                    source,
+                    source: Box::new(source),
                     in_step: None,
                     quiet_until: None,
                 }
@@ -622,7 +707,8 @@ impl Ticker {
         }
     }
 
-    /// Waits for the next step. In lockstep, asking for it ends the previous step.
+    /// Waits for the next step. In lockstep, asking for it ends the previous step, and the
+    /// node's side of the protocol runs while it waits ([`TickSource`]).
     pub async fn tick(&mut self) {
         match self {
             Ticker::Deadline(t) => {
@@ -637,15 +723,11 @@ impl Ticker {
                 quiet_until,
             } => {
                 if let Some(t) = in_step.take() {
-                    let _ = source.ctl.send(Ctl::Done(t, quiet_until.take()));
+                    source.participant.on_done(t, quiet_until.take());
                 }
-                match source.release.recv().await {
-                    Some(t) => {
-                        source.clock.advance_to(t);
-                        *in_step = Some(t);
-                    }
-                    None => std::future::pending::<()>().await,
-                }
+                let t = source.next_step().await;
+                source.clock.advance_to(t);
+                *in_step = Some(t);
             }
         }
     }
@@ -1149,5 +1231,71 @@ mod tests {
                 assert!(lag.iter().all(|l| *l < 60 * MS), "left behind: {lag:?}");
             }
         }
+    }
+
+    /// The node loop polls its data subscribers before its ticker; a step released by a
+    /// message that arrived just after one of those polls must not be taken in the same
+    /// poll, or the inputs its sender published before that message (already in the
+    /// subscriber) would be read after the step instead of before it. The ticker returns a
+    /// released step only at its next poll, and keeps it if it is dropped meanwhile (the
+    /// loop's `select!` drops it to handle the input).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_released_step_is_taken_only_after_the_loop_could_read_its_inputs() {
+        use std::future::Future;
+        use std::task::{Context, Poll, Waker};
+
+        let session = zenoh::open(crate::zenoh_config::loopback_config(None, &[]).unwrap())
+            .await
+            .unwrap();
+        let keys = KeySpace::new("hg-lockstep-test").unwrap();
+        let arm = NodeName::new("arm").unwrap();
+        let clock: Arc<dyn Clock> =
+            LockstepClock::start(&session, &keys, &NodeName::new("guide").unwrap(), &ORDER)
+                .await
+                .unwrap();
+        let mut ticker = Ticker::new(&clock, Duration::from_millis(10));
+        // What Zenoh's callbacks would hand over, in the order they would.
+        let (heard, rx) = mpsc::unbounded_channel();
+        let Ticker::Sim { source, .. } = &mut ticker else {
+            panic!("not a lockstep ticker")
+        };
+        source.heard = rx;
+        heard.send(Heard::Alive("arm".into(), true)).unwrap();
+        heard.send(Heard::Clock(10 * MS)).unwrap();
+        let mut cx = Context::from_waker(Waker::noop());
+        {
+            let mut tick = std::pin::pin!(ticker.tick());
+            assert!(
+                tick.as_mut().poll(&mut cx).is_pending(),
+                "stepped before the arm acknowledged"
+            );
+            // The arm's joint states of step 0 are in the guide's subscriber now; its
+            // acknowledgement, put after them, arrives.
+            heard.send(Heard::Ack(arm.clone(), 10 * MS)).unwrap();
+            assert!(
+                tick.as_mut().poll(&mut cx).is_pending(),
+                "the step was taken in the poll that released it"
+            );
+            // The loop's `select!` polls the subscriber first, reads the joint states and
+            // drops the ticker's future.
+        }
+        assert_eq!(
+            clock.now_ns(),
+            0,
+            "the clock moved before the step was taken"
+        );
+        {
+            let mut tick = std::pin::pin!(ticker.tick());
+            assert_eq!(
+                tick.as_mut().poll(&mut cx),
+                Poll::Ready(()),
+                "the released step was lost with the dropped future"
+            );
+        }
+        assert_eq!(clock.now_ns(), 10 * MS);
+        let Ticker::Sim { in_step, .. } = &ticker else {
+            unreachable!()
+        };
+        assert_eq!(*in_step, Some(10 * MS));
     }
 }

@@ -939,9 +939,15 @@ mod tests {
                 .declare_token(keys.alive(&me))
                 .await
                 .unwrap();
-            // Registers the node's loop, as a node does once its subscribers are declared.
-            let ticker = Ticker::new(&clock, Duration::from_millis(10));
-            held.push((clock, token, ticker));
+            // The node's loop, once its subscribers are declared: creates its ticker and
+            // waits for its steps (the participant runs while it waits).
+            let mut ticker = Ticker::new(&clock, Duration::from_millis(10));
+            let node_loop = tokio::spawn(async move {
+                loop {
+                    ticker.tick().await;
+                }
+            });
+            held.push((clock, token, node_loop));
         }
         let clocks = arm.declare_subscriber(keys.sim_clock()).await.unwrap();
         let config = SimNodeConfig {
@@ -958,6 +964,9 @@ mod tests {
             .is_ok();
         trigger.trigger();
         let result = run.await.unwrap();
+        for (_, _, node_loop) in &held {
+            node_loop.abort();
+        }
         drop(held);
         for s in [sim, arm, guide] {
             s.close().await.unwrap();
