@@ -506,35 +506,10 @@ impl LockstepClock {
                 );
             })
             .await?;
-        let last_segment = |s: &zenoh::sample::Sample| {
-            s.key_expr()
-                .as_str()
-                .rsplit('/')
-                .next()
-                .map(|n| (n.to_owned(), s.kind() == SampleKind::Put))
-        };
-        let tx = heard_tx.clone();
-        let alive_sub = session
-            .liveliness()
-            .declare_subscriber(keys.alive_any())
-            .history(true)
-            .callback(move |s| {
-                if let Some((name, put)) = last_segment(&s) {
-                    let _ = tx.send(Heard::Alive(name, put));
-                }
-            })
-            .await?;
-        let tx = heard_tx;
-        let ready_sub = session
-            .liveliness()
-            .declare_subscriber(keys.sim_ready_any())
-            .history(true)
-            .callback(move |s| {
-                if let Some((name, put)) = last_segment(&s) {
-                    let _ = tx.send(Heard::Ready(name, put));
-                }
-            })
-            .await?;
+        let alive_sub =
+            token_subscriber(session, keys.alive_any(), heard_tx.clone(), Heard::Alive).await?;
+        let ready_sub =
+            token_subscriber(session, keys.sim_ready_any(), heard_tx, Heard::Ready).await?;
         let ack_pub = Publisher::declare(session, keys.sim_tick_done(me), me.clone()).await?;
         let mesh = MeshTokens::new(session.clone(), keys.clone(), me.clone());
         let (release_tx, release_rx) = mpsc::unbounded_channel();
@@ -557,6 +532,26 @@ impl LockstepClock {
             })),
         }))
     }
+}
+
+/// A liveliness subscriber (with history) on `key` handing each token's last key segment
+/// (the node's name) and whether it appeared to the ticker as `heard(name, appeared)`.
+async fn token_subscriber(
+    session: &zenoh::Session,
+    key: String,
+    tx: mpsc::UnboundedSender<Heard>,
+    heard: fn(String, bool) -> Heard,
+) -> Result<zenoh::pubsub::Subscriber<()>, zenoh::Error> {
+    session
+        .liveliness()
+        .declare_subscriber(key)
+        .history(true)
+        .callback(move |s| {
+            if let Some(name) = s.key_expr().as_str().rsplit('/').next() {
+                let _ = tx.send(heard(name.to_owned(), s.kind() == SampleKind::Put));
+            }
+        })
+        .await
 }
 
 /// The liveliness tokens by which a participant tells the simulator whom it sees, so that
