@@ -220,7 +220,9 @@ pub async fn run_embedded_with(
         ..SimNodeConfig::default()
     };
     // Scenario errors surface before any session is opened.
-    let params = sim_config.scenario()?.node_params();
+    let scenario = sim_config.scenario()?;
+    crate::sim_node::log_advice(&scenario);
+    let params = scenario.node_params();
     let hw = sim_config.hardware()?;
     let keys = KeySpace::new(&opts.namespace).map_err(cfg)?;
 

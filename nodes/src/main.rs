@@ -636,7 +636,9 @@ async fn sim_node(
     if summary.is_some() {
         config.summary = summary;
     }
-    let params = config.scenario()?.node_params();
+    let scenario = config.scenario()?;
+    handguide::sim_node::log_advice(&scenario);
+    let params = scenario.node_params();
     let hw = config.hardware()?;
     let session = open_session(&zenoh_args, config.zenoh.as_deref()).await?;
     let (trigger, shutdown) = shutdown_pair();

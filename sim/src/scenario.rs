@@ -1114,6 +1114,13 @@ impl Scenario {
         &self.file.name
     }
 
+    /// Advice on what this valid scenario will do that its author most likely did not mean
+    /// (a bare scripted force that rests an arm on its tilt stop: [`advice`]); empty when
+    /// there is none. The simulators log each piece as a warning before they run.
+    pub fn advice(&self) -> Vec<Advice> {
+        advice::advise(self)
+    }
+
     /// The same scenario with another seed (a guide with `sample_params` is re-sampled).
     pub fn with_seed(mut self, seed: u64) -> Result<Self, ScenarioError> {
         self.seed = seed;
@@ -1262,6 +1269,9 @@ where
         .try_into()
         .map_err(|e| invalid(field, format!("does not fit: {e}")))
 }
+
+pub mod advice;
+pub use advice::Advice;
 
 #[cfg(test)]
 mod tests;

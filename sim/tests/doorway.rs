@@ -1187,3 +1187,104 @@ fn a_person_slows_down_through_the_door_and_the_robot_with_them() {
         striding.duration_s
     );
 }
+
+/// The advice on bare scripted forces (`Scenario::advice`) against the simulated arm: seeded
+/// random forces on one gripper, no grip, in every direction. Where the advice says the
+/// free shoulder tilt will rest on a stop, the simulated arm ends the push on it; where it
+/// says nothing, the arm ends off its stops, near the tilt its statics predict. Forces whose predicted swing ends within
+/// 0.2 rad of a stop are left out (the other joints give under load, and the estimate of
+/// the target is the rigid arm's).
+#[test]
+fn the_advice_on_bare_forces_says_which_rest_an_arm_on_its_tilt_stop() {
+    use handguide_control::kinematics::ArmModel;
+    use handguide_protocol::robot::{ArmSide, JointRole, RobotDescription};
+    use handguide_sim::scenario::advice::tilt_swing;
+    use nalgebra::Vector3;
+    use rand::{Rng, SeedableRng};
+
+    let robot = RobotDescription::irl1();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    let (mut advised, mut quiet) = (0, 0);
+    let mut tried = 0;
+    while advised + quiet < 10 && tried < 100 {
+        tried += 1;
+        let side = if rng.random_bool(0.5) {
+            ArmSide::Left
+        } else {
+            ArmSide::Right
+        };
+        // Uniform on the sphere, 4 to 10 N.
+        let z: f64 = rng.random_range(-1.0..1.0);
+        let phi: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let r = (1.0 - z * z).sqrt();
+        let f = Vector3::new(r * phi.cos(), r * phi.sin(), z) * rng.random_range(4.0..10.0);
+        let model = ArmModel::new(robot.arms.get(side), robot.gravity_mps2).unwrap();
+        let tilt = model.joint_index(JointRole::Tilt).unwrap();
+        let limits = model.joints()[tilt].limits;
+        let home = handguide_sim::scenario::DEFAULT_ARM_HOME_RAD;
+        let swing = tilt_swing(&model, &home, &f).unwrap();
+        let margin = (swing.to_rad - limits.min_rad)
+            .abs()
+            .min((swing.to_rad - limits.max_rad).abs());
+        if margin < 0.2 || swing.in_plane_n < 1.0 {
+            continue;
+        }
+        let text = format!(
+            r#"
+name = "bare-force"
+world = "open"
+start_pose = "origin"
+duration_s = 3.0
+
+[operator]
+kind = "scripted"
+
+[[operator.segments]]
+arm = "{side}"
+start_s = 0.2
+end_s = 3.0
+force_n = [{}, {}, {}]
+frame = "base"
+"#,
+            f.x, f.y, f.z
+        );
+        let scenario = Scenario::from_toml_str(&text, None).unwrap();
+        let advice = scenario.advice();
+        let arm = match side {
+            ArmSide::Left => 0,
+            ArmSide::Right => 1,
+        };
+        let mut runner = Runner::new(&scenario).unwrap();
+        let mut end_tilt = f64::NAN;
+        runner.run_with(&mut |s: &Snapshot| end_tilt = s.q_rad[arm][tilt]);
+        let on_stop =
+            (end_tilt - limits.min_rad).abs() < 0.05 || (end_tilt - limits.max_rad).abs() < 0.05;
+        println!(
+            "{side} {:.1} N ({:.2}, {:.2}, {:.2}): swing to {:.2}, ended at {end_tilt:.2}; \
+             advice: {}",
+            f.norm(),
+            f.x,
+            f.y,
+            f.z,
+            swing.to_rad,
+            advice.len()
+        );
+        assert_eq!(
+            !advice.is_empty(),
+            on_stop,
+            "{side} {f:?}: swing {swing:?}, ended at {end_tilt}, advice {advice:?}"
+        );
+        if on_stop {
+            advised += 1;
+        } else {
+            // Off the stops, near where the statics put it (measured: within 0.2 rad; the
+            // base moves under the arm and the push is 2.8 s long).
+            assert!(
+                (end_tilt - swing.to_rad).abs() < 0.3,
+                "{f:?}: {swing:?}, {end_tilt}"
+            );
+            quiet += 1;
+        }
+    }
+    assert!(advised >= 3 && quiet >= 3, "{advised} advised, {quiet} not");
+}

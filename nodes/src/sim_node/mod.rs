@@ -158,6 +158,13 @@ impl SimNodeConfig {
     }
 }
 
+/// Logs the scenario's advice ([`Scenario::advice`]), one warning each, before a run.
+pub fn log_advice(scenario: &Scenario) {
+    for a in scenario.advice() {
+        tracing::warn!(scenario = scenario.name(), field = %a.field, "{}", a.message);
+    }
+}
+
 fn to_proto_pose(p: handguide_sim::world::Pose2) -> Pose2 {
     Pose2 {
         x_m: p.x_m,

@@ -181,6 +181,11 @@ fn run(args: &Args) -> Result<bool, String> {
     if let Some(seed) = args.seed {
         scenario = scenario.with_seed(seed).map_err(|e| e.to_string())?;
     }
+    if !args.quiet {
+        for a in scenario.advice() {
+            eprintln!("handguide-sim: warning: {a}");
+        }
+    }
     let config = StackConfig {
         arm: ArmCoreConfig {
             impedance_loop: args.impedance_loop,
