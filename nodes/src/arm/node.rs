@@ -135,7 +135,7 @@ pub async fn run_arm_node<B: CanBackend>(
                 ticks += 1;
                 if shell.diag_due() {
                     let g = crate::gauges::window_gauges(shell.rate_hz(), None, Some(&mut bus), now);
-                    shell.publish_diag(&crate::can_backend::with_backend_counters(arm.counters(), &can), &g, now).await;
+                    shell.publish_diag(&crate::clock::lockstep::with_ticker_counters(crate::can_backend::with_backend_counters(arm.counters(), &can), &tick), &g, now).await;
                 }
             }
         }
@@ -150,7 +150,10 @@ pub async fn run_arm_node<B: CanBackend>(
     }
     let counters = shell
         .finish(
-            &crate::can_backend::with_backend_counters(arm.counters(), &can),
+            &crate::clock::lockstep::with_ticker_counters(
+                crate::can_backend::with_backend_counters(arm.counters(), &can),
+                &tick,
+            ),
             clock.now_ns(),
         )
         .await;

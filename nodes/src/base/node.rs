@@ -159,7 +159,7 @@ pub async fn run_base_node<B: CanBackend>(
                         "base.wheel_missing",
                         f64::from(u8::from(base.core().wheel_missing().is_some())),
                     ));
-                    shell.publish_diag(&crate::can_backend::with_backend_counters(counters(&base), &can), &g, now).await;
+                    shell.publish_diag(&crate::clock::lockstep::with_ticker_counters(crate::can_backend::with_backend_counters(counters(&base), &can), &tick), &g, now).await;
                 }
             }
         }
@@ -174,7 +174,10 @@ pub async fn run_base_node<B: CanBackend>(
     }
     let counters = shell
         .finish(
-            &crate::can_backend::with_backend_counters(counters(&base), &can),
+            &crate::clock::lockstep::with_ticker_counters(
+                crate::can_backend::with_backend_counters(counters(&base), &can),
+                &tick,
+            ),
             clock.now_ns(),
         )
         .await;

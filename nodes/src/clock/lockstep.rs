@@ -165,6 +165,8 @@ impl TickSource {
                 sim_quiet_through_ns: a.quiet_through_ns,
             };
             if let Err(e) = self.ack_pub.put(msg, t).await {
+                self.counters
+                    .incr(handguide_protocol::msg::diag::names::TX_DROPPED);
                 tracing::warn!(error = %e, "lockstep acknowledgement not sent");
             }
         }
@@ -634,6 +636,17 @@ impl MeshTokens {
     }
 }
 
+/// `node` (a node's counters) plus `tick`'s own, each prefixed `lockstep.`: what a node
+/// publishes in its diagnostics, so that junk on the lockstep keys is counted too.
+pub fn with_ticker_counters(mut node: Counters, tick: &Ticker) -> Counters {
+    if let Some(c) = tick.counters() {
+        for (name, v) in c.iter() {
+            node.add(&format!("lockstep.{name}"), v);
+        }
+    }
+    node
+}
+
 /// What a node loop waits on for its next control step: wall-clock deadlines, or the
 /// simulator's released steps in lockstep. Cancel-safe (use it in `select!`).
 #[derive(Debug)]
@@ -682,6 +695,16 @@ impl Ticker {
                     Ticker::Wall(i)
                 }
             },
+        }
+    }
+
+    /// The lockstep side's own counters (clocks and acknowledgements that did not decode,
+    /// acknowledgements not sent), `None` on wall time; a node reports them in its
+    /// diagnostics as `lockstep.<name>` ([`with_ticker_counters`]).
+    pub fn counters(&self) -> Option<&Counters> {
+        match self {
+            Ticker::Sim { source, .. } => Some(&source.counters),
+            Ticker::Deadline(_) | Ticker::Wall(_) => None,
         }
     }
 
@@ -1292,5 +1315,57 @@ mod tests {
             unreachable!()
         };
         assert_eq!(*in_step, Some(10 * MS));
+    }
+
+    /// Junk on the clock and acknowledgement keys, through Zenoh's callbacks: counted by the
+    /// ticker, and reported beside the node's counters as `lockstep.<name>`; no step.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn junk_on_the_lockstep_keys_is_counted_and_reported() {
+        let session = zenoh::open(crate::zenoh_config::loopback_config(None, &[]).unwrap())
+            .await
+            .unwrap();
+        let keys = KeySpace::new("hg-lockstep-junk").unwrap();
+        let clock: Arc<dyn Clock> =
+            LockstepClock::start(&session, &keys, &NodeName::new("guide").unwrap(), &ORDER)
+                .await
+                .unwrap();
+        let mut ticker = Ticker::new(&clock, Duration::from_millis(10));
+        session
+            .put(keys.sim_clock(), vec![0xffu8; 3])
+            .await
+            .unwrap();
+        session
+            .put(
+                keys.sim_tick_done(&NodeName::new("arm").unwrap()),
+                b"not cbor".to_vec(),
+            )
+            .await
+            .unwrap();
+        let counted = |t: &Ticker| t.counters().map_or(0, |c| c.iter().map(|(_, v)| v).sum());
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        while counted(&ticker) < 2 && std::time::Instant::now() < deadline {
+            assert!(
+                tokio::time::timeout(Duration::from_millis(20), ticker.tick())
+                    .await
+                    .is_err(),
+                "junk released a step"
+            );
+        }
+        assert_eq!(counted(&ticker), 2, "{:?}", ticker.counters());
+        let mut node = Counters::default();
+        node.incr("rx.ok");
+        let all = with_ticker_counters(node, &ticker);
+        let mut lockstep = 0;
+        for (name, v) in all.iter() {
+            match name.strip_prefix("lockstep.") {
+                Some(n) => {
+                    assert!(n.starts_with("rx."), "{name}");
+                    lockstep += v;
+                }
+                None => assert_eq!((name, v), ("rx.ok", 1)),
+            }
+        }
+        assert_eq!(lockstep, 2);
+        assert_eq!(clock.now_ns(), 0);
     }
 }

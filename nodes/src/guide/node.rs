@@ -136,12 +136,17 @@ pub async fn run_guide_node(
                 steps += 1;
                 if shell.diag_due() {
                     let g = crate::gauges::window_gauges(shell.rate_hz(), Some(&mut latency), None, now);
-                    shell.publish_diag(&guide.counters(), &g, now).await;
+                    shell.publish_diag(&crate::clock::lockstep::with_ticker_counters(guide.counters(), &tick), &g, now).await;
                 }
             }
         }
     }
-    let counters = shell.finish(&guide.counters(), clock.now_ns()).await;
+    let counters = shell
+        .finish(
+            &crate::clock::lockstep::with_ticker_counters(guide.counters(), &tick),
+            clock.now_ns(),
+        )
+        .await;
     tracing::info!(steps, commands, "guide node stopped");
     Ok(GuideExit {
         steps,

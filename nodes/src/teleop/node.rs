@@ -182,14 +182,17 @@ pub async fn run_teleop_node(
                 }
                 if shell.diag_due() {
                     let g = [("teleop.connected", if teleop.core().connected() { 1.0 } else { 0.0 })];
-                    shell.publish_diag(&counters(&teleop, commands), &g, now).await;
+                    shell.publish_diag(&crate::clock::lockstep::with_ticker_counters(counters(&teleop, commands), &tick), &g, now).await;
                 }
             }
         }
     }
     drop(rx);
     let counters = shell
-        .finish(&counters(&teleop, commands), clock.now_ns())
+        .finish(
+            &crate::clock::lockstep::with_ticker_counters(counters(&teleop, commands), &tick),
+            clock.now_ns(),
+        )
         .await;
     tracing::info!(commands, "teleop node stopped");
     Ok(TeleopExit { commands, counters })
