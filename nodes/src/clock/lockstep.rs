@@ -350,8 +350,13 @@ impl Participant {
 
     /// `SimTickDone(tick)` heard from `source`.
     fn on_ack(&mut self, source: &str, tick_ns: u64) {
-        let e = self.acks.entry(source.to_owned()).or_insert(0);
-        *e = (*e).max(tick_ns);
+        // A known source's entry is updated in place: no key allocated per acknowledgement.
+        match self.acks.get_mut(source) {
+            Some(e) => *e = (*e).max(tick_ns),
+            None => {
+                self.acks.insert(source.to_owned(), tick_ns);
+            }
+        }
     }
 
     /// A liveliness token of `name` appeared (`true`) or went.
