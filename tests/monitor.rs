@@ -43,6 +43,7 @@ async fn sim_save_records_the_run_through_the_nodes() {
             seed: None,
             realtime: false,
             namespace: "hgmon1".into(),
+            ..Default::default()
         },
         &path,
     )
@@ -216,6 +217,7 @@ async fn the_monitor_records_a_running_sim() {
                 seed: None,
                 realtime: false,
                 namespace: ns.into(),
+                ..Default::default()
             },
             &extras,
         )

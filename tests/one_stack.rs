@@ -1,8 +1,9 @@
 //! One control stack: every built-in scenario, at two seeds, through the node cores in
 //! process (`handguide_sim::runner::Runner`) and through the real nodes over Zenoh in
-//! lockstep (`handguide sim`, every node on its own loopback session, CAN through the
-//! tunnel, the teleop node reading the simulated gamepad) gives the same summary, field for
-//! field, exactly. Any difference is a bug in one of the two transports.
+//! lockstep (`handguide sim`: the nodes on one Zenoh session, CAN through the tunnel, the
+//! teleop node reading the simulated gamepad) gives the same summary, field for field,
+//! exactly; so do three of them with every node on its own loopback session, linked over
+//! TCP as separate processes are. Any difference is a bug in one of the transports.
 //!
 //! Each scenario's test also checks what the scenario is for: the main job (the doorway)
 //! completes with no collision, a stick turned alone rotates the robot on the spot, equal
@@ -10,7 +11,7 @@
 
 #![allow(missing_docs, clippy::unwrap_used)]
 
-use handguide::embedded::{EmbeddedOptions, run_embedded};
+use handguide::embedded::{EmbeddedOptions, Sessions, run_embedded};
 use handguide_sim::runner::{RunSummary, Runner, Snapshot};
 use handguide_sim::scenario::Scenario;
 
@@ -47,8 +48,14 @@ fn every_builtin_scenario_runs_both_ways() {
     assert_eq!(builtin, covered);
 }
 
-/// `name` at `seed` both ways; panics naming every differing field.
+/// `name` at `seed` both ways, the nodes on one session; panics naming every differing
+/// field.
 async fn both_ways(name: &str, seed: u64, ns: &str) -> RunSummary {
+    both_ways_on(name, seed, ns, Sessions::One).await
+}
+
+/// [`both_ways`] with the nodes on `sessions`.
+async fn both_ways_on(name: &str, seed: u64, ns: &str, sessions: Sessions) -> RunSummary {
     let scenario = Scenario::builtin(name).unwrap().with_seed(seed).unwrap();
     let in_process = Runner::new(&scenario).unwrap().run();
     let run = run_embedded(EmbeddedOptions {
@@ -56,11 +63,12 @@ async fn both_ways(name: &str, seed: u64, ns: &str) -> RunSummary {
         seed: Some(seed),
         realtime: false,
         namespace: ns.into(),
+        sessions,
     })
     .await
     .unwrap();
     eprintln!(
-        "{name} seed {seed}: {:.2} s simulated, through the nodes in {:.2} s wall (RTF {:.2})",
+        "{name} seed {seed} ({sessions:?}): {:.2} s simulated, through the nodes in {:.2} s wall (RTF {:.2})",
         run.summary.duration_s,
         run.wall_s,
         run.real_time_factor()
@@ -76,6 +84,16 @@ async fn both_ways(name: &str, seed: u64, ns: &str) -> RunSummary {
         run.summary.to_text()
     );
     run.summary
+}
+
+/// Every node on its own session, linked over loopback TCP: the main job, the gamepad's
+/// doorway through the teleop node and a one-handed pull give the in-process summaries too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_session_per_node_gives_the_same_summaries() {
+    let s = both_ways_on("doorway", 1, "hgone0", Sessions::PerNode).await;
+    assert!(s.completed, "{}", s.to_text());
+    both_ways_on("doorway-gamepad", 2, "hgone0", Sessions::PerNode).await;
+    both_ways_on("pull-left-forward", 2, "hgone0", Sessions::PerNode).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

@@ -1,7 +1,11 @@
 //! `handguide sim`: the simulator and the arm, teleop, guide and base nodes in one process,
-//! each with its own Zenoh session on loopback (peer, 127.0.0.1 only, multicast scouting
-//! off), talking exactly as separate processes would (CAN through the tunnel, the
-//! simulator's clock, lockstep by default; the teleop node reads the simulated gamepad).
+//! on one Zenoh session on loopback (peer, 127.0.0.1 only, multicast scouting off), talking
+//! through it exactly as separate processes would (CAN through the tunnel, the simulator's
+//! clock, lockstep by default; the teleop node reads the simulated gamepad): the same keys,
+//! messages, subscribers, queryables and liveliness tokens, Zenoh delivering each put to
+//! the session's own subscribers in the put itself. [`Sessions::PerNode`] gives each its own
+//! session instead, linked over loopback TCP as the processes of a robot are (about a third
+//! of the speed in lockstep: docs/PERFORMANCE.md).
 //!
 //! [`run_embedded_recorded`] (`handguide sim --save FILE.rrd`, feature `viz`) adds one more
 //! loopback session: the monitor ([`crate::monitor`]), subscribed before the simulator
@@ -40,6 +44,8 @@ pub struct EmbeddedOptions {
     /// Zenoh namespace (distinct per concurrent run on one machine is not needed: nothing
     /// leaves the process's own loopback sessions, but tests use distinct ones anyway).
     pub namespace: String,
+    /// One Zenoh session for every node, or one each.
+    pub sessions: Sessions,
 }
 
 impl Default for EmbeddedOptions {
@@ -49,8 +55,21 @@ impl Default for EmbeddedOptions {
             seed: None,
             realtime: false,
             namespace: "irl1".into(),
+            sessions: Sessions::One,
         }
     }
+}
+
+/// How the embedded run's nodes reach each other through Zenoh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Sessions {
+    /// One session for the simulator and every node (the default): Zenoh delivers each put
+    /// to the session's subscribers inside the put, in order, with no transport between.
+    #[default]
+    One,
+    /// A session per node, a full mesh of loopback TCP links: every message crosses Zenoh's
+    /// transport as between the processes of a robot.
+    PerNode,
 }
 
 /// The outcome of an embedded run.
@@ -226,12 +245,19 @@ pub async fn run_embedded_with(
     let hw = sim_config.hardware()?;
     let keys = KeySpace::new(&opts.namespace).map_err(cfg)?;
 
-    // Full mesh on loopback: every session listens on its own port and connects to all
-    // earlier ones.
+    // One session, or a full mesh on loopback: every session listens on its own port and
+    // connects to all earlier ones. The monitor's, the recorder's and the bridge's sessions
+    // connect to every port; `--listen` goes to the first.
     let names = ["sim", "arm", "teleop", "guide", "base"];
     let mut ports = Vec::new();
-    let mut sessions = Vec::new();
+    let mut sessions: Vec<zenoh::Session> = Vec::new();
     for i in 0..names.len() {
+        if opts.sessions == Sessions::One
+            && let Some(first) = sessions.first()
+        {
+            sessions.push(first.clone());
+            continue;
+        }
         let port = free_loopback_port().map_err(cfg)?;
         let mut config = loopback_config(Some(port), &ports).map_err(cfg)?;
         if i == 0 && !extras.listen.is_empty() {

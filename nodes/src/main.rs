@@ -541,6 +541,10 @@ struct SimArgs {
     /// `nav` command source. Give a ROS 2 system a way in with `--listen`.
     #[arg(long)]
     ros2: bool,
+    /// `one` Zenoh session for the simulator and every node, or a session `per-node`,
+    /// linked over loopback TCP as separate processes are (slower; the same summary).
+    #[arg(long, value_enum, default_value_t = handguide::embedded::Sessions::One)]
+    sessions: handguide::embedded::Sessions,
 }
 
 async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeError> {
@@ -561,6 +565,7 @@ async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeErro
         scenario,
         seed: args.seed,
         realtime: args.realtime,
+        sessions: args.sessions,
         ..Default::default()
     };
     let (trigger, interrupt) = shutdown_pair();
