@@ -17,7 +17,8 @@ use handguide_sim::scenario::Scenario;
 
 mod support;
 
-/// The seeds every scenario runs at.
+/// The seeds every scenario runs at. The tests on one session run on one tokio worker, as
+/// `handguide sim` does in lockstep; the one with a session per node on four.
 const SEEDS: [u64; 2] = [1, 2];
 
 /// The built-in scenarios the tests below run both ways.
@@ -96,7 +97,7 @@ async fn a_session_per_node_gives_the_same_summaries() {
     both_ways_on("pull-left-forward", 2, "hgone0", Sessions::PerNode).await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 1)]
 async fn the_main_job_walks_the_doorway_through_the_nodes_as_in_process() {
     for seed in SEEDS {
         let s = both_ways("doorway", seed, "hgone1").await;
@@ -107,7 +108,7 @@ async fn the_main_job_walks_the_doorway_through_the_nodes_as_in_process() {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 1)]
 async fn the_gamepad_doorway_goes_through_the_teleop_node_as_in_process() {
     for seed in SEEDS {
         let s = both_ways("doorway-gamepad", seed, "hgone2").await;
@@ -117,7 +118,7 @@ async fn the_gamepad_doorway_goes_through_the_teleop_node_as_in_process() {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 1)]
 async fn scripted_pulls_through_the_nodes_as_in_process() {
     for seed in SEEDS {
         let s = both_ways("pull-both-forward", seed, "hgone3").await;
@@ -193,7 +194,7 @@ async fn scripted_pulls_through_the_nodes_as_in_process() {
 /// 0.5 rad/s.
 const HALF_STICK_YAW_RADPS: f64 = (0.5 - 0.08) / (1.0 - 0.08) * 0.5;
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 1)]
 async fn the_gamepad_turns_the_robot_on_the_spot_through_the_nodes() {
     // Through the node cores, watched step by step: once the wheels stand tangential, the
     // base turns at the stick's yaw rate about its own centre (no translation); released,

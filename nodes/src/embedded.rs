@@ -396,7 +396,21 @@ pub async fn run_embedded_with(
             t.trigger();
         });
     }
-    let summary = run_sim_node(sim_config, sessions[0].clone(), hw, &params, sim_shutdown).await;
+    // A task of the runtime rather than the caller's `block_on`: on one worker (`handguide
+    // sim` in lockstep) the simulator then shares the worker with the nodes, and a hop
+    // between them wakes no thread.
+    let sim_session = sessions[0].clone();
+    let sim_params = params.to_vec();
+    let summary = match tokio::spawn(async move {
+        run_sim_node(sim_config, sim_session, hw, &sim_params, sim_shutdown).await
+    })
+    .await
+    {
+        Ok(s) => s,
+        Err(e) => Err(NodeError::Config(format!(
+            "the simulator's task failed: {e}"
+        ))),
+    };
     drop(sim_trigger);
     let wall_s = start.elapsed().as_secs_f64();
     #[cfg(feature = "viz")]

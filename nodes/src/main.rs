@@ -192,10 +192,17 @@ fn main() -> ExitCode {
         )
         .init();
     let cli = Cli::parse();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
+    let mut builder = tokio::runtime::Builder::new_multi_thread();
+    // The embedded run in lockstep on one session is a chain of tasks that wait for each
+    // other in turn: on one worker each hop is a queue push and no thread is woken
+    // (docs/PERFORMANCE.md, "One Zenoh session for the embedded run").
+    if let Command::Sim(args) = &cli.command
+        && !args.realtime
+        && args.sessions == handguide::embedded::Sessions::One
     {
+        builder.worker_threads(1);
+    }
+    let runtime = match builder.enable_all().build() {
         Ok(r) => r,
         Err(e) => {
             tracing::error!(error = %e, "cannot start the tokio runtime");
