@@ -400,9 +400,8 @@ pub async fn run_embedded_with(
     // sim` in lockstep) the simulator then shares the worker with the nodes, and a hop
     // between them wakes no thread.
     let sim_session = sessions[0].clone();
-    let sim_params = params.to_vec();
     let summary = match tokio::spawn(async move {
-        run_sim_node(sim_config, sim_session, hw, &sim_params, sim_shutdown).await
+        run_sim_node(sim_config, sim_session, hw, &params, sim_shutdown).await
     })
     .await
     {

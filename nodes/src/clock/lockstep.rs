@@ -1256,6 +1256,21 @@ mod tests {
         }
     }
 
+    /// A loopback session and the guide's lockstep clock and 10 ms ticker on it, in
+    /// namespace `ns`.
+    async fn guide_ticker(ns: &str) -> (zenoh::Session, KeySpace, Arc<dyn Clock>, Ticker) {
+        let session = zenoh::open(crate::zenoh_config::loopback_config(None, &[]).unwrap())
+            .await
+            .unwrap();
+        let keys = KeySpace::new(ns).unwrap();
+        let clock: Arc<dyn Clock> =
+            LockstepClock::start(&session, &keys, &NodeName::new("guide").unwrap(), &ORDER)
+                .await
+                .unwrap();
+        let ticker = Ticker::new(&clock, Duration::from_millis(10));
+        (session, keys, clock, ticker)
+    }
+
     /// The node loop polls its data subscribers before its ticker; a step released by a
     /// message that arrived just after one of those polls must not be taken in the same
     /// poll, or the inputs its sender published before that message (already in the
@@ -1267,16 +1282,8 @@ mod tests {
         use std::future::Future;
         use std::task::{Context, Poll, Waker};
 
-        let session = zenoh::open(crate::zenoh_config::loopback_config(None, &[]).unwrap())
-            .await
-            .unwrap();
-        let keys = KeySpace::new("hg-lockstep-test").unwrap();
+        let (_session, _keys, clock, mut ticker) = guide_ticker("hg-lockstep-test").await;
         let arm = NodeName::new("arm").unwrap();
-        let clock: Arc<dyn Clock> =
-            LockstepClock::start(&session, &keys, &NodeName::new("guide").unwrap(), &ORDER)
-                .await
-                .unwrap();
-        let mut ticker = Ticker::new(&clock, Duration::from_millis(10));
         // What Zenoh's callbacks would hand over, in the order they would.
         let (heard, rx) = mpsc::unbounded_channel();
         let Ticker::Sim { source, .. } = &mut ticker else {
@@ -1326,15 +1333,7 @@ mod tests {
     /// ticker, and reported beside the node's counters as `lockstep.<name>`; no step.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn junk_on_the_lockstep_keys_is_counted_and_reported() {
-        let session = zenoh::open(crate::zenoh_config::loopback_config(None, &[]).unwrap())
-            .await
-            .unwrap();
-        let keys = KeySpace::new("hg-lockstep-junk").unwrap();
-        let clock: Arc<dyn Clock> =
-            LockstepClock::start(&session, &keys, &NodeName::new("guide").unwrap(), &ORDER)
-                .await
-                .unwrap();
-        let mut ticker = Ticker::new(&clock, Duration::from_millis(10));
+        let (session, keys, clock, mut ticker) = guide_ticker("hg-lockstep-junk").await;
         session
             .put(keys.sim_clock(), vec![0xffu8; 3])
             .await
