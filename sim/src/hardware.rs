@@ -181,7 +181,7 @@ pub(crate) fn chassis_clearance(
         for (w, size) in wheels.iter().zip(size_m) {
             let centre = pose.world_from_body(Point2::from(w.contact_in_base_m));
             let outline = ConvexPolygon::rectangle(centre, *size, pose.yaw_rad + w.steer_rad);
-            c = c.nearer(world.polygon_clearance(&outline));
+            c = world.polygon_clearance_nearer(&outline, c);
         }
     }
     c
@@ -450,12 +450,10 @@ impl Physics {
             &self.wheel_size_m,
             self.wheel_reach_m,
         );
-        let ac = self.world.body_circles_clearance(&pose, &self.circles);
-        let rc = if ac.distance_m < fc.distance_m {
-            ac
-        } else {
-            fc
-        };
+        // The arms' discs, nearer than the chassis or not (a tie is the chassis's).
+        let rc = self
+            .world
+            .body_circles_clearance_nearer(&pose, &self.circles, fc);
         let m = &mut self.metrics;
         m.min_clearance_m = m.min_clearance_m.min(fc.distance_m);
         m.min_clearance_with_arms_m = m.min_clearance_with_arms_m.min(rc.distance_m);

@@ -297,6 +297,11 @@ pub struct CanBus {
     now_ns: u64,
     idle_since_ns: u64,
     current: Option<Occupation>,
+    /// True when everything due at or before `now_ns` has been run: nothing on the wire ends
+    /// by then and nothing can start before it. A frame queued since is queued at `now_ns`
+    /// or later, so this only goes false when a node is reset (its frames may then be ready
+    /// again from before `now_ns`).
+    settled: bool,
     next_seq: u64,
     totals: Totals,
     window: LoadWindow,
@@ -325,6 +330,7 @@ impl CanBus {
             now_ns: 0,
             idle_since_ns: 0,
             current: None,
+            settled: true,
             next_seq: 0,
             totals: Totals::default(),
             window: LoadWindow::default(),
@@ -476,6 +482,16 @@ impl CanBus {
     /// Runs the bus up to `t_ns`: delivers every frame ending at or before it and starts
     /// transmissions at idle instants strictly before it. Going backwards does nothing.
     pub fn advance_to(&mut self, t_ns: u64) {
+        // Every emulator runs the bus to the same instant before it polls: after the first,
+        // there is nothing left to run (docs/PERFORMANCE.md, "Where a physics step's time
+        // goes").
+        if self.settled && t_ns <= self.now_ns {
+            debug_assert!(self.current.is_none_or(|occ| occ.end_ns > self.now_ns));
+            debug_assert!(
+                self.current.is_some() || self.next_arbitration_ns().is_none_or(|s| s >= t_ns)
+            );
+            return;
+        }
         loop {
             if let Some(occ) = self.current {
                 if occ.end_ns > t_ns {
@@ -490,6 +506,9 @@ impl CanBus {
                 Some(s) if s < t_ns => self.start_transmission(s),
                 _ => break,
             }
+        }
+        if t_ns >= self.now_ns {
+            self.settled = true;
         }
         self.now_ns = self.now_ns.max(t_ns);
         self.window
@@ -529,21 +548,27 @@ impl CanBus {
 
     /// Arbitrates at `at_ns` (the bus is idle) and puts the winner on the wire.
     fn start_transmission(&mut self, at_ns: u64) {
-        let offers = || {
-            self.nodes
-                .iter()
-                .enumerate()
-                .filter_map(|(i, node)| node.offer(at_ns).map(|&p| (i, p)))
-        };
-        // `min_by_key` keeps the first of equal keys: the node attached first.
-        let Some((source, pending)) = offers().min_by_key(|(_, p)| p.frame.id()) else {
+        // One pass: the lowest identifier wins, the node attached first among equals (a
+        // tie is counted when another node offers the winning identifier too).
+        let mut winner: Option<(usize, &Pending)> = None;
+        let mut tie = false;
+        for (i, node) in self.nodes.iter().enumerate() {
+            let Some(p) = node.offer(at_ns) else {
+                continue;
+            };
+            match winner {
+                Some((_, w)) if p.frame.id() > w.frame.id() => {}
+                Some((_, w)) if p.frame.id() == w.frame.id() => tie = true,
+                _ => {
+                    winner = Some((i, p));
+                    tie = false;
+                }
+            }
+        }
+        let Some((source, &pending)) = winner else {
             return;
         };
-        if offers()
-            .filter(|(_, p)| p.frame.id() == pending.frame.id())
-            .nth(1)
-            .is_some()
-        {
+        if tie {
             self.totals.arbitration_ties += 1;
         }
         let outcome = self.draw_outcome(source);
@@ -767,6 +792,8 @@ impl CanBus {
         n.stats.tec = 0;
         n.stats.rec = 0;
         n.suspended_until_ns = 0;
+        // Its queued frames may now be ready from before `now_ns`.
+        self.settled = false;
         let at = self.now_ns;
         self.set_state(node.index(), ErrorState::ErrorActive, at);
         Ok(())

@@ -372,6 +372,59 @@ fn error_passive_node_suspends_after_transmitting() {
 }
 
 #[test]
+fn equal_identifiers_tie_and_the_node_attached_first_goes_first() {
+    let (mut bus, n) = bus_with(BusConfig::default(), &["a", "b", "c", "rx"]);
+    // b and c offer the same identifier, a a higher one, all at once.
+    bus.transmit(n[0], frame(0x300, &[0]), 0).unwrap();
+    bus.transmit(n[2], frame(0x100, &[2]), 0).unwrap();
+    bus.transmit(n[1], frame(0x100, &[1]), 0).unwrap();
+    bus.advance_to(10_000_000);
+    let got = bus.drain(n[3]);
+    let order: Vec<(u16, NodeId)> = got.iter().map(|s| (s.frame.id().raw(), s.source)).collect();
+    assert_eq!(order, [(0x100, n[1]), (0x100, n[2]), (0x300, n[0])]);
+    // The first arbitration had two offers of 0x100; the second one offer of it.
+    assert_eq!(bus.stats().arbitration_ties, 1);
+}
+
+#[test]
+fn a_reset_node_offers_its_waiting_frames_at_once() {
+    let (mut bus, n) = bus_with(BusConfig::default(), &["passive", "rx"]);
+    // Error-passive after 17 errors and one success, then suspended for 8 bits after each
+    // frame it sends.
+    bus.inject_errors(n[0], 17).unwrap();
+    bus.transmit(n[0], frame(0x01, &[0; 8]), 0).unwrap();
+    bus.advance_to(100_000_000);
+    bus.drain(n[1]);
+    let t = bus.now_ns();
+    let (a, b) = (frame(0x01, &[1]), frame(0x02, &[2]));
+    bus.transmit(n[0], a, t).unwrap();
+    bus.transmit(n[0], b, t).unwrap();
+    let a_end = t + bus.frame_duration_ns(&a);
+    // Into the suspension after `a`: `b` waits.
+    bus.advance_to(a_end + ns(SUSPEND_TRANSMISSION_BITS) / 2);
+    assert_eq!(bus.tx_pending(n[0]), 1);
+    assert_eq!(
+        bus.next_event_ns(),
+        Some(a_end + ns(SUSPEND_TRANSMISSION_BITS))
+    );
+    // A reset lifts the suspension: `b` has been ready since `a` ended, so running the bus
+    // to the present puts it on the wire from then, although the present was run already.
+    bus.reset_node(n[0]).unwrap();
+    let now = bus.now_ns();
+    bus.advance_to(now);
+    let b_end = a_end + bus.frame_duration_ns(&b);
+    assert_eq!(bus.next_event_ns(), Some(b_end));
+    bus.advance_to(b_end);
+    let got = bus.drain(n[1]);
+    assert_eq!(
+        got.iter()
+            .map(|s| (s.start_ns, s.end_ns))
+            .collect::<Vec<_>>(),
+        [(t, a_end), (a_end, b_end)]
+    );
+}
+
+#[test]
 fn forced_bus_off_and_silent_nodes() {
     let (mut bus, n) = bus_with(BusConfig::default(), &["a", "b", "c"]);
     bus.force_bus_off(n[1]).unwrap();

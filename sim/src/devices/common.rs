@@ -107,7 +107,9 @@ impl ModuleCore {
 
     /// Trips the watchdogs whose deadline is at or before `now_ns`, earliest first.
     pub(super) fn check_timeouts(&mut self, now_ns: u64) {
-        let mut due: Vec<(u64, FaultCode)> = [
+        // The earliest due; of two due at once, the command timeout (`min_by_key` keeps the
+        // first of equals). No allocation: this runs for every frame a module sees.
+        let due = [
             self.command_deadline_ns()
                 .map(|t| (t, FaultCode::CommandTimeout)),
             self.host_deadline_ns().map(|t| (t, FaultCode::HostSilent)),
@@ -115,9 +117,8 @@ impl ModuleCore {
         .into_iter()
         .flatten()
         .filter(|(t, _)| *t <= now_ns)
-        .collect();
-        due.sort_by_key(|(t, _)| *t);
-        if let Some(&(_, code)) = due.first() {
+        .min_by_key(|(t, _)| *t);
+        if let Some((_, code)) = due {
             self.enter_fault(code);
         }
     }

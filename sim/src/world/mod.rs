@@ -337,12 +337,18 @@ impl World {
     /// Clearance of the filled polygon `poly`: distance to the nearest wall, 0 if it
     /// touches or contains one.
     pub fn polygon_clearance(&self, poly: &ConvexPolygon) -> Clearance {
-        let mut nearest = Clearance::none(
-            poly.vertices()
-                .first()
-                .copied()
-                .unwrap_or_else(Point2::origin),
-        );
+        let at = poly
+            .vertices()
+            .first()
+            .copied()
+            .unwrap_or_else(Point2::origin);
+        self.polygon_clearance_nearer(poly, Clearance::none(at))
+    }
+
+    /// `nearest.nearer(self.polygon_clearance(poly))`, without looking at the walls that
+    /// cannot be nearer than `nearest` (the same result, ties kept by `nearest`).
+    pub fn polygon_clearance_nearer(&self, poly: &ConvexPolygon, nearest: Clearance) -> Clearance {
+        let mut nearest = nearest;
         let bounds = poly.bounds();
         for (i, w) in self.walls.iter().enumerate() {
             if cannot_be_nearer(bounds.distance_squared(&w.segment.bounds()), 0.0, &nearest) {
@@ -377,7 +383,18 @@ impl World {
     /// Clearance of a disc in the world: distance from its centre to the nearest wall minus
     /// its radius, floored at 0.
     pub fn circle_clearance(&self, center: Point2<f64>, radius_m: f64) -> Clearance {
-        let mut nearest = Clearance::none(center);
+        self.circle_clearance_nearer(center, radius_m, Clearance::none(center))
+    }
+
+    /// `nearest.nearer(self.circle_clearance(center, radius_m))`, without looking at the
+    /// walls that cannot be nearer than `nearest` (the same result, ties kept by `nearest`).
+    fn circle_clearance_nearer(
+        &self,
+        center: Point2<f64>,
+        radius_m: f64,
+        nearest: Clearance,
+    ) -> Clearance {
+        let mut nearest = nearest;
         let at = Bounds::point(center);
         for (i, w) in self.walls.iter().enumerate() {
             if cannot_be_nearer(at.distance_squared(&w.segment.bounds()), radius_m, &nearest) {
@@ -419,13 +436,22 @@ impl World {
     /// Smallest clearance of discs attached to the robot at `pose` (grippers, wheels'
     /// contact points). Infinite (no wall) when `circles` is empty.
     pub fn body_circles_clearance(&self, pose: &Pose2, circles: &[BodyCircle]) -> Clearance {
-        circles
-            .iter()
-            .map(|c| {
-                let center = pose.world_from_body(Point2::new(c.x_m, c.y_m));
-                self.circle_clearance(center, c.radius_m)
-            })
-            .fold(Clearance::none(pose.position()), Clearance::nearer)
+        self.body_circles_clearance_nearer(pose, circles, Clearance::none(pose.position()))
+    }
+
+    /// `nearest.nearer(self.body_circles_clearance(pose, circles))`, each disc looking only
+    /// at the walls that could be nearer than the nearest found so far (the same result: the
+    /// first disc and wall, in order, at the smallest distance; ties kept by `nearest`).
+    pub fn body_circles_clearance_nearer(
+        &self,
+        pose: &Pose2,
+        circles: &[BodyCircle],
+        nearest: Clearance,
+    ) -> Clearance {
+        circles.iter().fold(nearest, |nearest, c| {
+            let center = pose.world_from_body(Point2::new(c.x_m, c.y_m));
+            self.circle_clearance_nearer(center, c.radius_m, nearest)
+        })
     }
 
     /// Smallest clearance of the whole robot: the chassis and the attached discs.

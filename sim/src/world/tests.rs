@@ -589,6 +589,97 @@ fn the_broad_phase_returns_what_measuring_every_wall_returns() {
 }
 
 #[test]
+fn carrying_the_nearest_so_far_returns_what_measuring_every_disc_and_wall_returns() {
+    // Random walls, then discs on a robot at random poses (some overlapping walls, several at
+    // once, so that ties at 0 occur) and a starting clearance (a chassis's, sometimes nearer
+    // than every disc, sometimes a tie with one): the result must be the exhaustive search's,
+    // the first disc and wall at the smallest distance, the start on ties; and a polygon
+    // likewise.
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut world = World::empty("random");
+    for i in 0..30 {
+        let a = p(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0));
+        let b = p(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0));
+        world.add_wall(format!("w{i}"), a, b);
+    }
+    let (mut ties_kept, mut start_kept, mut disc_won, mut touching) = (0, 0, 0, 0);
+    for k in 0..2000 {
+        let pose = Pose2::new(
+            rng.random_range(-4.0..4.0),
+            rng.random_range(-4.0..4.0),
+            rng.random_range(-3.2..3.2),
+        );
+        let circles: Vec<BodyCircle> = (0..6)
+            .map(|_| BodyCircle {
+                x_m: rng.random_range(-0.6..0.6),
+                y_m: rng.random_range(-0.5..0.5),
+                radius_m: rng.random_range(0.0..0.4),
+            })
+            .collect();
+        // Every (disc, wall) pair, in order.
+        let pairs: Vec<Clearance> = circles
+            .iter()
+            .flat_map(|c| {
+                let centre = pose.world_from_body(p(c.x_m, c.y_m));
+                world.walls.iter().enumerate().map(move |(i, w)| {
+                    let on_wall = w.segment.closest_point(centre);
+                    let d = (on_wall - centre).norm();
+                    Clearance {
+                        distance_m: (d - c.radius_m).max(0.0),
+                        wall: Some(i),
+                        robot_point: centre,
+                        wall_point: on_wall,
+                    }
+                })
+            })
+            .collect();
+        let best = pairs
+            .iter()
+            .copied()
+            .fold(None, |b: Option<Clearance>, c| match b {
+                Some(b) if c.distance_m >= b.distance_m => Some(b),
+                _ => Some(c),
+            })
+            .unwrap();
+        // The start: nearer than every disc, equal to the best, or farther.
+        let start_m = match k % 3 {
+            0 => best.distance_m * 0.5,
+            1 => best.distance_m,
+            _ => best.distance_m + rng.random_range(0.0..1.0),
+        };
+        let start = Clearance {
+            distance_m: start_m,
+            wall: None,
+            robot_point: p(0.0, 0.0),
+            wall_point: p(0.0, 0.0),
+        };
+        let got = world.body_circles_clearance_nearer(&pose, &circles, start);
+        if best.distance_m < start_m {
+            disc_won += 1;
+            touching += usize::from(pairs.iter().filter(|c| c.distance_m == 0.0).count() > 1);
+            assert_eq!(got.wall, best.wall, "{pose:?}");
+            assert_eq!(got.distance_m, best.distance_m);
+            assert_eq!(got.wall_point, best.wall_point);
+        } else {
+            assert_eq!(got, start, "{pose:?}");
+            start_kept += 1;
+            ties_kept += usize::from(best.distance_m == start_m);
+        }
+        // Without a start, the plain search.
+        let plain = world.body_circles_clearance(&pose, &circles);
+        assert_eq!((plain.wall, plain.distance_m), (best.wall, best.distance_m));
+        // A polygon carried the same way.
+        let poly = ConvexPolygon::rectangle(pose.position(), [0.6, 0.5], pose.yaw_rad);
+        let alone = world.polygon_clearance(&poly);
+        let carried = world.polygon_clearance_nearer(&poly, start);
+        assert_eq!(carried, start.nearer(alone));
+    }
+    assert!(disc_won > 100 && start_kept > 1000 && ties_kept > 500);
+    // Some poses had several discs on walls at once, the first of them the answer.
+    assert!(touching > 0);
+}
+
+#[test]
 fn the_free_width_across_a_line_is_wall_to_wall() {
     let w = World::doorway();
     // In the 90 cm door (its jambs at x = ±0.45, 10 cm deep), walking into the room.
