@@ -146,8 +146,9 @@ fn ctrl_c_flushes_the_recording() {
 
 #[test]
 fn a_plain_run_prints_the_result_alone_on_stdout() {
+    // `-s`, as for `handguide-sim`.
     let out = Command::new(support::bin())
-        .args(["sim", "--scenario", "turn-in-place-stick"])
+        .args(["sim", "-s", "turn-in-place-stick"])
         .current_dir(support::root())
         .env("RUST_LOG", "info")
         .output()

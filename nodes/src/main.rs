@@ -159,7 +159,7 @@ enum NodeCommand {
         #[arg(long, default_value = "deploy/nodes/sim.toml")]
         config: PathBuf,
         /// Scenario override: a built-in name or a TOML file.
-        #[arg(long, value_name = "NAME|FILE")]
+        #[arg(short, long, value_name = "NAME|FILE")]
         scenario: Option<String>,
         /// Seed override.
         #[arg(long, value_name = "N")]
@@ -517,7 +517,7 @@ async fn teleop(config_path: PathBuf, zenoh_args: ZenohArgs) -> Result<(), NodeE
 #[derive(clap::Args, Debug)]
 struct SimArgs {
     /// Built-in scenario name or scenario TOML file.
-    #[arg(long, default_value = "doorway", value_name = "NAME|FILE")]
+    #[arg(short, long, default_value = "doorway", value_name = "NAME|FILE")]
     scenario: String,
     /// Seed override.
     #[arg(long, value_name = "N")]
@@ -677,7 +677,7 @@ struct MonitorArgs {
     duration_s: Option<f64>,
     /// Draw this scenario's world (walls, door, goal, guide path) and use its robot
     /// description (default: IRL-1; walls then come from the simulator's truth, if any).
-    #[arg(long, value_name = "NAME|FILE")]
+    #[arg(short, long, value_name = "NAME|FILE")]
     scenario: Option<String>,
     #[command(flatten)]
     zenoh: ZenohArgs,
