@@ -161,6 +161,34 @@ fn a_plain_run_prints_the_result_alone_on_stdout() {
     assert!(stderr.contains("sim node running"), "{stderr}");
 }
 
+#[test]
+fn the_built_in_scenarios_are_listed_by_the_names_that_load_them() {
+    let out = Command::new(support::bin())
+        .args(["sim", "--list"])
+        .current_dir(support::root())
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let listed: Vec<String> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    let builtin: Vec<String> = handguide_sim::scenario::Scenario::builtin_names()
+        .into_iter()
+        .map(str::to_owned)
+        .collect();
+    assert_eq!(listed, builtin);
+    assert!(listed.iter().any(|n| n == "doorway"), "{listed:?}");
+    // Each name is one `--scenario` loads.
+    for name in &listed {
+        assert!(
+            handguide_sim::scenario::Scenario::builtin_or_file(name).is_ok(),
+            "{name}"
+        );
+    }
+}
+
 /// The latest diagnostics of each node of `nodes`, decoded, by node name.
 type LatestDiag =
     std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, serde_json::Value>>>;

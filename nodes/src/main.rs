@@ -552,9 +552,18 @@ struct SimArgs {
     /// linked over loopback TCP as separate processes are (slower; the same summary).
     #[arg(long, value_enum, default_value_t = handguide::embedded::Sessions::One)]
     sessions: handguide::embedded::Sessions,
+    /// List the built-in scenarios, one per line, and exit.
+    #[arg(long)]
+    list: bool,
 }
 
 async fn embedded_sim(args: SimArgs) -> Result<Result<(), Interrupted>, NodeError> {
+    if args.list {
+        for name in handguide_sim::scenario::Scenario::builtin_names() {
+            println!("{name}");
+        }
+        return Ok(Ok(()));
+    }
     let scenario = match args.operator.as_deref() {
         None => args.scenario.clone(),
         Some("guide") if args.scenario == "doorway-gamepad" => "doorway".into(),
