@@ -134,8 +134,14 @@ fn percentile(sorted: &[Duration], q: f64) -> f64 {
 }
 
 /// Runs the pipeline once over `link` for `cycles` 100 Hz ticks (and the arm's exchanges in
-/// the same time), and returns its two rows.
-pub async fn run(link: Link, cycles: usize) -> Result<Vec<PipelineRow>, Error> {
+/// the same time), and returns its two rows; with `raw_beside` (the bench's executable), a
+/// raw ping/pong at 1 kHz runs meanwhile, from the first clock the watcher hears, for
+/// `8 × cycles` round trips (eight tenths of the measured time), and its row too.
+pub async fn run(
+    link: Link,
+    cycles: usize,
+    raw_beside: Option<&std::path::PathBuf>,
+) -> Result<(Vec<PipelineRow>, Option<crate::Row>), Error> {
     let dir = std::env::temp_dir().join(format!(
         "handguide-pipeline-{}-{}",
         std::process::id(),
@@ -312,12 +318,27 @@ pub async fn run(link: Link, cycles: usize) -> Result<Vec<PipelineRow>, Error> {
     }
     let sim = procs.len() - 1;
     let deadline = Instant::now() + Duration::from_secs_f64(seconds * 2.0 + 60.0);
+    let mut beside = None;
     let status = loop {
         if let Some(st) = procs[sim].1.try_wait()? {
             break st;
         }
         if Instant::now() > deadline {
             return Err(format!("the simulation did not end; see {}", dir.display()).into());
+        }
+        let running = !heard
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clock
+            .is_empty();
+        if let Some(exe) = raw_beside.filter(|_| running && beside.is_none()) {
+            // The run has started: the raw ping/pong beside it, while the nodes go on.
+            let port = free_loopback_port()?;
+            let _pong = crate::spawn_pong(exe, link, "raw", port)?;
+            let mut row = crate::run(link, "raw", 1000, port, 8 * cycles).await?;
+            row.variant = crate::LOADED_VARIANT;
+            beside = Some(row);
+            continue;
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     };
@@ -438,5 +459,5 @@ pub async fn run(link: Link, cycles: usize) -> Result<Vec<PipelineRow>, Error> {
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(rows)
+    Ok((rows, beside))
 }

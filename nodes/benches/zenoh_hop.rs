@@ -30,6 +30,10 @@
 //! whole run, loopback rows included, is made in the `torso` namespace (root needed), so
 //! every row is measured in the same run.
 //!
+//! With `HG_HOP_LOADED=1` a raw ping/pong at 1 kHz also runs beside each pipeline run, for
+//! most of its measured ticks, in the same load (its two processes add to it): a second
+//! baseline, of the same moment and machine state, and a second ratio column.
+//!
 //! `cargo bench -p handguide --no-default-features --bench zenoh_hop`
 //! `HG_HOP_ONLY=raw,pipeline cargo bench -p handguide --no-default-features --bench zenoh_hop`
 //! (`HG_HOP_BIN=path/to/handguide` runs the pipeline on another build of the nodes)
@@ -54,6 +58,8 @@ const PING: &str = "hgbench/ping";
 const PONG: &str = "hgbench/pong";
 const MS: u64 = 1_000_000;
 const VARIANTS: [&str; 3] = ["raw", "raw-express", "guide"];
+/// The row of the raw ping/pong run beside a pipeline run (`HG_HOP_LOADED=1`).
+const LOADED_VARIANT: &str = "raw beside the pipeline";
 /// The topology's namespace prefix for this bench (its own, beside any test's).
 const NS_PREFIX: &str = "hghop-";
 /// The `base` host's address in the topology (and in its certificate's SANs).
@@ -283,6 +289,33 @@ async fn pong(variant: &str, port: u16, link: Link) -> Result<(), Error> {
 
 struct PongProcess(Child);
 
+/// Starts the pong process of `variant` on `port`: in the `base` host for a netns link,
+/// beside the driver otherwise.
+fn spawn_pong(
+    exe: &std::path::Path,
+    link: Link,
+    variant: &str,
+    port: u16,
+) -> Result<PongProcess, Error> {
+    let mut cmd = match link {
+        Link::Loopback => Command::new(exe),
+        Link::Netns | Link::NetnsTls => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", &format!("{NS_PREFIX}base")])
+                .arg(exe);
+            c
+        }
+    };
+    let child = cmd
+        .env("HG_HOP_PONG", variant)
+        .env("HG_HOP_PORT", port.to_string())
+        .env("HG_HOP_LINK", link.name())
+        .env("HG_HOP_PKI", pki_dir())
+        .stdin(Stdio::null())
+        .spawn()?;
+    Ok(PongProcess(child))
+}
+
 impl Drop for PongProcess {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -341,32 +374,21 @@ async fn drive(links: &[Link]) -> Result<(), Error> {
             }
             for &rate_hz in &rates {
                 let port = free_loopback_port()?;
-                // The pong in the `base` host for a netns link, beside the driver otherwise.
-                let mut cmd = match link {
-                    Link::Loopback => Command::new(&exe),
-                    Link::Netns | Link::NetnsTls => {
-                        let mut c = Command::new("ip");
-                        c.args(["netns", "exec", &format!("{NS_PREFIX}base")])
-                            .arg(&exe);
-                        c
-                    }
-                };
-                let child = cmd
-                    .env("HG_HOP_PONG", variant)
-                    .env("HG_HOP_PORT", port.to_string())
-                    .env("HG_HOP_LINK", link.name())
-                    .env("HG_HOP_PKI", pki_dir())
-                    .stdin(Stdio::null())
-                    .spawn()?;
-                let _pong = PongProcess(child);
+                let _pong = spawn_pong(&exe, link, variant, port)?;
                 rows.push(run(link, variant, rate_hz, port, cycles).await?);
             }
         }
     }
     let mut pipes = Vec::new();
+    // `HG_HOP_LOADED=1`: a raw ping/pong at 1 kHz runs beside each pipeline run, under the
+    // same load (its two processes add to it), as a baseline of the same moment.
+    let loaded = std::env::var("HG_HOP_LOADED").is_ok_and(|v| v == "1");
     if only.is_empty() || only.split(',').any(|v| v.trim() == "pipeline") {
         for &link in links {
-            pipes.extend(pipeline::run(link, cycles).await?);
+            let (rows_of_link, beside) =
+                pipeline::run(link, cycles, loaded.then_some(&exe)).await?;
+            pipes.extend(rows_of_link);
+            rows.extend(beside);
         }
     }
     println!("\nround trip (two hops), µs, {cycles} cycles each; per hop = half");
@@ -390,16 +412,18 @@ async fn drive(links: &[Link]) -> Result<(), Error> {
             "\npipeline through the nodes, µs (bound: 1.5 × hops × the raw one-hop p99 of the link, at 1 kHz)"
         );
         println!(
-            "| link | path | hops | rate | cycles | p50 | p99 | p99.9 | max | lost | p99 / (hops × raw hop p99) |"
+            "| link | path | hops | rate | cycles | p50 | p99 | p99.9 | max | lost | p99 / (hops × raw hop p99) | the same against the raw hop beside it (HG_HOP_LOADED=1) |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
         for p in &pipes {
-            let raw = rows
-                .iter()
-                .find(|r| r.link == p.link && r.variant == "raw" && r.rate_hz == 1000);
-            let ratio = raw.map_or(f64::NAN, |r| p.p99 / (f64::from(p.hops) * r.p99 / 2.0));
+            let ratio_to = |variant: &str| {
+                rows.iter()
+                    .find(|r| r.link == p.link && r.variant == variant && r.rate_hz == 1000)
+                    .map_or(f64::NAN, |r| p.p99 / (f64::from(p.hops) * r.p99 / 2.0))
+            };
+            let (ratio, ratio_loaded) = (ratio_to("raw"), ratio_to(LOADED_VARIANT));
             println!(
-                "| {} | {} | {} | {} Hz | {} | {:.0} | {:.0} | {:.0} | {:.0} | {} | {:.2} |",
+                "| {} | {} | {} | {} Hz | {} | {:.0} | {:.0} | {:.0} | {:.0} | {} | {:.2} | {:.2} |",
                 p.link.name(),
                 p.path,
                 p.hops,
@@ -410,7 +434,8 @@ async fn drive(links: &[Link]) -> Result<(), Error> {
                 p.p999,
                 p.max,
                 p.lost,
-                ratio
+                ratio,
+                ratio_loaded
             );
         }
     }
