@@ -140,7 +140,7 @@ fn percentile(sorted: &[Duration], q: f64) -> f64 {
 pub async fn run(
     link: Link,
     cycles: usize,
-    raw_beside: Option<&std::path::PathBuf>,
+    raw_beside: Option<&Path>,
 ) -> Result<(Vec<PipelineRow>, Option<crate::Row>), Error> {
     let dir = std::env::temp_dir().join(format!(
         "handguide-pipeline-{}-{}",

@@ -386,7 +386,7 @@ async fn drive(links: &[Link]) -> Result<(), Error> {
     if only.is_empty() || only.split(',').any(|v| v.trim() == "pipeline") {
         for &link in links {
             let (rows_of_link, beside) =
-                pipeline::run(link, cycles, loaded.then_some(&exe)).await?;
+                pipeline::run(link, cycles, loaded.then_some(exe.as_path())).await?;
             pipes.extend(rows_of_link);
             rows.extend(beside);
         }

@@ -483,8 +483,8 @@ impl CanBus {
     /// transmissions at idle instants strictly before it. Going backwards does nothing.
     pub fn advance_to(&mut self, t_ns: u64) {
         // Every emulator runs the bus to the same instant before it polls: after the first,
-        // there is nothing left to run (docs/PERFORMANCE.md, "Where a physics step's time
-        // goes").
+        // there is nothing left to run (docs/PERFORMANCE.md, "Four more cuts that keep every
+        // result").
         if self.settled && t_ns <= self.now_ns {
             debug_assert!(self.current.is_none_or(|occ| occ.end_ns > self.now_ns));
             debug_assert!(

@@ -461,7 +461,6 @@ impl World {
         pose: &Pose2,
         extras: &[BodyCircle],
     ) -> Clearance {
-        self.footprint_clearance(footprint, pose)
-            .nearer(self.body_circles_clearance(pose, extras))
+        self.body_circles_clearance_nearer(pose, extras, self.footprint_clearance(footprint, pose))
     }
 }
